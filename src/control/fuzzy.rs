@@ -1,0 +1,142 @@
+//! Zero-order Sugeno gain scheduler of Kp and Ki (spec §4.4, after Zhao, Tomizuka & Isaka 1993).
+//!
+//! Inputs are normalised and clipped, `â = clip(z̈/A_n)`, `v̂ = clip(ż/V_n)`. Each input has
+//! triangular membership functions centred at ascending breakpoints; a function rises from the
+//! previous centre and falls to the next one, and the outer ones saturate. With the default
+//! centres (−1, −0.5, 0, 0.5, 1) that is exactly `μ_j(u) = max(0, 1 − |u − c_j|/0.5)`.
+//! The functions form a partition of unity, so at most 2×2 rules fire and the weighted average
+//! needs no division: `K = Σ μ_j(â) μ_k(v̂) K_out[R_jk]`.
+//!
+//! # References
+//! - Z.-Y. Zhao, M. Tomizuka, S. Isaka, "Fuzzy gain scheduling of PID controllers",
+//!   IEEE Trans. SMC 23(5) (1993) 1392–1398, doi:10.1109/21.260670.
+
+use crate::config::FuzzyPidConfig;
+
+/// Most membership functions per input.
+pub const MAX_SETS: usize = 9;
+
+/// The scheduler with its tables in fixed arrays (no allocation when scheduling).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FuzzyScheduler {
+    pub accel_norm: f64,
+    pub vel_norm: f64,
+    na: usize,
+    nv: usize,
+    ca: [f64; MAX_SETS],
+    cv: [f64; MAX_SETS],
+    /// Kp of each rule (row acceleration, column velocity), already mapped from its label [kg].
+    kp: [[f64; MAX_SETS]; MAX_SETS],
+    /// Ki of each rule [N·s/m].
+    ki: [[f64; MAX_SETS]; MAX_SETS],
+}
+
+/// The (at most two) active sets of one input: indices and memberships.
+#[inline(always)]
+fn memberships(c: &[f64; MAX_SETS], n: usize, u: f64) -> ([usize; 2], [f64; 2]) {
+    if u <= c[0] {
+        return ([0, 0], [1.0, 0.0]);
+    }
+    if u >= c[n - 1] {
+        return ([n - 1, n - 1], [1.0, 0.0]);
+    }
+    let mut j = 0;
+    while j + 2 < n && u >= c[j + 1] {
+        j += 1;
+    }
+    let f = (u - c[j]) / (c[j + 1] - c[j]);
+    ([j, j + 1], [1.0 - f, f])
+}
+
+impl FuzzyScheduler {
+    /// Builds the scheduler from a validated config.
+    pub fn new(cfg: &FuzzyPidConfig) -> Self {
+        let mut s = FuzzyScheduler {
+            accel_norm: cfg.accel_norm_m_s2,
+            vel_norm: cfg.vel_norm_m_s,
+            na: cfg.accel_breakpoints.len(),
+            nv: cfg.vel_breakpoints.len(),
+            ca: [0.0; MAX_SETS],
+            cv: [0.0; MAX_SETS],
+            kp: [[0.0; MAX_SETS]; MAX_SETS],
+            ki: [[0.0; MAX_SETS]; MAX_SETS],
+        };
+        s.ca[..s.na].copy_from_slice(&cfg.accel_breakpoints);
+        s.cv[..s.nv].copy_from_slice(&cfg.vel_breakpoints);
+        for j in 0..s.na {
+            for k in 0..s.nv {
+                s.kp[j][k] = cfg.kp_out[cfg.kp_rules[j][k].index()];
+                s.ki[j][k] = cfg.ki_out[cfg.ki_rules[j][k].index()];
+            }
+        }
+        s
+    }
+
+    /// Membership of every set of the normalised acceleration input at `u` (for plots/tests).
+    pub fn accel_membership(&self, u: f64) -> Vec<f64> {
+        let (idx, mu) = memberships(&self.ca, self.na, u.clamp(-1.0, 1.0));
+        let mut out = vec![0.0; self.na];
+        out[idx[0]] += mu[0];
+        out[idx[1]] += mu[1];
+        out
+    }
+
+    /// Scheduled (Kp, Ki) for mount acceleration `acc` [m/s²] and velocity `vel` [m/s].
+    #[inline(always)]
+    pub fn schedule(&self, acc: f64, vel: f64) -> (f64, f64) {
+        let a = (acc / self.accel_norm).clamp(-1.0, 1.0);
+        let v = (vel / self.vel_norm).clamp(-1.0, 1.0);
+        let (ja, ma) = memberships(&self.ca, self.na, a);
+        let (jv, mv) = memberships(&self.cv, self.nv, v);
+        let mut kp = 0.0;
+        let mut ki = 0.0;
+        for p in 0..2 {
+            for q in 0..2 {
+                let w = ma[p] * mv[q];
+                kp += w * self.kp[ja[p]][jv[q]];
+                ki += w * self.ki[ja[p]][jv[q]];
+            }
+        }
+        (kp, ki)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Spec §4.4 fuzzy oracle, printed to 3 (Kp) and 1 (Ki) decimals: tolerance 1e-9 because the
+    /// oracle values are exact at these inputs.
+    #[test]
+    fn scheduler_matches_spec_oracle_4_4() {
+        let s = FuzzyScheduler::new(&FuzzyPidConfig::default());
+        let cases = [
+            ((0.0, 0.0), (2.0, 1250.0)),
+            ((5.0, 0.05), (10.0, 2000.0)),
+            ((-5.0, 0.05), (2.0, 2000.0)),
+            ((2.5, 0.0), (2.0, 500.0)),
+            ((1.0, 0.01), (2.64, 1070.0)),
+            ((-3.0, -0.04), (8.72, 1700.0)),
+        ];
+        for ((a, v), (kp, ki)) in cases {
+            let (gp, gi) = s.schedule(a, v);
+            assert!((gp - kp).abs() < 1e-9, "({a},{v}) Kp {gp} vs {kp}");
+            assert!((gi - ki).abs() < 1e-9, "({a},{v}) Ki {gi} vs {ki}");
+        }
+    }
+
+    #[test]
+    fn memberships_are_a_partition_of_unity_and_match_triangles() {
+        let s = FuzzyScheduler::new(&FuzzyPidConfig::default());
+        for k in -120..=120 {
+            let u = k as f64 / 100.0;
+            let mu = s.accel_membership(u);
+            assert!((mu.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            let uc = u.clamp(-1.0, 1.0);
+            for (j, c) in [-1.0, -0.5, 0.0, 0.5, 1.0].iter().enumerate() {
+                let tri = (1.0 - (uc - c).abs() / 0.5).max(0.0);
+                assert!((mu[j] - tri).abs() < 1e-12, "u={u} j={j}");
+            }
+        }
+    }
+}

@@ -1,0 +1,157 @@
+//! Outer loop: mount acceleration and velocity → desired damper force or a direct current.
+//!
+//! PID on `e = 0 − z̈_i` (spec §4.3): `F_d = Kp e + Ki ∫e dt + Kd ḋ`, where `∫e = −ż_i` from rest
+//! makes Ki a skyhook coefficient, and the derivative is filtered with τ_d. The force asked
+//! of the damper is `F_mr,d = −F_d` (the damper resists; the body feels −F_mr).
+
+use crate::config::{ControllerConfig, SkyhookMode};
+use crate::control::FuzzyScheduler;
+
+/// What the outer loop asks of one damper for the next control period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Drive the coil at this current [A] (baselines, on-off skyhook).
+    Current(f64),
+    /// Track this damper force F_mr,d [N] with the force PI.
+    Force(f64),
+}
+
+/// Runtime form of an outer controller. `Copy`, so a simulator can hold it by value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outer {
+    /// No MR damper at all (the passive mount).
+    Passive,
+    /// Fixed coil current [A].
+    Current(f64),
+    Pid {
+        kp: f64,
+        ki: f64,
+        kd: f64,
+        tau_d: f64,
+        /// 1/τ_leak of the integrator [1/s] (0 = pure integrator).
+        leak: f64,
+    },
+    FuzzyPid {
+        sched: FuzzyScheduler,
+        kd: f64,
+        tau_d: f64,
+    },
+    Skyhook {
+        c_sky: f64,
+        on_off: bool,
+        i_max: f64,
+    },
+}
+
+/// Per-damper state of the outer loop.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct OuterState {
+    /// ∫e dt [m/s].
+    pub integral: f64,
+    /// Filtered de/dt [m/s³].
+    pub deriv: f64,
+    /// Previous error [m/s²].
+    pub e_prev: f64,
+}
+
+impl Outer {
+    /// Builds the runtime controller from a validated config.
+    pub fn from_config(cfg: &ControllerConfig, i_max: f64) -> Self {
+        match cfg {
+            ControllerConfig::Passive => Outer::Passive,
+            ControllerConfig::PassiveOff => Outer::Current(0.0),
+            ControllerConfig::PassiveOn => Outer::Current(i_max),
+            ControllerConfig::Constant { current_a } => Outer::Current(current_a.min(i_max)),
+            ControllerConfig::Pid(p) => Outer::Pid {
+                kp: p.kp,
+                ki: p.ki,
+                kd: p.kd,
+                tau_d: p.derivative_filter_s,
+                leak: p.integrator_leak_s.map_or(0.0, |t| 1.0 / t),
+            },
+            ControllerConfig::FuzzyPid(f) => Outer::FuzzyPid {
+                sched: FuzzyScheduler::new(f),
+                kd: f.kd,
+                tau_d: f.derivative_filter_s,
+            },
+            ControllerConfig::Skyhook(s) => Outer::Skyhook {
+                c_sky: s.c_sky_n_s_per_m,
+                on_off: s.mode == SkyhookMode::OnOff,
+                i_max,
+            },
+        }
+    }
+
+    /// True for the passive rig (no damper forces, no damper states).
+    pub fn is_passive(&self) -> bool {
+        matches!(self, Outer::Passive)
+    }
+
+    /// One control period from the held mount acceleration `acc` and velocity `vel`.
+    #[inline(always)]
+    pub fn step(&self, st: &mut OuterState, acc: f64, vel: f64, dt: f64) -> Command {
+        match *self {
+            Outer::Passive => Command::Current(0.0),
+            Outer::Current(i) => Command::Current(i),
+            Outer::Pid {
+                kp,
+                ki,
+                kd,
+                tau_d,
+                leak,
+            } => {
+                let e = -acc;
+                let d = Self::advance(st, e, dt, tau_d, leak);
+                Command::Force(-(kp * e + ki * st.integral + kd * d))
+            }
+            Outer::FuzzyPid { sched, kd, tau_d } => {
+                let e = -acc;
+                let d = Self::advance(st, e, dt, tau_d, 0.0);
+                let (kp, ki) = sched.schedule(acc, vel);
+                Command::Force(-(kp * e + ki * st.integral + kd * d))
+            }
+            Outer::Skyhook {
+                c_sky,
+                on_off,
+                i_max,
+            } => {
+                if on_off {
+                    // v_abs · v_rel > 0 with v_abs = v_rel on a rigid base.
+                    Command::Current(if vel * vel > 0.0 { i_max } else { 0.0 })
+                } else {
+                    Command::Force(c_sky * vel)
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn advance(st: &mut OuterState, e: f64, dt: f64, tau_d: f64, leak: f64) -> f64 {
+        st.integral += e * dt - leak * st.integral * dt;
+        st.deriv += dt / (tau_d + dt) * ((e - st.e_prev) / dt - st.deriv);
+        st.e_prev = e;
+        st.deriv
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::PidConfig;
+
+    #[test]
+    fn pid_integral_is_minus_velocity_so_ki_is_skyhook() {
+        // constant acceleration a from rest: ∫e dt = −a t = −v
+        let c = Outer::from_config(&ControllerConfig::Pid(PidConfig { kp: 0.0, ki: 100.0, kd: 0.0, derivative_filter_s: 1e-3, integrator_leak_s: None }), 1.5);
+        let mut st = OuterState::default();
+        let mut cmd = Command::Current(0.0);
+        for _ in 0..1000 {
+            cmd = c.step(&mut st, 2.0, 0.0, 1e-3);
+        }
+        // v = 2 m/s after 1 s; F_mr,d = −F_d = −Ki·∫e = Ki·v = 200 N
+        match cmd {
+            Command::Force(f) => assert!((f - 200.0).abs() < 1e-9, "{f}"),
+            _ => panic!("pid asks for force"),
+        }
+    }
+}

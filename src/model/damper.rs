@@ -1,0 +1,489 @@
+//! MR damper models behind one interface (spec §3): sixth-order polynomial with current-dependent
+//! coefficients and ± acceleration branches, hard-point table, and Spencer's modified Bouc–Wen.
+//!
+//! Sign convention: the value returned is the damper's *resisting* force `F_mr`, which has the
+//! sign of the relative velocity in post-yield; the force on the body is `−F_mr`.
+//!
+//! The simulator calls [`DamperModel::hold`] once per step (the current is held over the step)
+//! and then [`DamperModel::force`] at every RK4 stage. Neither allocates.
+//!
+//! # References
+//! - S.-B. Choi, S.-K. Lee, Y.-P. Park, "A hysteresis model for the field-dependent damping force
+//!   of a magnetorheological damper", J. Sound Vib. 245(2) (2001) 375–383,
+//!   doi:10.1006/jsvi.2000.3539.
+//! - K. Hudha et al., hard-point (piecewise-linear) damper models, 2005.
+//! - B. F. Spencer Jr., S. J. Dyke, M. K. Sain, J. D. Carlson, "Phenomenological model of a
+//!   magnetorheological damper", ASCE J. Eng. Mech. 123(3) (1997) 230–238,
+//!   doi:10.1061/(ASCE)0733-9399(1997)123:3(230).
+
+use crate::config::{BoucWenConfig, DamperModelConfig, HardPointConfig, PolynomialConfig};
+
+/// Highest supported polynomial order + 1 (coefficients are kept in fixed arrays).
+pub const MAX_COEFFS: usize = 11;
+
+/// How the ± acceleration branch is chosen (spec §3.1.6). The simulator turns the mode into a
+/// branch weight `w ∈ [−1, 1]` each step; the models only see `w`:
+/// `F = ½(F_pos + F_neg) + ½ w (F_pos − F_neg)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BranchMode {
+    /// `w = ±1` from the sign of the previous-step acceleration, kept inside a dead band [m/s²].
+    Hard { dead_band: f64 },
+    /// `w = tanh(a_prev / a_s)` with `a_s` [m/s²].
+    Tanh { accel_scale: f64 },
+    /// `w = 0`: hysteresis-free mean curve.
+    Mean,
+}
+
+impl BranchMode {
+    /// Next branch weight from the mount acceleration at the end of the step.
+    #[inline(always)]
+    pub fn weight(&self, acc: f64, previous: f64) -> f64 {
+        match *self {
+            BranchMode::Hard { dead_band } => {
+                if acc > dead_band {
+                    1.0
+                } else if acc < -dead_band {
+                    -1.0
+                } else {
+                    previous
+                }
+            }
+            BranchMode::Tanh { accel_scale } => (acc / accel_scale).tanh(),
+            BranchMode::Mean => 0.0,
+        }
+    }
+
+    /// Branch weight at t = 0 (body at rest, zero acceleration).
+    pub fn initial_weight(&self) -> f64 {
+        match *self {
+            // At rest the thesis form has no acceleration sign; start on the positive branch.
+            BranchMode::Hard { .. } => 1.0,
+            _ => 0.0,
+        }
+    }
+}
+
+/// Per-step precomputed data of one damper at its held coil current.
+#[derive(Debug, Clone, Copy)]
+pub struct Held {
+    /// Held current [A].
+    pub current: f64,
+    /// Polynomial: a_i(I) of the positive branch; hard-point: unused.
+    pub pos: [f64; MAX_COEFFS],
+    /// Polynomial: a_i(I) of the negative branch.
+    pub neg: [f64; MAX_COEFFS],
+    /// Branch forces at +v_lim and −v_lim: [pos(+), pos(−), neg(+), neg(−)] [N].
+    pub at_lim: [f64; 4],
+    /// Post-yield slope of the linear tail at this current [N·s/m].
+    pub c_post: f64,
+    /// Hard point: lower current-row index and interpolation fraction.
+    pub row: usize,
+    pub frac: f64,
+    /// Bouc–Wen: α, c0, c1 at this current (already scaled).
+    pub bw: [f64; 3],
+}
+
+impl Default for Held {
+    fn default() -> Self {
+        Held {
+            current: 0.0,
+            pos: [0.0; MAX_COEFFS],
+            neg: [0.0; MAX_COEFFS],
+            at_lim: [0.0; 4],
+            c_post: 0.0,
+            row: 0,
+            frac: 0.0,
+            bw: [0.0; 3],
+        }
+    }
+}
+
+/// Polynomial model `F = Σ a_i(I) vⁱ`, `a_i = b_i + c_i I` per branch, linear tail beyond ±v_lim.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Polynomial {
+    /// Number of coefficients (order + 1).
+    pub n: usize,
+    pub pos_b: [f64; MAX_COEFFS],
+    pub pos_c: [f64; MAX_COEFFS],
+    pub neg_b: [f64; MAX_COEFFS],
+    pub neg_c: [f64; MAX_COEFFS],
+    /// Validity limit of the polynomial [m/s].
+    pub v_lim: f64,
+    /// c_post(I) = c_post[0] + c_post[1]·I [N·s/m].
+    pub c_post: [f64; 2],
+}
+
+/// Hard-point table: force at grid velocities and currents, bilinear in (v, I).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HardPoint {
+    /// Ascending velocities [m/s].
+    pub velocities: Vec<f64>,
+    /// Ascending currents [A].
+    pub currents: Vec<f64>,
+    /// Positive-branch forces, row per current [N].
+    pub pos: Vec<Vec<f64>>,
+    /// Negative-branch forces, row per current [N].
+    pub neg: Vec<Vec<f64>>,
+    /// c_post(I) for the linear tail beyond the grid [N·s/m].
+    pub c_post: [f64; 2],
+}
+
+/// Spencer's modified Bouc–Wen model in SI units, with the force scale already applied.
+///
+/// ```text
+/// F  = c1 ẏ + k1 x                      (accumulator preload k1·x0 dropped)
+/// ż  = −γ|ẋ−ẏ| z |z|^(n−1) − β(ẋ−ẏ)|z|^n + A(ẋ−ẏ)
+/// ẏ  = [α z + c0 ẋ + k0 (x − y)] / (c0 + c1)
+/// α = αa + αb u,  c1 = c1a + c1b u,  c0 = c0a + c0b u,  u = volts_per_amp · I
+/// ```
+/// The internal states (y, z) live in the simulator's ODE state vector. The voltage filter of
+/// Spencer's model is the simulator's coil lag.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoucWen {
+    pub c0a: f64,
+    pub c0b: f64,
+    pub k0: f64,
+    pub c1a: f64,
+    pub c1b: f64,
+    pub k1: f64,
+    pub alpha_a: f64,
+    pub alpha_b: f64,
+    pub gamma: f64,
+    pub beta: f64,
+    pub a: f64,
+    pub n: f64,
+    pub volts_per_amp: f64,
+}
+
+/// The damper models, selected in config by `kind`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DamperModel {
+    Polynomial(Polynomial),
+    HardPoint(HardPoint),
+    BoucWen(BoucWen),
+}
+
+#[inline(always)]
+fn horner(a: &[f64; MAX_COEFFS], n: usize, v: f64) -> f64 {
+    let mut acc = 0.0;
+    let mut i = n;
+    while i > 0 {
+        i -= 1;
+        acc = acc * v + a[i];
+    }
+    acc
+}
+
+/// Linear interpolation in a sorted grid, with the index of the left node and the fraction.
+#[inline]
+fn locate(grid: &[f64], x: f64) -> (usize, f64) {
+    let n = grid.len();
+    if n < 2 || x <= grid[0] {
+        return (0, 0.0);
+    }
+    if x >= grid[n - 1] {
+        return (n - 2, 1.0);
+    }
+    // partition_point gives the first node > x; grids are short, binary search is plenty.
+    let j = grid.partition_point(|&g| g <= x) - 1;
+    (j, (x - grid[j]) / (grid[j + 1] - grid[j]))
+}
+
+impl HardPoint {
+    #[inline]
+    fn row_force(&self, rows: &[Vec<f64>], h: &Held, v: f64) -> f64 {
+        let vs = &self.velocities;
+        let n = vs.len();
+        let at = |r: usize, idx: usize, frac: f64| {
+            let row = &rows[r];
+            row[idx] + frac * (row[idx + 1] - row[idx])
+        };
+        let interp = |vv: f64| {
+            let (j, fv) = locate(vs, vv);
+            let lo = at(h.row, j, fv);
+            if self.currents.len() < 2 {
+                lo
+            } else {
+                lo + h.frac * (at(h.row + 1, j, fv) - lo)
+            }
+        };
+        if v > vs[n - 1] {
+            interp(vs[n - 1]) + h.c_post * (v - vs[n - 1])
+        } else if v < vs[0] {
+            interp(vs[0]) + h.c_post * (v - vs[0])
+        } else {
+            interp(v)
+        }
+    }
+}
+
+impl DamperModel {
+    /// Builds the model from its validated configuration.
+    pub fn from_config(cfg: &DamperModelConfig) -> Self {
+        match cfg {
+            DamperModelConfig::Polynomial(p) => DamperModel::Polynomial(Polynomial::from_config(p)),
+            DamperModelConfig::HardPoint(h) => DamperModel::HardPoint(HardPoint::from_config(h)),
+            DamperModelConfig::BoucWen(b) => DamperModel::BoucWen(BoucWen::from_config(b)),
+        }
+    }
+
+    /// Number of internal ODE states per damper.
+    pub fn internal_states(&self) -> usize {
+        match self {
+            DamperModel::BoucWen(_) => 2,
+            _ => 0,
+        }
+    }
+
+    /// Whether the model uses the acceleration branch weight at all.
+    pub fn uses_branch(&self) -> bool {
+        !matches!(self, DamperModel::BoucWen(_))
+    }
+
+    /// Precomputes everything that depends only on the held current.
+    #[inline]
+    pub fn hold(&self, current: f64, out: &mut Held) {
+        out.current = current;
+        match self {
+            DamperModel::Polynomial(p) => {
+                for i in 0..p.n {
+                    out.pos[i] = p.pos_b[i] + p.pos_c[i] * current;
+                    out.neg[i] = p.neg_b[i] + p.neg_c[i] * current;
+                }
+                out.at_lim = [
+                    horner(&out.pos, p.n, p.v_lim),
+                    horner(&out.pos, p.n, -p.v_lim),
+                    horner(&out.neg, p.n, p.v_lim),
+                    horner(&out.neg, p.n, -p.v_lim),
+                ];
+                out.c_post = p.c_post[0] + p.c_post[1] * current;
+            }
+            DamperModel::HardPoint(h) => {
+                let (row, frac) = locate(&h.currents, current);
+                out.row = row;
+                out.frac = frac;
+                out.c_post = h.c_post[0] + h.c_post[1] * current;
+            }
+            DamperModel::BoucWen(b) => {
+                let u = b.volts_per_amp * current;
+                out.bw = [b.alpha_a + b.alpha_b * u, b.c0a + b.c0b * u, b.c1a + b.c1b * u];
+            }
+        }
+    }
+
+    /// Damper force `F_mr` [N] at displacement `x` [m], velocity `v` [m/s] and branch weight `w`;
+    /// `internal` holds the model's internal states (empty for the static models).
+    #[inline(always)]
+    pub fn force(&self, h: &Held, x: f64, v: f64, w: f64, internal: &[f64]) -> f64 {
+        match self {
+            DamperModel::Polynomial(p) => {
+                let (fp, fneg) = if v > p.v_lim {
+                    let d = h.c_post * (v - p.v_lim);
+                    (h.at_lim[0] + d, h.at_lim[2] + d)
+                } else if v < -p.v_lim {
+                    let d = h.c_post * (v + p.v_lim);
+                    (h.at_lim[1] + d, h.at_lim[3] + d)
+                } else {
+                    (horner(&h.pos, p.n, v), horner(&h.neg, p.n, v))
+                };
+                0.5 * (fp + fneg) + 0.5 * w * (fp - fneg)
+            }
+            DamperModel::HardPoint(t) => {
+                let fp = t.row_force(&t.pos, h, v);
+                let fneg = t.row_force(&t.neg, h, v);
+                0.5 * (fp + fneg) + 0.5 * w * (fp - fneg)
+            }
+            DamperModel::BoucWen(b) => {
+                let [alpha, c0, c1] = h.bw;
+                let (y, z) = (internal[0], internal[1]);
+                let yd = (alpha * z + c0 * v + b.k0 * (x - y)) / (c0 + c1);
+                c1 * yd + b.k1 * x
+            }
+        }
+    }
+
+    /// Time derivatives of the internal states (Bouc–Wen: ẏ, ż); no-op for static models.
+    #[inline(always)]
+    pub fn internal_derivatives(&self, h: &Held, x: f64, v: f64, internal: &[f64], d: &mut [f64]) {
+        if let DamperModel::BoucWen(b) = self {
+            let [alpha, c0, c1] = h.bw;
+            let (y, z) = (internal[0], internal[1]);
+            let yd = (alpha * z + c0 * v + b.k0 * (x - y)) / (c0 + c1);
+            let r = v - yd;
+            let az = z.abs();
+            let zd = if b.n == 2.0 {
+                -b.gamma * r.abs() * z * az - b.beta * r * z * z + b.a * r
+            } else {
+                -b.gamma * r.abs() * z * az.powf(b.n - 1.0) - b.beta * r * az.powf(b.n) + b.a * r
+            };
+            d[0] = yd;
+            d[1] = zd;
+        }
+    }
+
+    /// Convenience: force at current `i` without a held workspace (used by tests and fitting).
+    pub fn force_at(&self, i: f64, x: f64, v: f64, w: f64, internal: &[f64]) -> f64 {
+        let mut h = Held::default();
+        self.hold(i, &mut h);
+        self.force(&h, x, v, w, internal)
+    }
+
+    /// Largest |F| the model can give at v = 0 on a branch, over [0, i_max]: the hysteresis
+    /// offset that may do (tiny) active work (spec §6.3 #4).
+    pub fn hysteresis_offset(&self, i_max: f64) -> f64 {
+        if !self.uses_branch() {
+            return 0.0;
+        }
+        let mut worst: f64 = 0.0;
+        for k in 0..=20 {
+            let i = i_max * k as f64 / 20.0;
+            for w in [-1.0, 1.0] {
+                worst = worst.max(self.force_at(i, 0.0, 0.0, w, &[]).abs());
+            }
+        }
+        worst
+    }
+}
+
+impl Polynomial {
+    fn from_config(c: &PolynomialConfig) -> Self {
+        let n = c.pos_b.len();
+        let mut p = Polynomial {
+            n,
+            pos_b: [0.0; MAX_COEFFS],
+            pos_c: [0.0; MAX_COEFFS],
+            neg_b: [0.0; MAX_COEFFS],
+            neg_c: [0.0; MAX_COEFFS],
+            v_lim: c.v_lim_m_s,
+            c_post: c.c_post,
+        };
+        for i in 0..n {
+            p.pos_b[i] = c.pos_b[i];
+            p.pos_c[i] = c.pos_c[i];
+            // F_neg(v) = −F_pos(−v)  ⇔  a_i^neg = (−1)^(i+1) a_i^pos, unless given explicitly.
+            let sign = if i % 2 == 0 { -1.0 } else { 1.0 };
+            p.neg_b[i] = c.neg_b.as_ref().map_or(sign * c.pos_b[i], |v| v[i]);
+            p.neg_c[i] = c.neg_c.as_ref().map_or(sign * c.pos_c[i], |v| v[i]);
+        }
+        p
+    }
+}
+
+impl HardPoint {
+    fn from_config(c: &HardPointConfig) -> Self {
+        let neg = c.neg_forces_n.clone().unwrap_or_else(|| {
+            // F_neg(v) = −F_pos(−v): mirror each row; requires a symmetric velocity grid,
+            // which validation checks.
+            c.pos_forces_n
+                .iter()
+                .map(|row| row.iter().rev().map(|f| -f).collect())
+                .collect()
+        });
+        HardPoint {
+            velocities: c.velocities_m_s.clone(),
+            currents: c.currents_a.clone(),
+            pos: c.pos_forces_n.clone(),
+            neg,
+            c_post: c.c_post,
+        }
+    }
+}
+
+impl BoucWen {
+    fn from_config(c: &BoucWenConfig) -> Self {
+        let s = c.force_scale;
+        BoucWen {
+            c0a: s * c.c0a,
+            c0b: s * c.c0b,
+            k0: s * c.k0,
+            c1a: s * c.c1a,
+            c1b: s * c.c1b,
+            k1: s * c.k1,
+            alpha_a: s * c.alpha_a,
+            alpha_b: s * c.alpha_b,
+            gamma: c.gamma,
+            beta: c.beta,
+            a: c.a,
+            n: c.n,
+            volts_per_amp: c.volts_per_amp,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::DamperConfig;
+
+    fn poly() -> DamperModel {
+        DamperModel::from_config(&DamperConfig::default().model)
+    }
+
+    /// Spec §3.1.3 oracle: hard-branch F_pos / F_neg in N, printed to 2 decimals, so the
+    /// tolerance is half a unit in the last printed digit (0.005 N) plus round-off.
+    #[test]
+    fn polynomial_matches_spec_oracle_3_1_3() {
+        let v = [-0.20, -0.10, -0.05, -0.02, 0.0, 0.02, 0.05, 0.10, 0.15, 0.20];
+        #[rustfmt::skip]
+        let table: [(f64, [(f64, f64); 10]); 3] = [
+            (0.0, [(-39.87,-39.71),(-24.97,-21.66),(-19.62,-12.86),(-12.19,-2.24),(-5.36,5.36),(2.24,12.19),(12.86,19.62),(21.66,24.97),(31.31,31.47),(39.71,39.87)]),
+            (0.75, [(-83.84,-83.63),(-66.19,-63.35),(-54.59,-47.96),(-28.33,-18.45),(-5.32,5.32),(18.45,28.33),(47.96,54.59),(63.35,66.19),(73.65,73.87),(83.63,83.84)]),
+            (1.5, [(-127.82,-127.55),(-107.40,-105.05),(-89.57,-83.06),(-44.47,-34.66),(-5.29,5.29),(34.66,44.47),(83.06,89.57),(105.05,107.40),(116.00,116.27),(127.55,127.82)]),
+        ];
+        let d = poly();
+        for (i, row) in table {
+            for (k, &(fp, fneg)) in row.iter().enumerate() {
+                let gp = d.force_at(i, 0.0, v[k], 1.0, &[]);
+                let gn = d.force_at(i, 0.0, v[k], -1.0, &[]);
+                assert!((gp - fp).abs() <= 0.0051, "I={i} v={} pos {gp} vs {fp}", v[k]);
+                assert!((gn - fneg).abs() <= 0.0051, "I={i} v={} neg {gn} vs {fneg}", v[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn branches_are_point_antisymmetric_and_mean_is_odd() {
+        let d = poly();
+        for &i in &[0.0, 0.7, 1.5] {
+            for k in -30..=30 {
+                let v = k as f64 * 0.01;
+                let fp = d.force_at(i, 0.0, v, 1.0, &[]);
+                let fn_ = d.force_at(i, 0.0, -v, -1.0, &[]);
+                assert!((fp + fn_).abs() < 1e-9 * (1.0 + fp.abs()), "v={v}");
+                let m = d.force_at(i, 0.0, v, 0.0, &[]);
+                let m2 = d.force_at(i, 0.0, -v, 0.0, &[]);
+                assert!((m + m2).abs() < 1e-9 * (1.0 + m.abs()));
+            }
+        }
+    }
+
+    #[test]
+    fn extrapolation_is_linear_with_c_post() {
+        let d = poly();
+        let f1 = d.force_at(1.0, 0.0, 0.25, 1.0, &[]);
+        let f2 = d.force_at(1.0, 0.0, 0.30, 1.0, &[]);
+        assert!(((f2 - f1) / 0.05 - (168.0 + 42.0)).abs() < 1e-9);
+        // without the tail the raw polynomial would exceed 1.6 kN at 0.3 m/s (spec §6.3 #3)
+        assert!(f2.abs() < 200.0);
+    }
+
+    #[test]
+    fn hard_point_interpolates_bilinearly() {
+        let d = DamperModel::from_config(&crate::config::DamperModelConfig::HardPoint(
+            HardPointConfig::default(),
+        ));
+        // grid node (I = 0.5, v = 0.05): 37.77 N on the positive branch
+        assert!((d.force_at(0.5, 0.0, 0.05, 1.0, &[]) - 37.77).abs() < 1e-12);
+        // midpoint in v and I: mean of four corners
+        let want = (11.84 + 20.21 + 37.77 + 46.97) / 4.0;
+        assert!((d.force_at(0.25, 0.0, 0.075, 1.0, &[]) - want).abs() < 1e-12);
+        // negative branch mirrors the positive one
+        assert!((d.force_at(1.0, 0.0, -0.03, -1.0, &[]) + 54.38).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hysteresis_offset_is_the_branch_intercept() {
+        let off = poly().hysteresis_offset(1.5);
+        assert!((off - 5.35618).abs() < 1e-9, "{off}");
+    }
+}

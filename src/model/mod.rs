@@ -1,0 +1,9 @@
+//! Physics only: the 3-DOF plant, the unbalance excitation and the MR damper models.
+//!
+//! Must not import `control`, `sim`, `ga`, the CLI, rand or rayon.
+
+pub mod damper;
+pub mod plant;
+
+pub use damper::{BranchMode, DamperModel, Held};
+pub use plant::{Excitation, Mount, Plant};

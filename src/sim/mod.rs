@@ -1,0 +1,612 @@
+//! The fixed-step simulation loop: plant + dampers + controllers, metrics and traces.
+//!
+//! One call of [`Simulator::run`] simulates one scenario from rest in the step order of spec
+//! §6.4 and returns [`Metrics`] or a typed [`Diverged`]. It never panics on any finite
+//! configuration and allocates nothing inside the step loop: every buffer lives in a reusable
+//! [`Workspace`]. No rayon here; parallelism belongs to the optimiser.
+//!
+//! Step k (t = k·dt), every discrete state advanced once:
+//! 1. mount velocities from the state;
+//! 2. outer controller from the held accelerations (previous step) and velocities;
+//! 3. force-tracking PI with the force measured at the end of the previous step → I_cmd;
+//! 4. coil lag (explicit Euler);
+//! 5. RK4 over [t, t+dt] with currents and branch weights held;
+//! 6. right-hand side at t+dt for the body and mount accelerations;
+//! 7. new branch weights, then the measured damper forces;
+//! 8. samples at t+dt enter the metrics when t0 < t+dt ≤ t1.
+
+pub mod rk4;
+pub mod tracking;
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ControllerConfig, Feedback, Placement, RigConfig, SimulationConfig};
+use crate::control::{Command, ForcePi, Outer, OuterState};
+use crate::model::{BranchMode, DamperModel, Excitation, Held, Plant};
+pub use rk4::Rk4;
+
+/// One damper position and the signals its controller sees.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Site {
+    /// Position (x, y) [m].
+    pub x: f64,
+    pub y: f64,
+    /// Feed the controller the body's vertical signals instead of the local ones.
+    pub body_feedback: bool,
+}
+
+/// One excitation case.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scenario {
+    /// Nominal (final) excitation frequency [Hz].
+    pub frequency_hz: f64,
+    pub excitation: Excitation,
+}
+
+/// Why a run was stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum DivergenceReason {
+    /// A state became NaN or infinite.
+    NonFinite,
+    /// |bounce| exceeded `simulation.max_displacement_m` [m].
+    Displacement { value: f64, bound: f64 },
+    /// |pitch| or |roll| exceeded `simulation.max_angle_rad` [rad].
+    Angle { value: f64, bound: f64 },
+}
+
+/// A diverged run: an infeasible candidate, not an error.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Diverged {
+    /// Simulated time at which the bound was crossed [s].
+    pub t: f64,
+    pub reason: DivergenceReason,
+}
+
+impl fmt::Display for Diverged {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.reason {
+            DivergenceReason::NonFinite => write!(f, "non-finite state at t = {:.4} s", self.t),
+            DivergenceReason::Displacement { value, bound } => write!(
+                f,
+                "|bounce| = {value:.4e} m exceeds {bound} m at t = {:.4} s",
+                self.t
+            ),
+            DivergenceReason::Angle { value, bound } => write!(
+                f,
+                "|angle| = {value:.4e} rad exceeds {bound} rad at t = {:.4} s",
+                self.t
+            ),
+        }
+    }
+}
+
+/// Metrics of one run over the metric window.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Metrics {
+    /// RMS of [z̈ (m/s²), θ̈ (rad/s²), φ̈ (rad/s²)].
+    pub rms: [f64; 3],
+    /// Peak |·| of the same.
+    pub peak: [f64; 3],
+    /// Mean coil current over dampers and samples [A].
+    pub mean_current_a: f64,
+    /// Largest coil current [A].
+    pub max_current_a: f64,
+    /// RMS of F_mr,d − F_mr over samples with a feasible force demand [N] (0 if none).
+    pub force_tracking_rms_n: f64,
+    /// Fraction of samples at which any |v_i| exceeds the damper model's validity limit.
+    pub over_v_lim_fraction: f64,
+    /// Number of samples in the window.
+    pub samples: usize,
+}
+
+/// Receives every step's signals (for `--trace`, energy checks and plots).
+pub trait TraceSink {
+    /// Called once per step at time `t` (end of the step) with the body state
+    /// [z, θ, φ, ż, θ̇, φ̇], body accelerations, and per damper: velocity [m/s], force F_mr [N],
+    /// current [A] and demanded force F_mr,d [N] (NaN when the command was a current).
+    #[allow(clippy::too_many_arguments)]
+    fn record(
+        &mut self,
+        t: f64,
+        x: &[f64],
+        acc: &[f64; 3],
+        v: &[f64],
+        f: &[f64],
+        i: &[f64],
+        f_des: &[f64],
+    );
+}
+
+/// A sink that records nothing (compiled away).
+pub struct NoTrace;
+impl TraceSink for NoTrace {
+    #[inline(always)]
+    fn record(&mut self, _: f64, _: &[f64], _: &[f64; 3], _: &[f64], _: &[f64], _: &[f64], _: &[f64]) {}
+}
+
+/// A sink that keeps everything in memory (tests, plots).
+#[derive(Debug, Default, Clone)]
+pub struct MemoryTrace {
+    pub t: Vec<f64>,
+    pub x: Vec<[f64; 6]>,
+    pub acc: Vec<[f64; 3]>,
+    pub v: Vec<Vec<f64>>,
+    pub f: Vec<Vec<f64>>,
+    pub i: Vec<Vec<f64>>,
+    pub f_des: Vec<Vec<f64>>,
+}
+
+impl TraceSink for MemoryTrace {
+    fn record(&mut self, t: f64, x: &[f64], acc: &[f64; 3], v: &[f64], f: &[f64], i: &[f64], fd: &[f64]) {
+        self.t.push(t);
+        self.x.push([x[0], x[1], x[2], x[3], x[4], x[5]]);
+        self.acc.push(*acc);
+        self.v.push(v.to_vec());
+        self.f.push(f.to_vec());
+        self.i.push(i.to_vec());
+        self.f_des.push(fd.to_vec());
+    }
+}
+
+/// Every buffer of a run, reused across runs of the same simulator shape.
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    x: Vec<f64>,
+    rk: Rk4,
+    held: Vec<Held>,
+    current: Vec<f64>,
+    i_cmd: Vec<f64>,
+    w: Vec<f64>,
+    acc: Vec<f64>,
+    v: Vec<f64>,
+    f_meas: Vec<f64>,
+    f_des: Vec<f64>,
+    outer: Vec<OuterState>,
+    pi: Vec<f64>,
+}
+
+impl Workspace {
+    fn new(n_state: usize, nd: usize) -> Self {
+        Workspace {
+            x: vec![0.0; n_state],
+            rk: Rk4::new(n_state),
+            held: vec![Held::default(); nd],
+            current: vec![0.0; nd],
+            i_cmd: vec![0.0; nd],
+            w: vec![0.0; nd],
+            acc: vec![0.0; nd],
+            v: vec![0.0; nd],
+            f_meas: vec![0.0; nd],
+            f_des: vec![f64::NAN; nd],
+            outer: vec![OuterState::default(); nd],
+            pi: vec![0.0; nd],
+        }
+    }
+
+    fn fits(&self, n_state: usize, nd: usize) -> bool {
+        self.x.len() == n_state && self.held.len() == nd
+    }
+}
+
+/// The simulator of one rig with one controller.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    pub plant: Plant,
+    pub damper: DamperModel,
+    pub branch: BranchMode,
+    pub sites: Vec<Site>,
+    pub outer: Outer,
+    pub force_pi: ForcePi,
+    /// Coil lag rate η [1/s] (0 = none).
+    pub coil_rate: f64,
+    pub i_max: f64,
+    pub sim: SimulationConfig,
+    /// Validity limit of the damper model in velocity [m/s] (∞ if none).
+    pub v_lim: f64,
+    frequencies: Vec<f64>,
+    run_up: Option<(f64, f64)>,
+}
+
+impl Simulator {
+    /// Builds the simulator from a validated rig config.
+    pub fn new(cfg: &RigConfig) -> Self {
+        let plant = Plant::new(&cfg.plant);
+        let damper = DamperModel::from_config(&cfg.damper.model);
+        let sites = match cfg.placement {
+            Placement::PerMount => plant
+                .mounts
+                .iter()
+                .map(|m| Site {
+                    x: m.x,
+                    y: m.y,
+                    body_feedback: false,
+                })
+                .collect(),
+            Placement::Single {
+                position_m,
+                feedback,
+            } => vec![Site {
+                x: position_m[0],
+                y: position_m[1],
+                body_feedback: feedback == Feedback::Body,
+            }],
+        };
+        let v_lim = match &damper {
+            DamperModel::Polynomial(p) => p.v_lim,
+            DamperModel::HardPoint(h) => h
+                .velocities
+                .first()
+                .map_or(f64::INFINITY, |v| v.abs())
+                .min(h.velocities.last().map_or(f64::INFINITY, |v| v.abs())),
+            DamperModel::BoucWen(_) => f64::INFINITY,
+        };
+        Simulator {
+            plant,
+            branch: cfg.damper.model.branch_mode(),
+            damper,
+            sites,
+            outer: Outer::from_config(&cfg.controller, cfg.damper.i_max_a),
+            force_pi: ForcePi {
+                kp: cfg.force_tracking.kp_a_per_n,
+                ki: cfg.force_tracking.ki_a_per_n_s,
+                i_max: cfg.damper.i_max_a,
+            },
+            coil_rate: cfg.damper.coil_lag_per_s,
+            i_max: cfg.damper.i_max_a,
+            sim: cfg.simulation,
+            v_lim,
+            frequencies: cfg.excitation.frequencies(),
+            run_up: cfg.excitation.run_up.map(|r| (r.from_hz, r.ramp_s)),
+        }
+    }
+
+    /// The same rig with another outer controller.
+    pub fn with_controller(&self, c: &ControllerConfig) -> Self {
+        let mut s = self.clone();
+        s.outer = Outer::from_config(c, self.i_max);
+        s
+    }
+
+    /// The passive baseline of this rig (no MR force).
+    pub fn passive(&self) -> Self {
+        self.with_controller(&ControllerConfig::Passive)
+    }
+
+    /// Scenario at frequency `f` with this rig's run-up setting.
+    pub fn scenario(&self, f: f64) -> Scenario {
+        let mut excitation = Excitation::constant(self.plant.unbalance_moment, f);
+        if let Some((from, ramp)) = self.run_up {
+            excitation.omega0 = 2.0 * std::f64::consts::PI * from;
+            excitation.ramp_s = ramp;
+        }
+        Scenario {
+            frequency_hz: f,
+            excitation,
+        }
+    }
+
+    /// The configured scenarios, in order.
+    pub fn scenarios(&self) -> Vec<Scenario> {
+        self.frequencies.iter().map(|&f| self.scenario(f)).collect()
+    }
+
+    /// Number of active dampers (0 for the passive rig).
+    pub fn dampers(&self) -> usize {
+        if self.outer.is_passive() {
+            0
+        } else {
+            self.sites.len()
+        }
+    }
+
+    fn state_len(&self) -> usize {
+        6 + self.dampers() * self.damper.internal_states()
+    }
+
+    /// A workspace sized for this simulator.
+    pub fn workspace(&self) -> Workspace {
+        Workspace::new(self.state_len(), self.dampers())
+    }
+
+    /// Runs one scenario and returns its metrics, or where and why it diverged.
+    pub fn run(&self, sc: &Scenario, ws: &mut Workspace) -> Result<Metrics, Diverged> {
+        self.run_traced(sc, ws, &mut NoTrace)
+    }
+
+    /// Body and mount accelerations from the state with held currents and branch weights;
+    /// writes ẋ into `dx` and returns q̈. `forces` receives F_mr per damper when given.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn rhs(
+        &self,
+        nd: usize,
+        ni: usize,
+        x: &[f64],
+        gen: [f64; 3],
+        held: &[Held],
+        w: &[f64],
+        dx: &mut [f64],
+    ) -> [f64; 3] {
+        let (q, rest) = x.split_at(3);
+        let qd = &rest[..3];
+        let mut g = gen;
+        for d in 0..nd {
+            let s = &self.sites[d];
+            let disp = q[0] + s.x * q[1] + s.y * q[2];
+            let v = qd[0] + s.x * qd[1] + s.y * qd[2];
+            let internal = &x[6 + d * ni..6 + (d + 1) * ni];
+            let f = self.damper.force(&held[d], disp, v, w[d], internal);
+            g[0] -= f;
+            g[1] -= s.x * f;
+            g[2] -= s.y * f;
+            if ni > 0 {
+                self.damper
+                    .internal_derivatives(&held[d], disp, v, internal, &mut dx[6 + d * ni..6 + (d + 1) * ni]);
+            }
+        }
+        let c = if nd > 0 {
+            &self.plant.c_semi_active
+        } else {
+            &self.plant.c_passive
+        };
+        let acc = self.plant.accelerations(c, q, qd, g);
+        dx[0] = qd[0];
+        dx[1] = qd[1];
+        dx[2] = qd[2];
+        dx[3] = acc[0];
+        dx[4] = acc[1];
+        dx[5] = acc[2];
+        acc
+    }
+
+    /// [`Simulator::run`] with every step's signals sent to `sink`.
+    pub fn run_traced<T: TraceSink>(
+        &self,
+        sc: &Scenario,
+        ws: &mut Workspace,
+        sink: &mut T,
+    ) -> Result<Metrics, Diverged> {
+        let nd = self.dampers();
+        let ni = self.damper.internal_states();
+        let n_state = self.state_len();
+        if !ws.fits(n_state, nd) {
+            *ws = Workspace::new(n_state, nd);
+        }
+        let Workspace {
+            x,
+            rk,
+            held,
+            current,
+            i_cmd,
+            w,
+            acc,
+            v,
+            f_meas,
+            f_des,
+            outer,
+            pi,
+        } = ws;
+        x.fill(0.0);
+        current.fill(0.0);
+        i_cmd.fill(0.0);
+        w.fill(self.branch.initial_weight());
+        acc.fill(0.0);
+        v.fill(0.0);
+        f_meas.fill(0.0);
+        f_des.fill(f64::NAN);
+        outer.fill(OuterState::default());
+        pi.fill(0.0);
+
+        let dt = self.sim.dt_s;
+        let steps = self.sim.steps();
+        let every = self.sim.control_every_steps.max(1) as usize;
+        let dt_c = dt * every as f64;
+        let n0 = (self.sim.window_s[0] / dt).round() as usize;
+        let n1 = ((self.sim.window_s[1] / dt).round() as usize).min(steps);
+        let lag = (self.coil_rate * dt).min(1.0);
+        let has_lag = self.coil_rate > 0.0;
+        let ex = sc.excitation;
+        let constant = ex.is_constant();
+        let (sh, ch) = (0.5 * ex.omega0 * dt).sin_cos();
+        let amp = ex.unbalance_moment * ex.omega0 * ex.omega0;
+        let (mut s0, mut c0) = (0.0_f64, 1.0_f64);
+
+        let mut m = Accum::default();
+        let mut acc_body = [0.0_f64; 3];
+        let uses_branch = self.damper.uses_branch();
+
+        for k in 0..steps {
+            let t = k as f64 * dt;
+            // 1. mount velocities
+            for d in 0..nd {
+                let s = &self.sites[d];
+                v[d] = x[3] + s.x * x[4] + s.y * x[5];
+            }
+            // 2.–3. outer loop and force tracking, once per control period
+            if k % every == 0 {
+                for d in 0..nd {
+                    let (a_in, v_in) = if self.sites[d].body_feedback {
+                        (acc_body[0], x[3])
+                    } else {
+                        (acc[d], v[d])
+                    };
+                    match self.outer.step(&mut outer[d], a_in, v_in, dt_c) {
+                        Command::Current(c) => {
+                            f_des[d] = f64::NAN;
+                            i_cmd[d] = c.clamp(0.0, self.i_max);
+                        }
+                        Command::Force(fd) => {
+                            f_des[d] = fd;
+                            i_cmd[d] = self.force_pi.step(&mut pi[d], fd, f_meas[d], v[d], dt_c);
+                        }
+                    }
+                }
+            }
+            // 4. coil lag; the held current fixes the damper's per-step coefficients
+            for d in 0..nd {
+                if has_lag {
+                    current[d] += lag * (i_cmd[d] - current[d]);
+                } else {
+                    current[d] = i_cmd[d];
+                }
+                self.damper.hold(current[d], &mut held[d]);
+            }
+            // 5. RK4 with the excitation at t, t+dt/2 and t+dt
+            let gens = if constant {
+                let (s1, c1) = (ex.omega0 * (t + dt)).sin_cos();
+                let sm = s0 * ch + c0 * sh;
+                let cm = c0 * ch - s0 * sh;
+                let g = [
+                    self.plant.generalised_excitation(amp * s0, amp * c0),
+                    self.plant.generalised_excitation(amp * sm, amp * cm),
+                    self.plant.generalised_excitation(amp * s1, amp * c1),
+                ];
+                s0 = s1;
+                c0 = c1;
+                g
+            } else {
+                let f = |tt: f64| {
+                    let (fv, fh) = ex.force(tt);
+                    self.plant.generalised_excitation(fv, fh)
+                };
+                [f(t), f(t + 0.5 * dt), f(t + dt)]
+            };
+            {
+                let held = &*held;
+                let w = &*w;
+                rk.step(x, dt, |stage, y, dy| {
+                    let g = gens[(stage + 1) / 2];
+                    self.rhs(nd, ni, y, g, held, w, dy);
+                });
+            }
+            // divergence: non-finite or beyond the configured bounds
+            let t1 = t + dt;
+            let sum: f64 = x.iter().sum();
+            if !sum.is_finite() {
+                return Err(Diverged {
+                    t: t1,
+                    reason: DivergenceReason::NonFinite,
+                });
+            }
+            if x[0].abs() > self.sim.max_displacement_m {
+                return Err(Diverged {
+                    t: t1,
+                    reason: DivergenceReason::Displacement {
+                        value: x[0].abs(),
+                        bound: self.sim.max_displacement_m,
+                    },
+                });
+            }
+            let ang = x[1].abs().max(x[2].abs());
+            if ang > self.sim.max_angle_rad {
+                return Err(Diverged {
+                    t: t1,
+                    reason: DivergenceReason::Angle {
+                        value: ang,
+                        bound: self.sim.max_angle_rad,
+                    },
+                });
+            }
+            // 6. accelerations at t+dt with the held currents and branches
+            acc_body = self.rhs(nd, ni, x, gens[2], held, w, rk.scratch());
+            // 7. branch weights, then measured forces at the end of the step
+            for d in 0..nd {
+                let s = &self.sites[d];
+                acc[d] = acc_body[0] + s.x * acc_body[1] + s.y * acc_body[2];
+                if uses_branch {
+                    w[d] = self.branch.weight(acc[d], w[d]);
+                }
+                let disp = x[0] + s.x * x[1] + s.y * x[2];
+                v[d] = x[3] + s.x * x[4] + s.y * x[5];
+                let internal = &x[6 + d * ni..6 + (d + 1) * ni];
+                f_meas[d] = self.damper.force(&held[d], disp, v[d], w[d], internal);
+            }
+            // 8. samples
+            let kk = k + 1;
+            if kk > n0 && kk <= n1 {
+                m.add(&acc_body, current, v, f_meas, f_des, self.v_lim);
+            }
+            sink.record(t1, x, &acc_body, v, f_meas, current, f_des);
+        }
+        Ok(m.finish(nd))
+    }
+}
+
+#[derive(Default)]
+struct Accum {
+    sq: [f64; 3],
+    peak: [f64; 3],
+    n: usize,
+    i_sum: f64,
+    i_max: f64,
+    e_sq: f64,
+    e_n: usize,
+    over: usize,
+}
+
+impl Accum {
+    #[inline(always)]
+    fn add(&mut self, a: &[f64; 3], i: &[f64], v: &[f64], f: &[f64], fd: &[f64], v_lim: f64) {
+        for r in 0..3 {
+            self.sq[r] += a[r] * a[r];
+            self.peak[r] = self.peak[r].max(a[r].abs());
+        }
+        self.n += 1;
+        let mut over = false;
+        for d in 0..i.len() {
+            self.i_sum += i[d];
+            self.i_max = self.i_max.max(i[d]);
+            // NaN demand (current commands) fails this test, as intended
+            if fd[d] * v[d] > 0.0 {
+                let e = fd[d] - f[d];
+                self.e_sq += e * e;
+                self.e_n += 1;
+            }
+            over |= v[d].abs() > v_lim;
+        }
+        if over {
+            self.over += 1;
+        }
+    }
+
+    fn finish(&self, nd: usize) -> Metrics {
+        let n = self.n.max(1) as f64;
+        Metrics {
+            rms: [
+                (self.sq[0] / n).sqrt(),
+                (self.sq[1] / n).sqrt(),
+                (self.sq[2] / n).sqrt(),
+            ],
+            peak: self.peak,
+            mean_current_a: if nd == 0 {
+                0.0
+            } else {
+                self.i_sum / (n * nd as f64)
+            },
+            max_current_a: self.i_max,
+            force_tracking_rms_n: if self.e_n == 0 {
+                0.0
+            } else {
+                (self.e_sq / self.e_n as f64).sqrt()
+            },
+            over_v_lim_fraction: self.over as f64 / n,
+            samples: self.n,
+        }
+    }
+}
+
+/// Percent reduction `100 (passive − x) / passive` per DOF (0 where the passive value is 0).
+pub fn reduction_pct(passive: &[f64; 3], x: &[f64; 3]) -> [f64; 3] {
+    let mut r = [0.0; 3];
+    for i in 0..3 {
+        r[i] = if passive[i] != 0.0 {
+            100.0 * (passive[i] - x[i]) / passive[i]
+        } else {
+            0.0
+        };
+    }
+    r
+}

@@ -1,0 +1,111 @@
+//! Classical fixed-step fourth-order Runge–Kutta with caller-owned scratch (no allocation per
+//! step).
+
+/// Scratch memory of one RK4 integrator for a state of fixed length.
+#[derive(Debug, Clone)]
+pub struct Rk4 {
+    k: [Vec<f64>; 4],
+    tmp: Vec<f64>,
+}
+
+/// Stage-time offsets as fractions of the step: t, t+h/2, t+h/2, t+h.
+pub const STAGE_FRACTIONS: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
+
+impl Rk4 {
+    /// Scratch for states of length `n`.
+    pub fn new(n: usize) -> Self {
+        Rk4 {
+            k: [vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+            tmp: vec![0.0; n],
+        }
+    }
+
+    /// State length this scratch serves.
+    pub fn len(&self) -> usize {
+        self.tmp.len()
+    }
+
+    /// A free buffer of the state length; its contents are garbage between steps.
+    #[inline(always)]
+    pub fn scratch(&mut self) -> &mut [f64] {
+        &mut self.tmp
+    }
+
+    /// True for a zero-length state.
+    pub fn is_empty(&self) -> bool {
+        self.tmp.is_empty()
+    }
+
+    /// Advances `x` by one step `h`. `f(stage, x, dx)` writes ẋ at stage `stage` (0..4), whose
+    /// time is `t + STAGE_FRACTIONS[stage]·h`.
+    #[inline(always)]
+    pub fn step(&mut self, x: &mut [f64], h: f64, mut f: impl FnMut(usize, &[f64], &mut [f64])) {
+        let n = x.len();
+        debug_assert_eq!(n, self.tmp.len());
+        let [k1, k2, k3, k4] = &mut self.k;
+        let tmp = &mut self.tmp[..n];
+        f(0, x, k1);
+        for i in 0..n {
+            tmp[i] = x[i] + 0.5 * h * k1[i];
+        }
+        f(1, tmp, k2);
+        for i in 0..n {
+            tmp[i] = x[i] + 0.5 * h * k2[i];
+        }
+        f(2, tmp, k3);
+        for i in 0..n {
+            tmp[i] = x[i] + h * k3[i];
+        }
+        f(3, tmp, k4);
+        let h6 = h / 6.0;
+        for i in 0..n {
+            x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Damped forced oscillator x'' + 2ζω x' + ω² x = cos(Ωt) from a state on the exact
+    /// solution; the global error at T must fall by 2⁴ per halving of h (order 4). Observed
+    /// orders within [3.8, 4.2] pass; round-off is far below the errors at these steps.
+    #[test]
+    fn reaches_order_four_on_a_forced_oscillator() {
+        let (w, z, om) = (6.0_f64, 0.1_f64, 2.5_f64);
+        // particular solution A cos Ωt + B sin Ωt, plus a free decaying part from x(0) = 1, v(0) = 0
+        let den = (w * w - om * om).powi(2) + (2.0 * z * w * om).powi(2);
+        let a = (w * w - om * om) / den;
+        let b = 2.0 * z * w * om / den;
+        let wd = w * (1.0 - z * z).sqrt();
+        let c1 = 1.0 - a;
+        let c2 = (0.0 - b * om + z * w * c1) / wd;
+        let exact = |t: f64| {
+            (-z * w * t).exp() * (c1 * (wd * t).cos() + c2 * (wd * t).sin())
+                + a * (om * t).cos()
+                + b * (om * t).sin()
+        };
+        let run = |h: f64| {
+            let mut x = [1.0, 0.0];
+            let mut rk = Rk4::new(2);
+            let n = (2.0 / h).round() as usize;
+            for k in 0..n {
+                let t = k as f64 * h;
+                rk.step(&mut x, h, |s, y, dy| {
+                    let ts = t + STAGE_FRACTIONS[s] * h;
+                    dy[0] = y[1];
+                    dy[1] = (om * ts).cos() - 2.0 * z * w * y[1] - w * w * y[0];
+                });
+            }
+            (x[0] - exact(2.0)).abs()
+        };
+        let e1 = run(0.01);
+        let e2 = run(0.005);
+        let e3 = run(0.0025);
+        for (ea, eb) in [(e1, e2), (e2, e3)] {
+            let order = (ea / eb).log2();
+            assert!((3.8..=4.2).contains(&order), "observed order {order}");
+        }
+    }
+}
