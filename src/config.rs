@@ -153,7 +153,11 @@ impl PlantConfig {
         finite("plant.unbalance_offset_m[1]", self.unbalance_offset_m[1])?;
         finite("plant.shaft_height_m", self.shaft_height_m)?;
         if self.mounts.is_empty() {
-            return Err(ConfigError::range("plant.mounts", "[]", "needs at least one mount"));
+            return Err(ConfigError::range(
+                "plant.mounts",
+                "[]",
+                "needs at least one mount",
+            ));
         }
         for (i, m) in self.mounts.iter().enumerate() {
             let k = format!("plant.mounts[{i}]");
@@ -567,11 +571,7 @@ impl BoucWenConfig {
     fn validate(&self, key: &str) -> Result<(), ConfigError> {
         positive(&format!("{key}.force_scale"), self.force_scale)?;
         non_negative(&format!("{key}.volts_per_amp"), self.volts_per_amp)?;
-        for (n, v) in [
-            ("c0a", self.c0a),
-            ("c1a", self.c1a),
-            ("n", self.n),
-        ] {
+        for (n, v) in [("c0a", self.c0a), ("c1a", self.c1a), ("n", self.n)] {
             positive(&format!("{key}.{n}"), v)?;
         }
         for (n, v) in [
@@ -731,7 +731,10 @@ impl PidConfig {
         non_negative(&format!("{key}.kp"), self.kp)?;
         non_negative(&format!("{key}.ki"), self.ki)?;
         non_negative(&format!("{key}.kd"), self.kd)?;
-        non_negative(&format!("{key}.derivative_filter_s"), self.derivative_filter_s)?;
+        non_negative(
+            &format!("{key}.derivative_filter_s"),
+            self.derivative_filter_s,
+        )?;
         if let Some(t) = self.integrator_leak_s {
             positive(&format!("{key}.integrator_leak_s"), t)?;
         }
@@ -822,7 +825,10 @@ impl FuzzyPidConfig {
         positive(&format!("{key}.accel_norm_m_s2"), self.accel_norm_m_s2)?;
         positive(&format!("{key}.vel_norm_m_s"), self.vel_norm_m_s)?;
         non_negative(&format!("{key}.kd"), self.kd)?;
-        non_negative(&format!("{key}.derivative_filter_s"), self.derivative_filter_s)?;
+        non_negative(
+            &format!("{key}.derivative_filter_s"),
+            self.derivative_filter_s,
+        )?;
         for (name, bp) in [
             ("accel_breakpoints", &self.accel_breakpoints),
             ("vel_breakpoints", &self.vel_breakpoints),
@@ -947,11 +953,19 @@ impl SimulationConfig {
             ));
         }
         if self.control_every_steps == 0 {
-            return Err(ConfigError::range("simulation.control_every_steps", 0, "must be >= 1"));
+            return Err(ConfigError::range(
+                "simulation.control_every_steps",
+                0,
+                "must be >= 1",
+            ));
         }
         positive("simulation.duration_s", self.duration_s)?;
         let [t0, t1] = self.window_s;
-        if !(t0.is_finite() && t1.is_finite() && t0 >= 0.0 && t1 > t0 && t1 <= self.duration_s + 1e-12)
+        if !(t0.is_finite()
+            && t1.is_finite()
+            && t0 >= 0.0
+            && t1 > t0
+            && t1 <= self.duration_s + 1e-12)
         {
             return Err(ConfigError::range(
                 "simulation.window_s",
@@ -1041,7 +1055,11 @@ impl ExcitationConfig {
             positive("excitation.sweep.start_hz", s.start_hz)?;
             positive("excitation.sweep.stop_hz", s.stop_hz)?;
             if s.count == 0 {
-                return Err(ConfigError::range("excitation.sweep.count", 0, "must be >= 1"));
+                return Err(ConfigError::range(
+                    "excitation.sweep.count",
+                    0,
+                    "must be >= 1",
+                ));
             }
         }
         if self.frequencies().is_empty() {

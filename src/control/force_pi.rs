@@ -50,7 +50,11 @@ mod tests {
 
     #[test]
     fn infeasible_demand_gives_zero_current_and_resets() {
-        let pi = ForcePi { kp: 0.005, ki: 5.0, i_max: 1.5 };
+        let pi = ForcePi {
+            kp: 0.005,
+            ki: 5.0,
+            i_max: 1.5,
+        };
         let mut s = 0.3;
         assert_eq!(pi.step(&mut s, -10.0, 0.0, 0.1, 1e-4), 0.0);
         assert_eq!(s, 0.0);
@@ -58,7 +62,11 @@ mod tests {
 
     #[test]
     fn current_stays_in_range_and_integral_non_negative() {
-        let pi = ForcePi { kp: 0.005, ki: 5.0, i_max: 1.5 };
+        let pi = ForcePi {
+            kp: 0.005,
+            ki: 5.0,
+            i_max: 1.5,
+        };
         let mut s = 0.0;
         for k in 0..10_000 {
             let f_des = 1e4 * ((k as f64) * 0.01).sin();

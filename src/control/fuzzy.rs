@@ -21,6 +21,8 @@ pub const MAX_SETS: usize = 9;
 pub struct FuzzyScheduler {
     pub accel_norm: f64,
     pub vel_norm: f64,
+    inv_accel_norm: f64,
+    inv_vel_norm: f64,
     na: usize,
     nv: usize,
     ca: [f64; MAX_SETS],
@@ -54,6 +56,8 @@ impl FuzzyScheduler {
         let mut s = FuzzyScheduler {
             accel_norm: cfg.accel_norm_m_s2,
             vel_norm: cfg.vel_norm_m_s,
+            inv_accel_norm: 1.0 / cfg.accel_norm_m_s2,
+            inv_vel_norm: 1.0 / cfg.vel_norm_m_s,
             na: cfg.accel_breakpoints.len(),
             nv: cfg.vel_breakpoints.len(),
             ca: [0.0; MAX_SETS],
@@ -84,8 +88,8 @@ impl FuzzyScheduler {
     /// Scheduled (Kp, Ki) for mount acceleration `acc` [m/s²] and velocity `vel` [m/s].
     #[inline(always)]
     pub fn schedule(&self, acc: f64, vel: f64) -> (f64, f64) {
-        let a = (acc / self.accel_norm).clamp(-1.0, 1.0);
-        let v = (vel / self.vel_norm).clamp(-1.0, 1.0);
+        let a = (acc * self.inv_accel_norm).clamp(-1.0, 1.0);
+        let v = (vel * self.inv_vel_norm).clamp(-1.0, 1.0);
         let (ja, ma) = memberships(&self.ca, self.na, a);
         let (jv, mv) = memberships(&self.cv, self.nv, v);
         let mut kp = 0.0;

@@ -90,9 +90,9 @@ impl Outer {
     /// One control period from the held mount acceleration `acc` and velocity `vel`.
     #[inline(always)]
     pub fn step(&self, st: &mut OuterState, acc: f64, vel: f64, dt: f64) -> Command {
-        match *self {
+        match self {
             Outer::Passive => Command::Current(0.0),
-            Outer::Current(i) => Command::Current(i),
+            Outer::Current(i) => Command::Current(*i),
             Outer::Pid {
                 kp,
                 ki,
@@ -101,12 +101,12 @@ impl Outer {
                 leak,
             } => {
                 let e = -acc;
-                let d = Self::advance(st, e, dt, tau_d, leak);
+                let d = Self::advance(st, e, dt, *tau_d, *leak);
                 Command::Force(-(kp * e + ki * st.integral + kd * d))
             }
             Outer::FuzzyPid { sched, kd, tau_d } => {
                 let e = -acc;
-                let d = Self::advance(st, e, dt, tau_d, 0.0);
+                let d = Self::advance(st, e, dt, *tau_d, 0.0);
                 let (kp, ki) = sched.schedule(acc, vel);
                 Command::Force(-(kp * e + ki * st.integral + kd * d))
             }
@@ -115,9 +115,9 @@ impl Outer {
                 on_off,
                 i_max,
             } => {
-                if on_off {
+                if *on_off {
                     // v_abs · v_rel > 0 with v_abs = v_rel on a rigid base.
-                    Command::Current(if vel * vel > 0.0 { i_max } else { 0.0 })
+                    Command::Current(if vel * vel > 0.0 { *i_max } else { 0.0 })
                 } else {
                     Command::Force(c_sky * vel)
                 }
@@ -142,7 +142,16 @@ mod tests {
     #[test]
     fn pid_integral_is_minus_velocity_so_ki_is_skyhook() {
         // constant acceleration a from rest: ∫e dt = −a t = −v
-        let c = Outer::from_config(&ControllerConfig::Pid(PidConfig { kp: 0.0, ki: 100.0, kd: 0.0, derivative_filter_s: 1e-3, integrator_leak_s: None }), 1.5);
+        let c = Outer::from_config(
+            &ControllerConfig::Pid(PidConfig {
+                kp: 0.0,
+                ki: 100.0,
+                kd: 0.0,
+                derivative_filter_s: 1e-3,
+                integrator_leak_s: None,
+            }),
+            1.5,
+        );
         let mut st = OuterState::default();
         let mut cmd = Command::Current(0.0);
         for _ in 0..1000 {

@@ -68,11 +68,11 @@ impl BranchMode {
 pub struct Held {
     /// Held current [A].
     pub current: f64,
-    /// Polynomial: a_i(I) of the positive branch; hard-point: unused.
-    pub pos: [f64; MAX_COEFFS],
-    /// Polynomial: a_i(I) of the negative branch.
-    pub neg: [f64; MAX_COEFFS],
-    /// Branch forces at +v_lim and −v_lim: [pos(+), pos(−), neg(+), neg(−)] [N].
+    /// Polynomial: mean-curve coefficients ½(a_i^pos + a_i^neg) at this current.
+    pub mean: [f64; MAX_COEFFS],
+    /// Polynomial: half-difference coefficients ½(a_i^pos − a_i^neg).
+    pub diff: [f64; MAX_COEFFS],
+    /// Mean and half-difference at +v_lim and −v_lim: [mean(+), mean(−), diff(+), diff(−)] [N].
     pub at_lim: [f64; 4],
     /// Post-yield slope of the linear tail at this current [N·s/m].
     pub c_post: f64,
@@ -87,8 +87,8 @@ impl Default for Held {
     fn default() -> Self {
         Held {
             current: 0.0,
-            pos: [0.0; MAX_COEFFS],
-            neg: [0.0; MAX_COEFFS],
+            mean: [0.0; MAX_COEFFS],
+            diff: [0.0; MAX_COEFFS],
             at_lim: [0.0; 4],
             c_post: 0.0,
             row: 0,
@@ -111,6 +111,13 @@ pub struct Polynomial {
     pub v_lim: f64,
     /// c_post(I) = c_post[0] + c_post[1]·I [N·s/m].
     pub c_post: [f64; 2],
+    /// Mean and half-difference curves at ±v_lim are linear in I: value = lim_b + lim_c·I,
+    /// ordered [mean(+), mean(−), diff(+), diff(−)].
+    lim_b: [f64; 4],
+    lim_c: [f64; 4],
+    /// Branches are point-antisymmetric (F_neg(v) = −F_pos(−v)), so the mean curve is odd and
+    /// the half difference even: both are evaluated in v² with half the work.
+    antisymmetric: bool,
 }
 
 /// Hard-point table: force at grid velocities and currents, bilinear in (v, I).
@@ -161,6 +168,23 @@ pub enum DamperModel {
     Polynomial(Polynomial),
     HardPoint(HardPoint),
     BoucWen(BoucWen),
+}
+
+/// Polynomial value: Estrin's scheme for order ≤ 6 (shorter dependency chain than Horner, which
+/// matters because four dampers are evaluated six times per step), Horner beyond.
+#[inline(always)]
+fn poly_eval(a: &[f64; MAX_COEFFS], n: usize, v: f64) -> f64 {
+    if n <= 7 {
+        // unused trailing coefficients are zero
+        let v2 = v * v;
+        let v4 = v2 * v2;
+        let p01 = a[0] + a[1] * v;
+        let p23 = a[2] + a[3] * v;
+        let p45 = a[4] + a[5] * v;
+        (p01 + v2 * p23) + v4 * (p45 + v2 * a[6])
+    } else {
+        horner(a, n, v)
+    }
 }
 
 #[inline(always)]
@@ -247,15 +271,14 @@ impl DamperModel {
         match self {
             DamperModel::Polynomial(p) => {
                 for i in 0..p.n {
-                    out.pos[i] = p.pos_b[i] + p.pos_c[i] * current;
-                    out.neg[i] = p.neg_b[i] + p.neg_c[i] * current;
+                    let ap = p.pos_b[i] + p.pos_c[i] * current;
+                    let an = p.neg_b[i] + p.neg_c[i] * current;
+                    out.mean[i] = 0.5 * (ap + an);
+                    out.diff[i] = 0.5 * (ap - an);
                 }
-                out.at_lim = [
-                    horner(&out.pos, p.n, p.v_lim),
-                    horner(&out.pos, p.n, -p.v_lim),
-                    horner(&out.neg, p.n, p.v_lim),
-                    horner(&out.neg, p.n, -p.v_lim),
-                ];
+                for j in 0..4 {
+                    out.at_lim[j] = p.lim_b[j] + p.lim_c[j] * current;
+                }
                 out.c_post = p.c_post[0] + p.c_post[1] * current;
             }
             DamperModel::HardPoint(h) => {
@@ -266,7 +289,11 @@ impl DamperModel {
             }
             DamperModel::BoucWen(b) => {
                 let u = b.volts_per_amp * current;
-                out.bw = [b.alpha_a + b.alpha_b * u, b.c0a + b.c0b * u, b.c1a + b.c1b * u];
+                out.bw = [
+                    b.alpha_a + b.alpha_b * u,
+                    b.c0a + b.c0b * u,
+                    b.c1a + b.c1b * u,
+                ];
             }
         }
     }
@@ -275,29 +302,43 @@ impl DamperModel {
     /// `internal` holds the model's internal states (empty for the static models).
     #[inline(always)]
     pub fn force(&self, h: &Held, x: f64, v: f64, w: f64, internal: &[f64]) -> f64 {
+        let (f0, f1) = self.force_parts(h, x, v, internal);
+        f0 + w * f1
+    }
+
+    /// The force split as `F = f0 + w·f1`: mean curve and half branch difference (f1 = 0 for
+    /// Bouc–Wen). The simulator reuses the parts when only `w` changes.
+    #[inline(always)]
+    pub fn force_parts(&self, h: &Held, x: f64, v: f64, internal: &[f64]) -> (f64, f64) {
         match self {
             DamperModel::Polynomial(p) => {
-                let (fp, fneg) = if v > p.v_lim {
+                if v > p.v_lim {
                     let d = h.c_post * (v - p.v_lim);
-                    (h.at_lim[0] + d, h.at_lim[2] + d)
+                    (h.at_lim[0] + d, h.at_lim[2])
                 } else if v < -p.v_lim {
                     let d = h.c_post * (v + p.v_lim);
-                    (h.at_lim[1] + d, h.at_lim[3] + d)
+                    (h.at_lim[1] + d, h.at_lim[3])
+                } else if p.antisymmetric && p.n <= 7 {
+                    let (m, d) = (&h.mean, &h.diff);
+                    let v2 = v * v;
+                    let v4 = v2 * v2;
+                    let odd = v * ((m[1] + v2 * m[3]) + v4 * m[5]);
+                    let even = (d[0] + v2 * d[2]) + v4 * (d[4] + v2 * d[6]);
+                    (odd, even)
                 } else {
-                    (horner(&h.pos, p.n, v), horner(&h.neg, p.n, v))
-                };
-                0.5 * (fp + fneg) + 0.5 * w * (fp - fneg)
+                    (poly_eval(&h.mean, p.n, v), poly_eval(&h.diff, p.n, v))
+                }
             }
             DamperModel::HardPoint(t) => {
                 let fp = t.row_force(&t.pos, h, v);
                 let fneg = t.row_force(&t.neg, h, v);
-                0.5 * (fp + fneg) + 0.5 * w * (fp - fneg)
+                (0.5 * (fp + fneg), 0.5 * (fp - fneg))
             }
             DamperModel::BoucWen(b) => {
                 let [alpha, c0, c1] = h.bw;
                 let (y, z) = (internal[0], internal[1]);
                 let yd = (alpha * z + c0 * v + b.k0 * (x - y)) / (c0 + c1);
-                c1 * yd + b.k1 * x
+                (c1 * yd + b.k1 * x, 0.0)
             }
         }
     }
@@ -356,6 +397,9 @@ impl Polynomial {
             neg_c: [0.0; MAX_COEFFS],
             v_lim: c.v_lim_m_s,
             c_post: c.c_post,
+            lim_b: [0.0; 4],
+            lim_c: [0.0; 4],
+            antisymmetric: false,
         };
         for i in 0..n {
             p.pos_b[i] = c.pos_b[i];
@@ -365,6 +409,38 @@ impl Polynomial {
             p.neg_b[i] = c.neg_b.as_ref().map_or(sign * c.pos_b[i], |v| v[i]);
             p.neg_c[i] = c.neg_c.as_ref().map_or(sign * c.pos_c[i], |v| v[i]);
         }
+        let half = |a: &[f64; MAX_COEFFS], b: &[f64; MAX_COEFFS], s: f64| {
+            let mut o = [0.0; MAX_COEFFS];
+            for i in 0..n {
+                o[i] = 0.5 * (a[i] + s * b[i]);
+            }
+            o
+        };
+        let (mb, db) = (
+            half(&p.pos_b, &p.neg_b, 1.0),
+            half(&p.pos_b, &p.neg_b, -1.0),
+        );
+        let (mc, dc) = (
+            half(&p.pos_c, &p.neg_c, 1.0),
+            half(&p.pos_c, &p.neg_c, -1.0),
+        );
+        p.antisymmetric = (0..n).all(|i| {
+            let sign = if i % 2 == 0 { -1.0 } else { 1.0 };
+            p.neg_b[i] == sign * p.pos_b[i] && p.neg_c[i] == sign * p.pos_c[i]
+        });
+        let vl = p.v_lim;
+        p.lim_b = [
+            poly_eval(&mb, n, vl),
+            poly_eval(&mb, n, -vl),
+            poly_eval(&db, n, vl),
+            poly_eval(&db, n, -vl),
+        ];
+        p.lim_c = [
+            poly_eval(&mc, n, vl),
+            poly_eval(&mc, n, -vl),
+            poly_eval(&dc, n, vl),
+            poly_eval(&dc, n, -vl),
+        ];
         p
     }
 }
@@ -423,7 +499,9 @@ mod tests {
     /// tolerance is half a unit in the last printed digit (0.005 N) plus round-off.
     #[test]
     fn polynomial_matches_spec_oracle_3_1_3() {
-        let v = [-0.20, -0.10, -0.05, -0.02, 0.0, 0.02, 0.05, 0.10, 0.15, 0.20];
+        let v = [
+            -0.20, -0.10, -0.05, -0.02, 0.0, 0.02, 0.05, 0.10, 0.15, 0.20,
+        ];
         #[rustfmt::skip]
         let table: [(f64, [(f64, f64); 10]); 3] = [
             (0.0, [(-39.87,-39.71),(-24.97,-21.66),(-19.62,-12.86),(-12.19,-2.24),(-5.36,5.36),(2.24,12.19),(12.86,19.62),(21.66,24.97),(31.31,31.47),(39.71,39.87)]),
@@ -435,8 +513,16 @@ mod tests {
             for (k, &(fp, fneg)) in row.iter().enumerate() {
                 let gp = d.force_at(i, 0.0, v[k], 1.0, &[]);
                 let gn = d.force_at(i, 0.0, v[k], -1.0, &[]);
-                assert!((gp - fp).abs() <= 0.0051, "I={i} v={} pos {gp} vs {fp}", v[k]);
-                assert!((gn - fneg).abs() <= 0.0051, "I={i} v={} neg {gn} vs {fneg}", v[k]);
+                assert!(
+                    (gp - fp).abs() <= 0.0051,
+                    "I={i} v={} pos {gp} vs {fp}",
+                    v[k]
+                );
+                assert!(
+                    (gn - fneg).abs() <= 0.0051,
+                    "I={i} v={} neg {gn} vs {fneg}",
+                    v[k]
+                );
             }
         }
     }

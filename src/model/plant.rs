@@ -60,6 +60,8 @@ pub struct Plant {
     pub shaft_height: f64,
     /// Axis of the shaft (decides which moment the horizontal component produces).
     pub shaft_axis: ShaftAxis,
+    /// K and both C matrices are diagonal (symmetric layouts): the hot loop skips the zeros.
+    pub diagonal: bool,
 }
 
 impl Plant {
@@ -95,12 +97,17 @@ impl Plant {
             a
         };
         let c_passive = to_arr(&c);
+        let k = to_arr(&k);
+        let off_diag_zero =
+            |m: &[[f64; 3]; 3]| (0..3).all(|r| (0..3).all(|col| r == col || m[r][col] == 0.0));
+        let diagonal = off_diag_zero(&k) && off_diag_zero(&c_passive);
         Plant {
+            diagonal,
             mounts,
             total_mass,
             inv_mass: [1.0 / mass[0], 1.0 / mass[1], 1.0 / mass[2]],
             mass,
-            k: to_arr(&k),
+            k,
             c_semi_active: if cfg.replace_passive_damping {
                 [[0.0; 3]; 3]
             } else {
@@ -140,6 +147,12 @@ impl Plant {
         gen: [f64; 3],
     ) -> [f64; 3] {
         let mut out = [0.0; 3];
+        if self.diagonal {
+            for r in 0..3 {
+                out[r] = (gen[r] - self.k[r][r] * q[r] - c[r][r] * qd[r]) * self.inv_mass[r];
+            }
+            return out;
+        }
         for r in 0..3 {
             let kr = &self.k[r];
             let cr = &c[r];
@@ -250,7 +263,10 @@ mod tests {
             for c in 0..3 {
                 let (ke, ce) = if r == c { (kd[r], cd[r]) } else { (0.0, 0.0) };
                 assert!((p.k[r][c] - ke).abs() < 1e-9 * 8e4, "K[{r}][{c}]");
-                assert!((p.c_passive[r][c] - ce).abs() < 1e-12 * 320.0, "C[{r}][{c}]");
+                assert!(
+                    (p.c_passive[r][c] - ce).abs() < 1e-12 * 320.0,
+                    "C[{r}][{c}]"
+                );
             }
         }
         assert!((p.total_mass - 40.4).abs() < 1e-12);

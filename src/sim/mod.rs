@@ -124,7 +124,17 @@ pub trait TraceSink {
 pub struct NoTrace;
 impl TraceSink for NoTrace {
     #[inline(always)]
-    fn record(&mut self, _: f64, _: &[f64], _: &[f64; 3], _: &[f64], _: &[f64], _: &[f64], _: &[f64]) {}
+    fn record(
+        &mut self,
+        _: f64,
+        _: &[f64],
+        _: &[f64; 3],
+        _: &[f64],
+        _: &[f64],
+        _: &[f64],
+        _: &[f64],
+    ) {
+    }
 }
 
 /// A sink that keeps everything in memory (tests, plots).
@@ -140,7 +150,16 @@ pub struct MemoryTrace {
 }
 
 impl TraceSink for MemoryTrace {
-    fn record(&mut self, t: f64, x: &[f64], acc: &[f64; 3], v: &[f64], f: &[f64], i: &[f64], fd: &[f64]) {
+    fn record(
+        &mut self,
+        t: f64,
+        x: &[f64],
+        acc: &[f64; 3],
+        v: &[f64],
+        f: &[f64],
+        i: &[f64],
+        fd: &[f64],
+    ) {
         self.t.push(t);
         self.x.push([x[0], x[1], x[2], x[3], x[4], x[5]]);
         self.acc.push(*acc);
@@ -166,6 +185,7 @@ pub struct Workspace {
     f_des: Vec<f64>,
     outer: Vec<OuterState>,
     pi: Vec<f64>,
+    parts: Vec<(f64, f64)>,
 }
 
 impl Workspace {
@@ -183,6 +203,7 @@ impl Workspace {
             f_des: vec![f64::NAN; nd],
             outer: vec![OuterState::default(); nd],
             pi: vec![0.0; nd],
+            parts: vec![(0.0, 0.0); nd],
         }
     }
 
@@ -329,6 +350,7 @@ impl Simulator {
         held: &[Held],
         w: &[f64],
         dx: &mut [f64],
+        mut parts: Option<&mut [(f64, f64)]>,
     ) -> [f64; 3] {
         let (q, rest) = x.split_at(3);
         let qd = &rest[..3];
@@ -338,13 +360,22 @@ impl Simulator {
             let disp = q[0] + s.x * q[1] + s.y * q[2];
             let v = qd[0] + s.x * qd[1] + s.y * qd[2];
             let internal = &x[6 + d * ni..6 + (d + 1) * ni];
-            let f = self.damper.force(&held[d], disp, v, w[d], internal);
+            let (f0, f1) = self.damper.force_parts(&held[d], disp, v, internal);
+            if let Some(p) = parts.as_deref_mut() {
+                p[d] = (f0, f1);
+            }
+            let f = f0 + w[d] * f1;
             g[0] -= f;
             g[1] -= s.x * f;
             g[2] -= s.y * f;
             if ni > 0 {
-                self.damper
-                    .internal_derivatives(&held[d], disp, v, internal, &mut dx[6 + d * ni..6 + (d + 1) * ni]);
+                self.damper.internal_derivatives(
+                    &held[d],
+                    disp,
+                    v,
+                    internal,
+                    &mut dx[6 + d * ni..6 + (d + 1) * ni],
+                );
             }
         }
         let c = if nd > 0 {
@@ -369,6 +400,22 @@ impl Simulator {
         ws: &mut Workspace,
         sink: &mut T,
     ) -> Result<Metrics, Diverged> {
+        // The common case (no internal damper states) runs on stack arrays of known length.
+        if self.state_len() == 6 {
+            self.run_core::<6, T>(sc, ws, sink)
+        } else {
+            self.run_core::<0, T>(sc, ws, sink)
+        }
+    }
+
+    /// The step loop; `N > 0` is the state length known at compile time (stack buffers),
+    /// `N = 0` uses the workspace's vectors.
+    fn run_core<const N: usize, T: TraceSink>(
+        &self,
+        sc: &Scenario,
+        ws: &mut Workspace,
+        sink: &mut T,
+    ) -> Result<Metrics, Diverged> {
         let nd = self.dampers();
         let ni = self.damper.internal_states();
         let n_state = self.state_len();
@@ -388,7 +435,25 @@ impl Simulator {
             f_des,
             outer,
             pi,
+            parts,
         } = ws;
+        let mut stack = [[0.0_f64; N]; 6];
+        let [sx, sk1, sk2, sk3, sk4, stmp] = &mut stack;
+        let (x, mut kbuf, tmp): (&mut [f64], [&mut [f64]; 4], &mut [f64]) = if N > 0 {
+            (
+                &mut sx[..],
+                [&mut sk1[..], &mut sk2[..], &mut sk3[..], &mut sk4[..]],
+                &mut stmp[..],
+            )
+        } else {
+            let (k, t) = rk.buffers();
+            let [a, b, c, d] = k;
+            (
+                &mut x[..],
+                [&mut a[..], &mut b[..], &mut c[..], &mut d[..]],
+                t,
+            )
+        };
         x.fill(0.0);
         current.fill(0.0);
         i_cmd.fill(0.0);
@@ -477,10 +542,17 @@ impl Simulator {
             {
                 let held = &*held;
                 let w = &*w;
-                rk.step(x, dt, |stage, y, dy| {
-                    let g = gens[(stage + 1) / 2];
-                    self.rhs(nd, ni, y, g, held, w, dy);
-                });
+                let [a, b, c, d] = &mut kbuf;
+                rk4::step_with(
+                    x,
+                    [&mut **a, &mut **b, &mut **c, &mut **d],
+                    &mut *tmp,
+                    dt,
+                    |stage, y, dy| {
+                        let g = gens[(stage + 1) / 2];
+                        self.rhs(nd, ni, y, g, held, w, dy, None);
+                    },
+                );
             }
             // divergence: non-finite or beyond the configured bounds
             let t1 = t + dt;
@@ -511,7 +583,7 @@ impl Simulator {
                 });
             }
             // 6. accelerations at t+dt with the held currents and branches
-            acc_body = self.rhs(nd, ni, x, gens[2], held, w, rk.scratch());
+            acc_body = self.rhs(nd, ni, x, gens[2], held, w, &mut *tmp, Some(parts));
             // 7. branch weights, then measured forces at the end of the step
             for d in 0..nd {
                 let s = &self.sites[d];
@@ -519,10 +591,9 @@ impl Simulator {
                 if uses_branch {
                     w[d] = self.branch.weight(acc[d], w[d]);
                 }
-                let disp = x[0] + s.x * x[1] + s.y * x[2];
                 v[d] = x[3] + s.x * x[4] + s.y * x[5];
-                let internal = &x[6 + d * ni..6 + (d + 1) * ni];
-                f_meas[d] = self.damper.force(&held[d], disp, v[d], w[d], internal);
+                // same state and current as step 6, only the branch weight moved
+                f_meas[d] = parts[d].0 + w[d] * parts[d].1;
             }
             // 8. samples
             let kk = k + 1;

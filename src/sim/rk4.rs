@@ -25,10 +25,9 @@ impl Rk4 {
         self.tmp.len()
     }
 
-    /// A free buffer of the state length; its contents are garbage between steps.
-    #[inline(always)]
-    pub fn scratch(&mut self) -> &mut [f64] {
-        &mut self.tmp
+    /// The stage buffers and the temporary, for [`step_with`].
+    pub fn buffers(&mut self) -> (&mut [Vec<f64>; 4], &mut [f64]) {
+        (&mut self.k, &mut self.tmp)
     }
 
     /// True for a zero-length state.
@@ -39,28 +38,48 @@ impl Rk4 {
     /// Advances `x` by one step `h`. `f(stage, x, dx)` writes ẋ at stage `stage` (0..4), whose
     /// time is `t + STAGE_FRACTIONS[stage]·h`.
     #[inline(always)]
-    pub fn step(&mut self, x: &mut [f64], h: f64, mut f: impl FnMut(usize, &[f64], &mut [f64])) {
-        let n = x.len();
-        debug_assert_eq!(n, self.tmp.len());
+    pub fn step(&mut self, x: &mut [f64], h: f64, f: impl FnMut(usize, &[f64], &mut [f64])) {
         let [k1, k2, k3, k4] = &mut self.k;
-        let tmp = &mut self.tmp[..n];
-        f(0, x, k1);
-        for i in 0..n {
-            tmp[i] = x[i] + 0.5 * h * k1[i];
-        }
-        f(1, tmp, k2);
-        for i in 0..n {
-            tmp[i] = x[i] + 0.5 * h * k2[i];
-        }
-        f(2, tmp, k3);
-        for i in 0..n {
-            tmp[i] = x[i] + h * k3[i];
-        }
-        f(3, tmp, k4);
-        let h6 = h / 6.0;
-        for i in 0..n {
-            x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-        }
+        step_with(x, [k1, k2, k3, k4], &mut self.tmp, h, f);
+    }
+}
+
+/// One RK4 step on caller-provided stage buffers (all of `x`'s length). Used directly by the
+/// simulator with stack arrays when the state length is known at compile time, so the loops
+/// unroll.
+#[inline(always)]
+pub fn step_with(
+    x: &mut [f64],
+    k: [&mut [f64]; 4],
+    tmp: &mut [f64],
+    h: f64,
+    mut f: impl FnMut(usize, &[f64], &mut [f64]),
+) {
+    let n = x.len();
+    let [k1, k2, k3, k4] = k;
+    let (k1, k2, k3, k4, tmp) = (
+        &mut k1[..n],
+        &mut k2[..n],
+        &mut k3[..n],
+        &mut k4[..n],
+        &mut tmp[..n],
+    );
+    f(0, x, k1);
+    for i in 0..n {
+        tmp[i] = x[i] + 0.5 * h * k1[i];
+    }
+    f(1, tmp, k2);
+    for i in 0..n {
+        tmp[i] = x[i] + 0.5 * h * k2[i];
+    }
+    f(2, tmp, k3);
+    for i in 0..n {
+        tmp[i] = x[i] + h * k3[i];
+    }
+    f(3, tmp, k4);
+    let h6 = h / 6.0;
+    for i in 0..n {
+        x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
     }
 }
 

@@ -53,7 +53,10 @@ pub fn track(
         }
     };
     let steps = (duration / dt).round() as usize;
-    let (n0, n1) = ((window[0] / dt).round() as usize, (window[1] / dt).round() as usize);
+    let (n0, n1) = (
+        (window[0] / dt).round() as usize,
+        (window[1] / dt).round() as usize,
+    );
     let mut held = Held::default();
     let (mut current, mut integ, mut f_meas, mut bw) = (0.0, 0.0, 0.0, branch.initial_weight());
     // Bouc–Wen internal states follow the prescribed displacement (explicit RK4 sub-steps)
@@ -63,7 +66,11 @@ pub fn track(
     for k in 0..steps {
         let t = k as f64 * dt;
         let i_cmd = pi.step(&mut integ, desired(t), f_meas, vel(t), dt);
-        current = if coil_rate > 0.0 { current + lag * (i_cmd - current) } else { i_cmd };
+        current = if coil_rate > 0.0 {
+            current + lag * (i_cmd - current)
+        } else {
+            i_cmd
+        };
         damper.hold(current, &mut held);
         if damper.internal_states() > 0 {
             let f = |tt: f64, y: &[f64; 2]| {
@@ -72,9 +79,15 @@ pub fn track(
                 d
             };
             let k1 = f(t, &internal);
-            let y2 = [internal[0] + 0.5 * dt * k1[0], internal[1] + 0.5 * dt * k1[1]];
+            let y2 = [
+                internal[0] + 0.5 * dt * k1[0],
+                internal[1] + 0.5 * dt * k1[1],
+            ];
             let k2 = f(t + 0.5 * dt, &y2);
-            let y3 = [internal[0] + 0.5 * dt * k2[0], internal[1] + 0.5 * dt * k2[1]];
+            let y3 = [
+                internal[0] + 0.5 * dt * k2[0],
+                internal[1] + 0.5 * dt * k2[1],
+            ];
             let k3 = f(t + 0.5 * dt, &y3);
             let y4 = [internal[0] + dt * k3[0], internal[1] + dt * k3[1]];
             let k4 = f(t + dt, &y4);
