@@ -36,6 +36,9 @@ impl ConfigError {
     }
 }
 
+/// Most mounts (and so dampers) a rig may have.
+pub const MAX_MOUNTS: usize = 16;
+
 /// Parses TOML text into `T`, mapping errors to [`ConfigError::Parse`].
 pub fn parse_toml<T: for<'de> Deserialize<'de>>(text: &str) -> Result<T, ConfigError> {
     toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string().trim_end().to_string()))
@@ -157,6 +160,13 @@ impl PlantConfig {
                 "plant.mounts",
                 "[]",
                 "needs at least one mount",
+            ));
+        }
+        if self.mounts.len() > MAX_MOUNTS {
+            return Err(ConfigError::range(
+                "plant.mounts",
+                format!("{} mounts", self.mounts.len()),
+                &format!("at most {MAX_MOUNTS} mounts are supported"),
             ));
         }
         for (i, m) in self.mounts.iter().enumerate() {

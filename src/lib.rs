@@ -20,6 +20,12 @@
 //! The physics layers (`model`, `control`, `sim`) hold no randomness and no threads.
 
 #![forbid(unsafe_code)]
+// Index loops over small fixed arrays mirror the equations (row r, damper d) and keep the hot
+// loops in the shape the vectoriser wants.
+#![allow(clippy::needless_range_loop)]
+// Model and controller enums are held by value in the hot loop on purpose: boxing the large
+// variants would add an indirection per stage.
+#![allow(clippy::large_enum_variant)]
 
 pub mod config;
 pub mod control;

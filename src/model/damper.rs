@@ -72,8 +72,6 @@ pub struct Held {
     pub mean: [f64; MAX_COEFFS],
     /// Polynomial: half-difference coefficients ½(a_i^pos − a_i^neg).
     pub diff: [f64; MAX_COEFFS],
-    /// Mean and half-difference at +v_lim and −v_lim: [mean(+), mean(−), diff(+), diff(−)] [N].
-    pub at_lim: [f64; 4],
     /// Post-yield slope of the linear tail at this current [N·s/m].
     pub c_post: f64,
     /// Hard point: lower current-row index and interpolation fraction.
@@ -89,7 +87,6 @@ impl Default for Held {
             current: 0.0,
             mean: [0.0; MAX_COEFFS],
             diff: [0.0; MAX_COEFFS],
-            at_lim: [0.0; 4],
             c_post: 0.0,
             row: 0,
             frac: 0.0,
@@ -111,13 +108,9 @@ pub struct Polynomial {
     pub v_lim: f64,
     /// c_post(I) = c_post[0] + c_post[1]·I [N·s/m].
     pub c_post: [f64; 2],
-    /// Mean and half-difference curves at ±v_lim are linear in I: value = lim_b + lim_c·I,
-    /// ordered [mean(+), mean(−), diff(+), diff(−)].
-    lim_b: [f64; 4],
-    lim_c: [f64; 4],
     /// Branches are point-antisymmetric (F_neg(v) = −F_pos(−v)), so the mean curve is odd and
     /// the half difference even: both are evaluated in v² with half the work.
-    antisymmetric: bool,
+    pub antisymmetric: bool,
 }
 
 /// Hard-point table: force at grid velocities and currents, bilinear in (v, I).
@@ -168,6 +161,19 @@ pub enum DamperModel {
     Polynomial(Polynomial),
     HardPoint(HardPoint),
     BoucWen(BoucWen),
+}
+
+/// Force parts of an antisymmetric polynomial of order ≤ 6 at velocity `v` clamped to `vc`:
+/// the mean curve is odd (`m` = a1, a3, a5) and the half difference even (`d` = a0, a2, a4, a6).
+/// One function, so the simulator's vectorised bank and [`DamperModel::force_parts`] agree to
+/// the last bit.
+#[inline(always)]
+pub fn antisymmetric_parts(m: [f64; 3], d: [f64; 4], c_post: f64, v: f64, vc: f64) -> (f64, f64) {
+    let v2 = vc * vc;
+    let v4 = v2 * v2;
+    let odd = vc * ((m[0] + v2 * m[1]) + v4 * m[2]) + c_post * (v - vc);
+    let even = (d[0] + v2 * d[1]) + v4 * (d[2] + v2 * d[3]);
+    (odd, even)
 }
 
 /// Polynomial value: Estrin's scheme for order ≤ 6 (shorter dependency chain than Horner, which
@@ -265,7 +271,7 @@ impl DamperModel {
     }
 
     /// Precomputes everything that depends only on the held current.
-    #[inline]
+    #[inline(always)]
     pub fn hold(&self, current: f64, out: &mut Held) {
         out.current = current;
         match self {
@@ -275,9 +281,6 @@ impl DamperModel {
                     let an = p.neg_b[i] + p.neg_c[i] * current;
                     out.mean[i] = 0.5 * (ap + an);
                     out.diff[i] = 0.5 * (ap - an);
-                }
-                for j in 0..4 {
-                    out.at_lim[j] = p.lim_b[j] + p.lim_c[j] * current;
                 }
                 out.c_post = p.c_post[0] + p.c_post[1] * current;
             }
@@ -312,21 +315,22 @@ impl DamperModel {
     pub fn force_parts(&self, h: &Held, x: f64, v: f64, internal: &[f64]) -> (f64, f64) {
         match self {
             DamperModel::Polynomial(p) => {
-                if v > p.v_lim {
-                    let d = h.c_post * (v - p.v_lim);
-                    (h.at_lim[0] + d, h.at_lim[2])
-                } else if v < -p.v_lim {
-                    let d = h.c_post * (v + p.v_lim);
-                    (h.at_lim[1] + d, h.at_lim[3])
-                } else if p.antisymmetric && p.n <= 7 {
+                // Beyond ±v_lim: F(sgn v·v_lim) + c_post (v − sgn v·v_lim), written branch-free.
+                let vc = v.clamp(-p.v_lim, p.v_lim);
+                if p.antisymmetric && p.n <= 7 {
                     let (m, d) = (&h.mean, &h.diff);
-                    let v2 = v * v;
-                    let v4 = v2 * v2;
-                    let odd = v * ((m[1] + v2 * m[3]) + v4 * m[5]);
-                    let even = (d[0] + v2 * d[2]) + v4 * (d[4] + v2 * d[6]);
-                    (odd, even)
+                    antisymmetric_parts(
+                        [m[1], m[3], m[5]],
+                        [d[0], d[2], d[4], d[6]],
+                        h.c_post,
+                        v,
+                        vc,
+                    )
                 } else {
-                    (poly_eval(&h.mean, p.n, v), poly_eval(&h.diff, p.n, v))
+                    (
+                        poly_eval(&h.mean, p.n, vc) + h.c_post * (v - vc),
+                        poly_eval(&h.diff, p.n, vc),
+                    )
                 }
             }
             DamperModel::HardPoint(t) => {
@@ -397,8 +401,6 @@ impl Polynomial {
             neg_c: [0.0; MAX_COEFFS],
             v_lim: c.v_lim_m_s,
             c_post: c.c_post,
-            lim_b: [0.0; 4],
-            lim_c: [0.0; 4],
             antisymmetric: false,
         };
         for i in 0..n {
@@ -409,38 +411,10 @@ impl Polynomial {
             p.neg_b[i] = c.neg_b.as_ref().map_or(sign * c.pos_b[i], |v| v[i]);
             p.neg_c[i] = c.neg_c.as_ref().map_or(sign * c.pos_c[i], |v| v[i]);
         }
-        let half = |a: &[f64; MAX_COEFFS], b: &[f64; MAX_COEFFS], s: f64| {
-            let mut o = [0.0; MAX_COEFFS];
-            for i in 0..n {
-                o[i] = 0.5 * (a[i] + s * b[i]);
-            }
-            o
-        };
-        let (mb, db) = (
-            half(&p.pos_b, &p.neg_b, 1.0),
-            half(&p.pos_b, &p.neg_b, -1.0),
-        );
-        let (mc, dc) = (
-            half(&p.pos_c, &p.neg_c, 1.0),
-            half(&p.pos_c, &p.neg_c, -1.0),
-        );
         p.antisymmetric = (0..n).all(|i| {
             let sign = if i % 2 == 0 { -1.0 } else { 1.0 };
             p.neg_b[i] == sign * p.pos_b[i] && p.neg_c[i] == sign * p.pos_c[i]
         });
-        let vl = p.v_lim;
-        p.lim_b = [
-            poly_eval(&mb, n, vl),
-            poly_eval(&mb, n, -vl),
-            poly_eval(&db, n, vl),
-            poly_eval(&db, n, -vl),
-        ];
-        p.lim_c = [
-            poly_eval(&mc, n, vl),
-            poly_eval(&mc, n, -vl),
-            poly_eval(&dc, n, vl),
-            poly_eval(&dc, n, -vl),
-        ];
         p
     }
 }

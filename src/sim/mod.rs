@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ControllerConfig, Feedback, Placement, RigConfig, SimulationConfig};
 use crate::control::{Command, ForcePi, Outer, OuterState};
+use crate::model::damper::antisymmetric_parts;
 use crate::model::{BranchMode, DamperModel, Excitation, Held, Plant};
 pub use rk4::Rk4;
 
@@ -229,6 +230,68 @@ pub struct Simulator {
     pub v_lim: f64,
     frequencies: Vec<f64>,
     run_up: Option<(f64, f64)>,
+    site_x: [f64; MAX_DAMPERS],
+    site_y: [f64; MAX_DAMPERS],
+    bank_eligible: bool,
+}
+
+/// The simulator's right-hand side at one RK4 stage, with everything held over the step.
+struct StageRhs<'a> {
+    sim: &'a Simulator,
+    nd: usize,
+    ni: usize,
+    gens: &'a [[f64; 3]; 3],
+    held: &'a [Held],
+    w: &'a [f64],
+    bank: Option<&'a PolyBank>,
+}
+
+impl rk4::Derivatives for StageRhs<'_> {
+    #[inline(always)]
+    fn eval(&mut self, stage: usize, x: &[f64], dx: &mut [f64]) {
+        let g = self.gens[stage.div_ceil(2)];
+        self.sim.rhs(
+            self.nd, self.ni, x, g, self.held, self.w, dx, None, self.bank,
+        );
+    }
+}
+
+/// Most dampers a simulator supports (validated in the config).
+pub const MAX_DAMPERS: usize = crate::config::MAX_MOUNTS;
+
+/// Dampers evaluated together in the default model's bank.
+const LANES: usize = 4;
+
+/// The default damper model's per-step coefficients and branch weights for all dampers, as
+/// structure of arrays (padded with zeros to whole lanes).
+#[derive(Debug, Clone, Copy, Default)]
+struct PolyBank {
+    v_lim: f64,
+    w: [f64; MAX_DAMPERS],
+    m1: [f64; MAX_DAMPERS],
+    m3: [f64; MAX_DAMPERS],
+    m5: [f64; MAX_DAMPERS],
+    d0: [f64; MAX_DAMPERS],
+    d2: [f64; MAX_DAMPERS],
+    d4: [f64; MAX_DAMPERS],
+    d6: [f64; MAX_DAMPERS],
+    c_post: [f64; MAX_DAMPERS],
+}
+
+impl PolyBank {
+    #[inline(always)]
+    fn load(&mut self, d: usize, h: &Held) {
+        if d < MAX_DAMPERS {
+            self.m1[d] = h.mean[1];
+            self.m3[d] = h.mean[3];
+            self.m5[d] = h.mean[5];
+            self.d0[d] = h.diff[0];
+            self.d2[d] = h.diff[2];
+            self.d4[d] = h.diff[4];
+            self.d6[d] = h.diff[6];
+            self.c_post[d] = h.c_post;
+        }
+    }
 }
 
 impl Simulator {
@@ -264,7 +327,18 @@ impl Simulator {
                 .min(h.velocities.last().map_or(f64::INFINITY, |v| v.abs())),
             DamperModel::BoucWen(_) => f64::INFINITY,
         };
+        let mut site_x = [0.0; MAX_DAMPERS];
+        let mut site_y = [0.0; MAX_DAMPERS];
+        for (d, s) in sites.iter().take(MAX_DAMPERS).enumerate() {
+            site_x[d] = s.x;
+            site_y[d] = s.y;
+        }
+        let bank_eligible = matches!(&damper, DamperModel::Polynomial(p) if p.antisymmetric && p.n <= 7)
+            && sites.len() <= MAX_DAMPERS;
         Simulator {
+            site_x,
+            site_y,
+            bank_eligible,
             plant,
             branch: cfg.damper.model.branch_mode(),
             damper,
@@ -351,31 +425,73 @@ impl Simulator {
         w: &[f64],
         dx: &mut [f64],
         mut parts: Option<&mut [(f64, f64)]>,
+        bank: Option<&PolyBank>,
     ) -> [f64; 3] {
         let (q, rest) = x.split_at(3);
         let qd = &rest[..3];
         let mut g = gen;
-        for d in 0..nd {
-            let s = &self.sites[d];
-            let disp = q[0] + s.x * q[1] + s.y * q[2];
-            let v = qd[0] + s.x * qd[1] + s.y * qd[2];
-            let internal = &x[6 + d * ni..6 + (d + 1) * ni];
-            let (f0, f1) = self.damper.force_parts(&held[d], disp, v, internal);
-            if let Some(p) = parts.as_deref_mut() {
-                p[d] = (f0, f1);
+        if let Some(b) = bank {
+            // Structure-of-arrays path of the default model: no dispatch, no branches, and the
+            // loop over dampers vectorises.
+            let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
+            // Lanes of four dampers; padding lanes have zero coefficients and add exact zeros.
+            let chunks = nd.div_ceil(LANES).min(MAX_DAMPERS / LANES);
+            for c in 0..chunks {
+                let o = c * LANES;
+                let mut f0 = [0.0; LANES];
+                let mut f1 = [0.0; LANES];
+                for l in 0..LANES {
+                    let d = o + l;
+                    let (sx, sy) = (self.site_x[d], self.site_y[d]);
+                    let v = qd[0] + sx * qd[1] + sy * qd[2];
+                    let vc = v.clamp(-b.v_lim, b.v_lim);
+                    (f0[l], f1[l]) = antisymmetric_parts(
+                        [b.m1[d], b.m3[d], b.m5[d]],
+                        [b.d0[d], b.d2[d], b.d4[d], b.d6[d]],
+                        b.c_post[d],
+                        v,
+                        vc,
+                    );
+                }
+                for l in 0..LANES {
+                    let d = o + l;
+                    let f = f0[l] + b.w[d] * f1[l];
+                    s0 += f;
+                    s1 += self.site_x[d] * f;
+                    s2 += self.site_y[d] * f;
+                }
+                if let Some(p) = parts.as_deref_mut() {
+                    for l in 0..LANES.min(nd - o) {
+                        p[o + l] = (f0[l], f1[l]);
+                    }
+                }
             }
-            let f = f0 + w[d] * f1;
-            g[0] -= f;
-            g[1] -= s.x * f;
-            g[2] -= s.y * f;
-            if ni > 0 {
-                self.damper.internal_derivatives(
-                    &held[d],
-                    disp,
-                    v,
-                    internal,
-                    &mut dx[6 + d * ni..6 + (d + 1) * ni],
-                );
+            g[0] -= s0;
+            g[1] -= s1;
+            g[2] -= s2;
+        } else {
+            for d in 0..nd {
+                let s = &self.sites[d];
+                let disp = q[0] + s.x * q[1] + s.y * q[2];
+                let v = qd[0] + s.x * qd[1] + s.y * qd[2];
+                let internal = &x[6 + d * ni..6 + (d + 1) * ni];
+                let (f0, f1) = self.damper.force_parts(&held[d], disp, v, internal);
+                if let Some(p) = parts.as_deref_mut() {
+                    p[d] = (f0, f1);
+                }
+                let f = f0 + w[d] * f1;
+                g[0] -= f;
+                g[1] -= s.x * f;
+                g[2] -= s.y * f;
+                if ni > 0 {
+                    self.damper.internal_derivatives(
+                        &held[d],
+                        disp,
+                        v,
+                        internal,
+                        &mut dx[6 + d * ni..6 + (d + 1) * ni],
+                    );
+                }
             }
         }
         let c = if nd > 0 {
@@ -479,9 +595,15 @@ impl Simulator {
         let amp = ex.unbalance_moment * ex.omega0 * ex.omega0;
         let (mut s0, mut c0) = (0.0_f64, 1.0_f64);
 
+        let mut next_control = 0usize;
         let mut m = Accum::default();
         let mut acc_body = [0.0_f64; 3];
         let uses_branch = self.damper.uses_branch();
+        let use_bank = self.bank_eligible && nd > 0;
+        let mut bank = PolyBank {
+            v_lim: self.v_lim,
+            ..PolyBank::default()
+        };
 
         for k in 0..steps {
             let t = k as f64 * dt;
@@ -491,7 +613,8 @@ impl Simulator {
                 v[d] = x[3] + s.x * x[4] + s.y * x[5];
             }
             // 2.–3. outer loop and force tracking, once per control period
-            if k % every == 0 {
+            if k == next_control {
+                next_control += every;
                 for d in 0..nd {
                     let (a_in, v_in) = if self.sites[d].body_feedback {
                         (acc_body[0], x[3])
@@ -518,7 +641,12 @@ impl Simulator {
                     current[d] = i_cmd[d];
                 }
                 self.damper.hold(current[d], &mut held[d]);
+                if use_bank {
+                    bank.load(d, &held[d]);
+                    bank.w[d] = w[d];
+                }
             }
+            let bank_ref = if use_bank { Some(&bank) } else { None };
             // 5. RK4 with the excitation at t, t+dt/2 and t+dt
             let gens = if constant {
                 let (s1, c1) = (ex.omega0 * (t + dt)).sin_cos();
@@ -542,15 +670,21 @@ impl Simulator {
             {
                 let held = &*held;
                 let w = &*w;
+                let bank = bank_ref;
                 let [a, b, c, d] = &mut kbuf;
                 rk4::step_with(
                     x,
                     [&mut **a, &mut **b, &mut **c, &mut **d],
                     &mut *tmp,
                     dt,
-                    |stage, y, dy| {
-                        let g = gens[(stage + 1) / 2];
-                        self.rhs(nd, ni, y, g, held, w, dy, None);
+                    StageRhs {
+                        sim: self,
+                        nd,
+                        ni,
+                        gens: &gens,
+                        held,
+                        w,
+                        bank,
                     },
                 );
             }
@@ -583,7 +717,17 @@ impl Simulator {
                 });
             }
             // 6. accelerations at t+dt with the held currents and branches
-            acc_body = self.rhs(nd, ni, x, gens[2], held, w, &mut *tmp, Some(parts));
+            acc_body = self.rhs(
+                nd,
+                ni,
+                x,
+                gens[2],
+                held,
+                w,
+                &mut *tmp,
+                Some(parts),
+                bank_ref,
+            );
             // 7. branch weights, then measured forces at the end of the step
             for d in 0..nd {
                 let s = &self.sites[d];

@@ -8,6 +8,22 @@ pub struct Rk4 {
     tmp: Vec<f64>,
 }
 
+/// Right-hand side of an ODE evaluated at RK4 stage `stage` (0..4).
+///
+/// Implemented for closures `FnMut(stage, x, dx)`; the simulator implements it on a struct
+/// whose method is `#[inline(always)]`, because a closure call per stage was not inlined and
+/// its split 8-byte stores then stalled the 16-byte loads of the stage update.
+pub trait Derivatives {
+    fn eval(&mut self, stage: usize, x: &[f64], dx: &mut [f64]);
+}
+
+impl<F: FnMut(usize, &[f64], &mut [f64])> Derivatives for F {
+    #[inline(always)]
+    fn eval(&mut self, stage: usize, x: &[f64], dx: &mut [f64]) {
+        self(stage, x, dx)
+    }
+}
+
 /// Stage-time offsets as fractions of the step: t, t+h/2, t+h/2, t+h.
 pub const STAGE_FRACTIONS: [f64; 4] = [0.0, 0.5, 0.5, 1.0];
 
@@ -38,7 +54,7 @@ impl Rk4 {
     /// Advances `x` by one step `h`. `f(stage, x, dx)` writes ẋ at stage `stage` (0..4), whose
     /// time is `t + STAGE_FRACTIONS[stage]·h`.
     #[inline(always)]
-    pub fn step(&mut self, x: &mut [f64], h: f64, f: impl FnMut(usize, &[f64], &mut [f64])) {
+    pub fn step(&mut self, x: &mut [f64], h: f64, f: impl Derivatives) {
         let [k1, k2, k3, k4] = &mut self.k;
         step_with(x, [k1, k2, k3, k4], &mut self.tmp, h, f);
     }
@@ -53,7 +69,7 @@ pub fn step_with(
     k: [&mut [f64]; 4],
     tmp: &mut [f64],
     h: f64,
-    mut f: impl FnMut(usize, &[f64], &mut [f64]),
+    mut f: impl Derivatives,
 ) {
     let n = x.len();
     let [k1, k2, k3, k4] = k;
@@ -64,19 +80,19 @@ pub fn step_with(
         &mut k4[..n],
         &mut tmp[..n],
     );
-    f(0, x, k1);
+    f.eval(0, x, k1);
     for i in 0..n {
         tmp[i] = x[i] + 0.5 * h * k1[i];
     }
-    f(1, tmp, k2);
+    f.eval(1, tmp, k2);
     for i in 0..n {
         tmp[i] = x[i] + 0.5 * h * k2[i];
     }
-    f(2, tmp, k3);
+    f.eval(2, tmp, k3);
     for i in 0..n {
         tmp[i] = x[i] + h * k3[i];
     }
-    f(3, tmp, k4);
+    f.eval(3, tmp, k4);
     let h6 = h / 6.0;
     for i in 0..n {
         x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
@@ -111,7 +127,7 @@ mod tests {
             let n = (2.0 / h).round() as usize;
             for k in 0..n {
                 let t = k as f64 * h;
-                rk.step(&mut x, h, |s, y, dy| {
+                rk.step(&mut x, h, |s: usize, y: &[f64], dy: &mut [f64]| {
                     let ts = t + STAGE_FRACTIONS[s] * h;
                     dy[0] = y[1];
                     dy[1] = (om * ts).cos() - 2.0 * z * w * y[1] - w * w * y[0];

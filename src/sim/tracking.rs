@@ -98,7 +98,7 @@ pub fn track(
         let t1 = t + dt;
         bw = branch.weight(accel(t1), bw);
         f_meas = damper.force(&held, disp(t1), vel(t1), bw, &internal);
-        if k + 1 > n0 && k + 1 <= n1 {
+        if k + 1 > n0 && k < n1 {
             let fd = desired(t1);
             e2 += (fd - f_meas).powi(2);
             d2 += fd * fd;

@@ -1,3 +1,4 @@
 //! Integration tests, one binary (links once).
+#![allow(clippy::needless_range_loop, clippy::field_reassign_with_default)]
 
 mod physics;
