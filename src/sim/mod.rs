@@ -15,6 +15,7 @@
 //! 7. new branch weights, then the measured damper forces;
 //! 8. samples at t+dt enter the metrics when t0 < t+dt ≤ t1.
 
+pub mod report;
 pub mod rk4;
 pub mod tracking;
 

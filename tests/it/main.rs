@@ -1,4 +1,5 @@
 //! Integration tests, one binary (links once).
 #![allow(clippy::needless_range_loop, clippy::field_reassign_with_default)]
 
+mod cli;
 mod physics;

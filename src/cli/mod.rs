@@ -1,0 +1,87 @@
+//! Command-line layer: argument parsing, files, terminal output and exit codes.
+//!
+//! Exit codes (documented in the README):
+//! - 0: success
+//! - 1: `verify` found a regression
+//! - 2: bad input: usage, unreadable or invalid config/data/checkpoint, refusing to overwrite
+//! - 3: I/O failure while writing results
+//! - 130 / 143: interrupted by SIGINT / SIGTERM (state saved)
+
+mod simulate;
+mod util;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Classified failure of a command.
+#[derive(Debug)]
+pub enum Failure {
+    /// Bad input: exit 2.
+    Input(anyhow::Error),
+    /// Writing results failed: exit 3.
+    Io(anyhow::Error),
+}
+
+impl Failure {
+    fn code(&self) -> u8 {
+        match self {
+            Failure::Input(_) => 2,
+            Failure::Io(_) => 3,
+        }
+    }
+    fn error(&self) -> &anyhow::Error {
+        match self {
+            Failure::Input(e) | Failure::Io(e) => e,
+        }
+    }
+}
+
+/// Shorthand constructors.
+pub fn input<E: Into<anyhow::Error>>(e: E) -> Failure {
+    Failure::Input(e.into())
+}
+pub fn io<E: Into<anyhow::Error>>(e: E) -> Failure {
+    Failure::Io(e.into())
+}
+
+pub type CliResult = Result<ExitCode, Failure>;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "mrtune",
+    version,
+    about = "Simulate and GA-tune the controllers of a semi-active MR-damper engine-mount rig"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate the rig (passive baseline and one controller) at each excitation frequency.
+    Simulate(simulate::Args),
+}
+
+/// Entry point of the binary.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    let result = match cli.command {
+        Command::Simulate(a) => simulate::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(f) => {
+            eprintln!("error: {:#}", f.error());
+            ExitCode::from(f.code())
+        }
+    }
+}

@@ -1,0 +1,292 @@
+//! `mrtune simulate`: one controller against the passive rig at each excitation frequency.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::ValueEnum;
+
+use super::util::{ensure_new, load_damper, load_rig};
+use super::{input, io, CliResult};
+use mrtune::config::{ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, SkyhookConfig};
+use mrtune::sim::report::{compare, ScenarioReport};
+use mrtune::sim::{Simulator, TraceSink};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ControllerKind {
+    Passive,
+    PassiveOff,
+    PassiveOn,
+    Pid,
+    FuzzyPid,
+    Skyhook,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    Table,
+    Json,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Rig config (TOML); default: the embedded configs/rig.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Outer controller (default: the config's).
+    #[arg(long, value_enum)]
+    controller: Option<ControllerKind>,
+    /// PID proportional gain [kg].
+    #[arg(long)]
+    kp: Option<f64>,
+    /// PID integral gain [N·s/m].
+    #[arg(long)]
+    ki: Option<f64>,
+    /// PID derivative gain [kg·s].
+    #[arg(long)]
+    kd: Option<f64>,
+    /// Constant coil current [A] (selects the constant-current controller).
+    #[arg(long, conflicts_with = "controller")]
+    current: Option<f64>,
+    /// Damper model file (TOML) replacing the configured damper.
+    #[arg(long)]
+    damper: Option<PathBuf>,
+    /// Excitation frequency [Hz]; repeat for several (default: the config's, 5 and 10 Hz).
+    #[arg(long = "freq")]
+    freq: Vec<f64>,
+    /// Simulated time [s]; the metric window ends here.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Integrator step [s].
+    #[arg(long)]
+    dt: Option<f64>,
+    /// Write the time series of every scenario to this CSV file.
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Overwrite an existing trace file.
+    #[arg(long)]
+    force: bool,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "table")]
+    format: Format,
+}
+
+/// Applies the command-line overrides to the rig config and validates the result.
+fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
+    let mut cfg = match &a.config {
+        Some(p) => load_rig(p)?,
+        None => RigConfig::default(),
+    };
+    if let Some(p) = &a.damper {
+        cfg.damper = load_damper(p)?;
+    }
+    if let Some(k) = a.controller {
+        let same = |c: &ControllerConfig, name: &str| c.name() == name;
+        cfg.controller = match k {
+            ControllerKind::Passive => ControllerConfig::Passive,
+            ControllerKind::PassiveOff => ControllerConfig::PassiveOff,
+            ControllerKind::PassiveOn => ControllerConfig::PassiveOn,
+            ControllerKind::Pid if same(&cfg.controller, "pid") => cfg.controller.clone(),
+            ControllerKind::Pid => ControllerConfig::Pid(PidConfig::default()),
+            ControllerKind::FuzzyPid if same(&cfg.controller, "fuzzy-pid") => {
+                cfg.controller.clone()
+            }
+            ControllerKind::FuzzyPid => ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
+            ControllerKind::Skyhook if same(&cfg.controller, "skyhook") => cfg.controller.clone(),
+            ControllerKind::Skyhook => ControllerConfig::Skyhook(SkyhookConfig::default()),
+        };
+    }
+    if let Some(i) = a.current {
+        cfg.controller = ControllerConfig::Constant { current_a: i };
+    }
+    if a.kp.is_some() || a.ki.is_some() || a.kd.is_some() {
+        match &mut cfg.controller {
+            ControllerConfig::Pid(p) => {
+                p.kp = a.kp.unwrap_or(p.kp);
+                p.ki = a.ki.unwrap_or(p.ki);
+                p.kd = a.kd.unwrap_or(p.kd);
+            }
+            ControllerConfig::FuzzyPid(f) if a.kp.is_none() && a.ki.is_none() => {
+                f.kd = a.kd.unwrap_or(f.kd);
+            }
+            c => {
+                return Err(input(anyhow::anyhow!(
+                    "--kp/--ki/--kd need the pid controller (fuzzy-pid takes --kd only), not {}",
+                    c.name()
+                )))
+            }
+        }
+    }
+    if !a.freq.is_empty() {
+        cfg.excitation.frequencies_hz = a.freq.clone();
+        cfg.excitation.sweep = None;
+    }
+    if let Some(d) = a.duration {
+        cfg.simulation.duration_s = d;
+        cfg.simulation.window_s[1] = d;
+    }
+    if let Some(dt) = a.dt {
+        cfg.simulation.dt_s = dt;
+    }
+    cfg.validate()
+        .context("invalid settings after command-line overrides")
+        .map_err(input)?;
+    Ok(cfg)
+}
+
+/// CSV trace writer: one row per step and scenario.
+struct CsvTrace<W: Write> {
+    w: csv::Writer<W>,
+    freq: f64,
+    row: Vec<String>,
+    err: Option<csv::Error>,
+}
+
+impl<W: Write> TraceSink for CsvTrace<W> {
+    fn record(
+        &mut self,
+        t: f64,
+        x: &[f64],
+        acc: &[f64; 3],
+        v: &[f64],
+        f: &[f64],
+        i: &[f64],
+        _f_des: &[f64],
+    ) {
+        if self.err.is_some() {
+            return;
+        }
+        self.row.clear();
+        self.row.push(self.freq.to_string());
+        self.row.push(format!("{t:.6}"));
+        for val in x[..3].iter().chain(acc.iter()) {
+            self.row.push(format!("{val:e}"));
+        }
+        for d in 0..v.len() {
+            self.row.push(format!("{:e}", v[d]));
+            self.row.push(format!("{:e}", f[d]));
+            self.row.push(format!("{:e}", i[d]));
+        }
+        if let Err(e) = self.w.write_record(&self.row) {
+            self.err = Some(e);
+        }
+    }
+}
+
+pub fn run(a: Args) -> CliResult {
+    let cfg = resolve(&a)?;
+    let sim = Simulator::new(&cfg);
+    let name = cfg.controller.name();
+    let scenarios = sim.scenarios();
+    let reports: Vec<ScenarioReport> = scenarios.iter().map(|sc| compare(&sim, name, sc)).collect();
+
+    if let Some(path) = &a.trace {
+        ensure_new(path, a.force)?;
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("cannot create {}", path.display()))
+            .map_err(io)?;
+        let mut header: Vec<String> = [
+            "frequency_hz",
+            "time_s",
+            "z_m",
+            "theta_rad",
+            "phi_rad",
+            "z_acc_m_s2",
+            "theta_acc_rad_s2",
+            "phi_acc_rad_s2",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let names: Vec<String> = if sim.dampers() == sim.plant.mounts.len() {
+            sim.plant.mounts.iter().map(|m| m.name.clone()).collect()
+        } else {
+            (0..sim.dampers()).map(|d| format!("damper{d}")).collect()
+        };
+        for n in &names {
+            header.push(format!("v_{n}_m_s"));
+            header.push(format!("f_{n}_n"));
+            header.push(format!("i_{n}_a"));
+        }
+        let mut sink = CsvTrace {
+            w: csv::Writer::from_writer(std::io::BufWriter::new(file)),
+            freq: 0.0,
+            row: Vec::new(),
+            err: None,
+        };
+        sink.w.write_record(&header).map_err(io)?;
+        for sc in &scenarios {
+            sink.freq = sc.frequency_hz;
+            // a diverged run still leaves its trace up to the divergence
+            let _ = sim.run_traced(sc, &mut sim.workspace(), &mut sink);
+        }
+        if let Some(e) = sink.err.take() {
+            return Err(io(
+                anyhow::Error::new(e).context(format!("writing {}", path.display()))
+            ));
+        }
+        sink.w
+            .flush()
+            .with_context(|| format!("writing {}", path.display()))
+            .map_err(io)?;
+    }
+
+    match a.format {
+        Format::Json => {
+            let out = serde_json::json!({ "scenarios": reports });
+            println!("{}", serde_json::to_string_pretty(&out).map_err(io)?);
+        }
+        Format::Table => print_table(&reports),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_table(reports: &[ScenarioReport]) {
+    println!(
+        "{:>7}  {:<11}  {:>26}  {:>26}  {:>8}",
+        "f [Hz]", "controller", "RMS reduction % (z/θ/φ)", "peak reduction % (z/θ/φ)", "mean I"
+    );
+    for r in reports {
+        if r.feasible {
+            let a = r.rms_reduction_pct;
+            let p = r.peak_reduction_pct;
+            println!(
+                "{:>7.2}  {:<11}  {:>8.1} {:>8.1} {:>8.1}  {:>8.1} {:>8.1} {:>8.1}  {:>6.3} A",
+                r.frequency_hz,
+                r.controller,
+                a.bounce,
+                a.pitch,
+                a.roll,
+                p.bounce,
+                p.pitch,
+                p.roll,
+                r.mean_current_a
+            );
+        } else {
+            println!(
+                "{:>7.2}  {:<11}  infeasible: {}",
+                r.frequency_hz,
+                r.controller,
+                r.failure.as_deref().unwrap_or("")
+            );
+        }
+    }
+    println!();
+    println!(
+        "{:>7}  {:>30}  {:>30}",
+        "f [Hz]", "passive RMS (m/s², rad/s² ×2)", "controlled RMS"
+    );
+    for r in reports {
+        println!(
+            "{:>7.2}  {:>9.4} {:>9.4} {:>9.4}  {:>9.4} {:>9.4} {:>9.4}",
+            r.frequency_hz,
+            r.passive_rms.bounce,
+            r.passive_rms.pitch,
+            r.passive_rms.roll,
+            r.rms.bounce,
+            r.rms.pitch,
+            r.rms.roll
+        );
+    }
+}

@@ -1,0 +1,74 @@
+//! File helpers shared by the commands: reading configs with context, atomic writes that never
+//! clobber a user's file.
+
+use std::fs;
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::Context;
+
+use super::{input, io, Failure};
+use mrtune::config::{DamperConfig, RigConfig};
+
+/// Reads a whole text file; a failure is bad input naming the file.
+pub fn read_text(path: &Path) -> Result<String, Failure> {
+    fs::read_to_string(path)
+        .with_context(|| format!("cannot read {}", path.display()))
+        .map_err(input)
+}
+
+/// Reads and validates a rig config file.
+pub fn load_rig(path: &Path) -> Result<RigConfig, Failure> {
+    let text = read_text(path)?;
+    RigConfig::from_toml(&text)
+        .with_context(|| format!("invalid rig config {}", path.display()))
+        .map_err(input)
+}
+
+/// Reads and validates a damper model file.
+pub fn load_damper(path: &Path) -> Result<DamperConfig, Failure> {
+    let text = read_text(path)?;
+    DamperConfig::from_toml(&text)
+        .with_context(|| format!("invalid damper file {}", path.display()))
+        .map_err(input)
+}
+
+/// Refuses to touch an existing file unless `force`.
+pub fn ensure_new(path: &Path, force: bool) -> Result<(), Failure> {
+    if path.exists() && !force {
+        return Err(input(anyhow::anyhow!(
+            "{} exists; refusing to overwrite it (pass --force)",
+            path.display()
+        )));
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `path` atomically: temp file in the same folder, fsync, rename.
+#[allow(dead_code)] // used by `tune` (next)
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    let res = (|| -> std::io::Result<()> {
+        let mut f = fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        fs::rename(&tmp, path)?;
+        if let Ok(d) = fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    if res.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    res.with_context(|| format!("cannot write {}", path.display()))
+        .map_err(io)
+}

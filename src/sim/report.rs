@@ -1,0 +1,113 @@
+//! Scenario reports: a controlled run next to the passive baseline, with percent reductions.
+//! These are the records behind `simulate --format json`, `best.json` and `verify`.
+
+use serde::{Deserialize, Serialize};
+
+use super::{reduction_pct, Metrics, Scenario, Simulator, Workspace};
+
+/// Bounce, pitch and roll values of one quantity.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Dof {
+    pub bounce: f64,
+    pub pitch: f64,
+    pub roll: f64,
+}
+
+impl From<[f64; 3]> for Dof {
+    fn from(a: [f64; 3]) -> Self {
+        Dof {
+            bounce: a[0],
+            pitch: a[1],
+            roll: a[2],
+        }
+    }
+}
+
+impl Dof {
+    /// As an array [bounce, pitch, roll].
+    pub fn to_array(self) -> [f64; 3] {
+        [self.bounce, self.pitch, self.roll]
+    }
+
+    /// All NaN (an infeasible run has no metrics).
+    pub fn nan() -> Self {
+        [f64::NAN; 3].into()
+    }
+}
+
+/// One scenario of one controller against the passive rig. Units: m/s² (bounce) and rad/s²
+/// (pitch, roll). The key names are a stable contract read by scripts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScenarioReport {
+    pub frequency_hz: f64,
+    pub controller: String,
+    pub feasible: bool,
+    /// Why the run diverged (absent when feasible).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
+    pub rms: Dof,
+    pub peak: Dof,
+    pub passive_rms: Dof,
+    pub passive_peak: Dof,
+    pub rms_reduction_pct: Dof,
+    pub peak_reduction_pct: Dof,
+    pub mean_current_a: f64,
+    pub max_current_a: f64,
+    pub force_tracking_rms_n: f64,
+    pub over_v_lim_fraction: f64,
+}
+
+impl ScenarioReport {
+    /// Builds the report from a controlled outcome and the passive metrics.
+    pub fn new(
+        frequency_hz: f64,
+        controller: &str,
+        outcome: &Result<Metrics, super::Diverged>,
+        passive: &Metrics,
+    ) -> Self {
+        match outcome {
+            Ok(m) => ScenarioReport {
+                frequency_hz,
+                controller: controller.to_string(),
+                feasible: true,
+                failure: None,
+                rms: m.rms.into(),
+                peak: m.peak.into(),
+                passive_rms: passive.rms.into(),
+                passive_peak: passive.peak.into(),
+                rms_reduction_pct: reduction_pct(&passive.rms, &m.rms).into(),
+                peak_reduction_pct: reduction_pct(&passive.peak, &m.peak).into(),
+                mean_current_a: m.mean_current_a,
+                max_current_a: m.max_current_a,
+                force_tracking_rms_n: m.force_tracking_rms_n,
+                over_v_lim_fraction: m.over_v_lim_fraction,
+            },
+            Err(d) => ScenarioReport {
+                frequency_hz,
+                controller: controller.to_string(),
+                feasible: false,
+                failure: Some(d.to_string()),
+                rms: Dof::nan(),
+                peak: Dof::nan(),
+                passive_rms: passive.rms.into(),
+                passive_peak: passive.peak.into(),
+                rms_reduction_pct: Dof::nan(),
+                peak_reduction_pct: Dof::nan(),
+                mean_current_a: f64::NAN,
+                max_current_a: f64::NAN,
+                force_tracking_rms_n: f64::NAN,
+                over_v_lim_fraction: f64::NAN,
+            },
+        }
+    }
+}
+
+/// Runs `sim` and its passive baseline on `sc` and compares them.
+pub fn compare(sim: &Simulator, controller: &str, sc: &Scenario) -> ScenarioReport {
+    let passive = sim.passive();
+    let p = passive
+        .run(sc, &mut passive.workspace())
+        .unwrap_or_default();
+    let mut ws: Workspace = sim.workspace();
+    ScenarioReport::new(sc.frequency_hz, controller, &sim.run(sc, &mut ws), &p)
+}

@@ -1,0 +1,211 @@
+//! The real binary on real files: output contracts and every bad-input path (exit 2).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn mrtune() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mrtune"))
+}
+
+pub fn run(args: &[&str]) -> Output {
+    mrtune().args(args).output().expect("spawn mrtune")
+}
+
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn rig_text() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/rig.toml")).unwrap()
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn simulate_json_has_the_contract_keys() {
+    let o = run(&["simulate", "--format", "json", "--duration", "1.5"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let sc = v["scenarios"].as_array().unwrap();
+    assert_eq!(sc.len(), 2);
+    assert_eq!(sc[0]["frequency_hz"], 5.0);
+    assert_eq!(sc[1]["frequency_hz"], 10.0);
+    for s in sc {
+        assert_eq!(s["controller"], "pid");
+        assert_eq!(s["feasible"], true);
+        for k in [
+            "rms",
+            "peak",
+            "passive_rms",
+            "passive_peak",
+            "rms_reduction_pct",
+            "peak_reduction_pct",
+        ] {
+            for d in ["bounce", "pitch", "roll"] {
+                assert!(s[k][d].is_f64(), "{k}.{d}");
+            }
+        }
+        for k in ["mean_current_a", "max_current_a", "force_tracking_rms_n"] {
+            assert!(s[k].is_f64(), "{k}");
+        }
+    }
+}
+
+#[test]
+fn simulate_trace_writes_csv_and_never_overwrites() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("t.csv");
+    let ps = p.to_str().unwrap();
+    let o = run(&[
+        "simulate",
+        "--freq",
+        "10",
+        "--duration",
+        "1.2",
+        "--trace",
+        ps,
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&p).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("frequency_hz,time_s,z_m,theta_rad,phi_rad,z_acc_m_s2"));
+    assert!(header.contains("v_front_m_s,f_front_n,i_front_a"));
+    assert_eq!(lines.count(), 12000);
+    let o = run(&[
+        "simulate",
+        "--freq",
+        "10",
+        "--duration",
+        "1.2",
+        "--trace",
+        ps,
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("refusing to overwrite"));
+    assert_eq!(std::fs::read_to_string(&p).unwrap(), text);
+}
+
+/// Each bad input: exit 2 and a message that names the file and the key.
+#[test]
+fn bad_rig_configs_name_file_and_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = rig_text();
+    let cases: Vec<(&str, String, &str)> = vec![
+        (
+            "unknown.toml",
+            base.replace("engine_mass_kg =", "engine_mass_kgs ="),
+            "engine_mass_kgs",
+        ),
+        (
+            "mass.toml",
+            base.replace("engine_mass_kg = 40.0", "engine_mass_kg = -40.0"),
+            "plant.engine_mass_kg",
+        ),
+        (
+            "inertia.toml",
+            base.replace("pitch_inertia_kg_m2 = 1.3", "pitch_inertia_kg_m2 = -1.3"),
+            "plant.pitch_inertia_kg_m2",
+        ),
+        (
+            "dt0.toml",
+            base.replace("dt_s = 1.0e-4", "dt_s = 0.0"),
+            "simulation.dt_s",
+        ),
+        (
+            "dtneg.toml",
+            base.replace("dt_s = 1.0e-4", "dt_s = -1.0e-4"),
+            "simulation.dt_s",
+        ),
+        (
+            "window.toml",
+            base.replace("window_s = [1.0, 3.0]", "window_s = [1.0, 4.0]"),
+            "simulation.window_s",
+        ),
+        (
+            "imax.toml",
+            base.replace("i_max_a = 1.5", "i_max_a = 0.0"),
+            "damper.i_max_a",
+        ),
+        (
+            "vlim.toml",
+            base.replace("v_lim_m_s = 0.15", "v_lim_m_s = -0.15"),
+            "damper.model.v_lim_m_s",
+        ),
+        (
+            "syntax.toml",
+            base.replace("[plant]", "[plant"),
+            "syntax.toml",
+        ),
+    ];
+    for (name, text, key) in cases {
+        assert_ne!(text, base, "{name}: replacement did not apply");
+        let p = write(dir.path(), name, &text);
+        let o = run(&["simulate", "--config", p.to_str().unwrap()]);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{name}: {e}");
+        assert!(e.contains(key), "{name}: message must name `{key}`: {e}");
+        assert!(e.contains(name), "{name}: message must name the file: {e}");
+        assert!(o.stdout.is_empty(), "{name}: nothing on stdout");
+    }
+}
+
+#[test]
+fn unreadable_files_are_bad_input() {
+    let o = run(&["simulate", "--config", "/nonexistent/rig.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/nonexistent/rig.toml"));
+    let o = run(&["simulate", "--damper", "/nonexistent/damper.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/nonexistent/damper.toml"));
+}
+
+#[test]
+fn bad_command_line_values_are_bad_input() {
+    let o = run(&["simulate", "--dt", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("simulation.dt_s"), "{}", stderr(&o));
+    let o = run(&["simulate", "--controller", "nonsense"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+/// `--damper FILE` takes a damper model file: a hard-point table changes the result.
+#[test]
+fn damper_file_replaces_the_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut hp = mrtune::config::DamperConfig::default();
+    hp.model = mrtune::config::DamperModelConfig::HardPoint(Default::default());
+    let p = write(dir.path(), "hp.toml", &toml::to_string(&hp).unwrap());
+    let a = run(&[
+        "simulate",
+        "--format",
+        "json",
+        "--freq",
+        "5",
+        "--duration",
+        "1.5",
+    ]);
+    let b = run(&[
+        "simulate",
+        "--format",
+        "json",
+        "--freq",
+        "5",
+        "--duration",
+        "1.5",
+        "--damper",
+        p.to_str().unwrap(),
+    ]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    let va: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
+    let vb: serde_json::Value = serde_json::from_slice(&b.stdout).unwrap();
+    assert_ne!(va["scenarios"][0]["rms"], vb["scenarios"][0]["rms"]);
+    assert_eq!(
+        va["scenarios"][0]["passive_rms"],
+        vb["scenarios"][0]["passive_rms"]
+    );
+}
