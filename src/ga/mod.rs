@@ -1,1 +1,23 @@
-//! placeholder
+//! The generic optimiser: a parallel, bit-for-bit deterministic, resumable genetic algorithm.
+//!
+//! Knows nothing of mounts, dampers or files: a [`Problem`] gives genes and evaluates genomes;
+//! the [`Engine`] owns population, operators, cache, history and termination; [`checkpoint`]
+//! turns its state into bytes and back. Parallelism lives in [`Problem::evaluate_batch`] only.
+//!
+//! Designed to grow without interface changes: an island model is several engines exchanging
+//! individuals between `tell` and `breed`; a multi-objective engine reads
+//! [`Evaluation::objectives`]; a CMA-ES engine implements the same ask/tell over a `Problem`.
+
+pub mod checkpoint;
+pub mod engine;
+pub mod genes;
+pub mod operators;
+pub mod samples;
+
+pub use engine::{
+    better, Constraints, Control, Engine, Evaluation, Event, GaConfig, GaError, GaResult, GaState,
+    GenerationStats, Individual, Init, Observer, Polish, Problem, Quiet, Report, StallReseed,
+    Termination, TerminationReason, Timing,
+};
+pub use genes::{Gene, GeneKind, GeneSet, Scale};
+pub use operators::{Crossover, Mutation, Selection};

@@ -2,4 +2,5 @@
 #![allow(clippy::needless_range_loop, clippy::field_reassign_with_default)]
 
 mod cli;
+mod ga;
 mod physics;

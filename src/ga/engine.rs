@@ -1,0 +1,1184 @@
+//! The generational GA: state, ask/tell, breeding, termination, stall re-seeding, polish.
+//!
+//! Determinism: every random draw comes from a ChaCha8 stream keyed by
+//! `(seed, generation, index, purpose)`; evaluation is the only parallel part and its results
+//! are collected in index order; every reduction (best, mean, median) is serial in index order
+//! with ties going to the lower index. So the history and result are bit-identical at any
+//! thread count, and a state restored from a checkpoint continues exactly.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::genes::{GeneError, GeneSet};
+use super::operators::{Crossover, Mutation, Selection};
+
+/// Named metrics a problem attaches to an evaluation; the engine carries them unread.
+pub type Report = BTreeMap<String, f64>;
+
+/// The result of evaluating one genome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// Cost to minimise.
+    pub cost: f64,
+    /// Objective vector for multi-objective engines (empty for single-objective problems).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub objectives: Vec<f64>,
+    /// Constraint violation, 0 = feasible.
+    pub violation: f64,
+    /// Why the candidate failed (diverged, crashed worker, ...), if it did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failure: Option<String>,
+    /// Metrics for logs and results.
+    #[serde(default)]
+    pub report: Report,
+}
+
+impl Evaluation {
+    /// A feasible evaluation with this cost.
+    pub fn feasible(cost: f64) -> Self {
+        Evaluation {
+            cost,
+            objectives: Vec::new(),
+            violation: 0.0,
+            failure: None,
+            report: Report::new(),
+        }
+    }
+
+    /// An infeasible candidate with a reason.
+    pub fn failed(violation: f64, reason: impl Into<String>) -> Self {
+        Evaluation {
+            cost: f64::INFINITY,
+            objectives: Vec::new(),
+            violation,
+            failure: Some(reason.into()),
+            report: Report::new(),
+        }
+    }
+
+    /// Feasible: no violation and a finite cost.
+    pub fn is_feasible(&self) -> bool {
+        self.violation == 0.0 && self.cost.is_finite()
+    }
+}
+
+/// An optimisation problem: genes and a deterministic evaluation.
+///
+/// `evaluate_batch` is the single place where evaluation runs in parallel (rayon, results in
+/// input order). Problems that talk to external workers override it.
+pub trait Problem: Sync {
+    /// The genome layout.
+    fn genes(&self) -> &GeneSet;
+    /// Evaluates one genome; must be deterministic and must not panic.
+    fn evaluate(&self, genome: &[f64]) -> Evaluation;
+    /// Evaluates many genomes; the order of the output matches the input.
+    fn evaluate_batch(&self, genomes: &[Vec<f64>]) -> Vec<Evaluation> {
+        use rayon::prelude::*;
+        genomes.par_iter().map(|g| self.evaluate(g)).collect()
+    }
+    /// Identifies the problem, so a checkpoint is never resumed against another one.
+    fn fingerprint(&self) -> String {
+        serde_json::to_string(self.genes()).unwrap_or_default()
+    }
+}
+
+/// How the first population is drawn (seed genomes, if any, come first).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Init {
+    Uniform,
+    #[default]
+    LatinHypercube,
+}
+
+/// Constraint handling.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Constraints {
+    /// Deb's feasibility rules: feasible beats infeasible; lower violation beats higher.
+    #[default]
+    DebRules,
+    /// Compare `cost + weight·violation`.
+    Penalty { weight: f64 },
+}
+
+/// Re-seeding after a stall.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StallReseed {
+    /// Generations without improvement that trigger a re-seed.
+    pub generations: u64,
+    /// Fraction of the non-elite population replaced (half around the best, half uniform).
+    pub fraction: f64,
+    /// Standard deviation of the perturbation around the best, in unit coordinates.
+    pub sigma: f64,
+}
+
+/// Local polish of the final best (counts against the evaluation budget).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Polish {
+    /// Bounded Nelder–Mead in unit coordinates.
+    NelderMead {
+        max_evaluations: u64,
+        /// Initial simplex edge in unit coordinates.
+        #[serde(default = "default_step")]
+        step: f64,
+    },
+}
+
+fn default_step() -> f64 {
+    0.05
+}
+
+/// When to stop. Unset limits do not apply; at least one of generations / evaluations / time
+/// must be set.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Termination {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_generations: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_evaluations: Option<u64>,
+    /// Wall-clock budget [s] (the only limit that depends on the machine).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_time_s: Option<f64>,
+    /// Stop when the best feasible cost is at or below this.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_cost: Option<f64>,
+    /// Stop after this many generations without an improvement larger than `stall_tolerance`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stall_generations: Option<u64>,
+    #[serde(default)]
+    pub stall_tolerance: f64,
+}
+
+fn default_population() -> usize {
+    40
+}
+fn default_elitism() -> usize {
+    2
+}
+fn default_cache() -> usize {
+    100_000
+}
+
+/// Every setting of the engine.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GaConfig {
+    #[serde(default = "default_population")]
+    pub population: usize,
+    #[serde(default)]
+    pub init: Init,
+    #[serde(default)]
+    pub selection: Selection,
+    #[serde(default)]
+    pub crossover: Crossover,
+    #[serde(default)]
+    pub mutation: Mutation,
+    /// Best individuals copied unchanged into the next generation.
+    #[serde(default = "default_elitism")]
+    pub elitism: usize,
+    #[serde(default)]
+    pub constraints: Constraints,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stall: Option<StallReseed>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub polish: Option<Polish>,
+    pub termination: Termination,
+    /// Evaluations remembered (FIFO) so clones and elites are never re-evaluated.
+    #[serde(default = "default_cache")]
+    pub cache_capacity: usize,
+}
+
+impl Default for GaConfig {
+    fn default() -> Self {
+        GaConfig {
+            population: default_population(),
+            init: Init::default(),
+            selection: Selection::default(),
+            crossover: Crossover::default(),
+            mutation: Mutation::default(),
+            elitism: default_elitism(),
+            constraints: Constraints::default(),
+            stall: None,
+            polish: None,
+            termination: Termination {
+                max_generations: Some(100),
+                ..Termination::default()
+            },
+            cache_capacity: default_cache(),
+        }
+    }
+}
+
+/// A configuration or setup problem of the engine.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum GaError {
+    #[error("ga.{key}: {what}")]
+    Config { key: String, what: String },
+    #[error(transparent)]
+    Genes(#[from] GeneError),
+    #[error("seed genome {index}: {what}")]
+    Seed { index: usize, what: String },
+}
+
+impl GaConfig {
+    /// Checks every setting; the error names the key.
+    pub fn validate(&self) -> Result<(), GaError> {
+        let bad = |key: &str, what: String| {
+            Err(GaError::Config {
+                key: key.into(),
+                what,
+            })
+        };
+        if self.population < 2 {
+            return bad("population", format!("{} must be >= 2", self.population));
+        }
+        if self.elitism >= self.population {
+            return bad(
+                "elitism",
+                format!(
+                    "{} must be < population ({})",
+                    self.elitism, self.population
+                ),
+            );
+        }
+        let Selection::Tournament { size } = self.selection;
+        if size == 0 {
+            return bad("selection.size", "must be >= 1".into());
+        }
+        if let Some(w) = self.crossover.check() {
+            return bad("crossover", w);
+        }
+        if let Some(w) = self.mutation.check() {
+            return bad("mutation", w);
+        }
+        if let Constraints::Penalty { weight } = self.constraints {
+            if !(weight.is_finite() && weight >= 0.0) {
+                return bad("constraints.weight", format!("{weight} must be >= 0"));
+            }
+        }
+        if let Some(s) = self.stall {
+            if s.generations == 0
+                || !(0.0..=1.0).contains(&s.fraction)
+                || s.sigma.is_nan()
+                || s.sigma < 0.0
+            {
+                return bad(
+                    "stall",
+                    "needs generations >= 1, fraction in [0, 1], sigma >= 0".into(),
+                );
+            }
+        }
+        let t = &self.termination;
+        if t.max_generations.is_none() && t.max_evaluations.is_none() && t.max_time_s.is_none() {
+            return bad(
+                "termination",
+                "set at least one of max_generations, max_evaluations, max_time_s".into(),
+            );
+        }
+        if let Some(s) = t.max_time_s {
+            if !(s.is_finite() && s > 0.0) {
+                return bad("termination.max_time_s", format!("{s} must be > 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TerminationReason {
+    MaxGenerations,
+    MaxEvaluations,
+    TimeBudget,
+    TargetCost,
+    Stalled,
+    Cancelled,
+    ObserverStop,
+}
+
+impl std::fmt::Display for TerminationReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = match self {
+            TerminationReason::MaxGenerations => "maximum generations reached",
+            TerminationReason::MaxEvaluations => "evaluation budget spent",
+            TerminationReason::TimeBudget => "wall-clock budget spent",
+            TerminationReason::TargetCost => "target cost reached",
+            TerminationReason::Stalled => "no improvement within the stall window",
+            TerminationReason::Cancelled => "cancelled",
+            TerminationReason::ObserverStop => "stopped by an observer",
+        };
+        f.write_str(s)
+    }
+}
+
+/// A genome with its evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Individual {
+    pub genes: Vec<f64>,
+    pub eval: Evaluation,
+}
+
+/// One row of the history (deterministic: no wall-clock quantities).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GenerationStats {
+    pub generation: u64,
+    /// Cumulative evaluations actually run.
+    pub evaluations: u64,
+    /// Cumulative cache hits.
+    pub cache_hits: u64,
+    /// Best cost so far (feasible or not).
+    pub best_cost: f64,
+    /// Best, mean, median and worst cost of this generation's feasible individuals (NaN if none).
+    pub gen_best: f64,
+    pub mean: f64,
+    pub median: f64,
+    pub worst: f64,
+    pub feasible: usize,
+    /// Mean over free genes of the population's standard deviation in unit coordinates.
+    pub diversity: f64,
+    /// Whether this generation's offspring were partly re-seeded after a stall.
+    pub reseeded: bool,
+}
+
+/// Everything needed to continue a run exactly (what a checkpoint stores).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaState {
+    pub seed: u64,
+    pub generation: u64,
+    /// Genomes of the current generation.
+    pub genomes: Vec<Vec<f64>>,
+    /// Their evaluations once told (empty before).
+    pub evals: Vec<Evaluation>,
+    pub evaluations: u64,
+    pub cache_hits: u64,
+    pub best: Option<Individual>,
+    pub best_generation: u64,
+    /// Generations since the best improved (for stall handling and termination).
+    pub since_improvement: u64,
+    /// Generations since the last re-seed or improvement.
+    pub since_reseed: u64,
+    pub history: Vec<GenerationStats>,
+    /// Cache entries in insertion order.
+    pub cache: Vec<(Vec<f64>, Evaluation)>,
+    /// Wall time spent before the last resume [s].
+    pub elapsed_s: f64,
+    pub finished: Option<TerminationReason>,
+    pub polished: bool,
+    /// The current generation was partly re-seeded after a stall.
+    pub reseeded: bool,
+}
+
+/// What happened, for observers.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    Reseeded { generation: u64, count: usize },
+    PolishStarted { evaluations: u64 },
+    PolishImproved { from: f64, to: f64 },
+}
+
+/// Observer verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Control {
+    Continue,
+    Stop,
+}
+
+/// Wall-clock facts handed to observers (never stored in the history).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timing {
+    pub elapsed: Duration,
+    /// Evaluations per second over the last generation.
+    pub evals_per_s: f64,
+}
+
+/// Watches a run; any callback may be left out.
+pub trait Observer {
+    fn on_generation(
+        &mut self,
+        _stats: &GenerationStats,
+        _engine: &Engine,
+        _t: &Timing,
+    ) -> Control {
+        Control::Continue
+    }
+    fn on_new_best(&mut self, _best: &Individual, _generation: u64) {}
+    fn on_event(&mut self, _event: &Event) {}
+    fn on_finish(&mut self, _result: &GaResult) {}
+}
+
+/// Observer that does nothing.
+pub struct Quiet;
+impl Observer for Quiet {}
+
+/// The outcome of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaResult {
+    pub best: Individual,
+    pub reason: TerminationReason,
+    pub generations: u64,
+    pub evaluations: u64,
+    pub cache_hits: u64,
+    pub seed: u64,
+}
+
+/// RNG purposes (part of the stream key).
+const P_INIT: u64 = 1;
+const P_BREED: u64 = 2;
+const P_RESEED: u64 = 3;
+
+/// The random stream for `(seed, generation, index, purpose)`.
+pub fn stream(seed: u64, generation: u64, index: u64, purpose: u64) -> ChaCha8Rng {
+    let mut key = [0u8; 32];
+    key[0..8].copy_from_slice(&seed.to_le_bytes());
+    key[8..16].copy_from_slice(&generation.to_le_bytes());
+    key[16..24].copy_from_slice(&index.to_le_bytes());
+    key[24..32].copy_from_slice(&purpose.to_le_bytes());
+    ChaCha8Rng::from_seed(key)
+}
+
+fn bits(x: &[f64]) -> Vec<u64> {
+    x.iter().map(|v| v.to_bits()).collect()
+}
+
+/// Total order used everywhere: true when `a` is strictly better than `b`.
+pub fn better(c: &Constraints, a: &Evaluation, b: &Evaluation) -> bool {
+    let nan_last = |x: f64| if x.is_nan() { f64::INFINITY } else { x };
+    match *c {
+        Constraints::DebRules => {
+            let (fa, fb) = (a.is_feasible(), b.is_feasible());
+            match (fa, fb) {
+                (true, false) => true,
+                (false, true) => false,
+                (true, true) => a.cost < b.cost,
+                (false, false) => {
+                    let (va, vb) = (nan_last(a.violation), nan_last(b.violation));
+                    if va != vb {
+                        va < vb
+                    } else {
+                        nan_last(a.cost) < nan_last(b.cost)
+                    }
+                }
+            }
+        }
+        Constraints::Penalty { weight } => {
+            let pa = nan_last(a.cost + weight * nan_last(a.violation));
+            let pb = nan_last(b.cost + weight * nan_last(b.violation));
+            pa < pb
+        }
+    }
+}
+
+/// The engine: configuration, problem-independent state, and the evaluation cache.
+#[derive(Debug, Clone)]
+pub struct Engine {
+    pub config: GaConfig,
+    pub genes: GeneSet,
+    pub state: GaState,
+    free: Vec<usize>,
+    cache: HashMap<Vec<u64>, Evaluation>,
+    order: VecDeque<Vec<u64>>,
+    started: Instant,
+}
+
+impl Engine {
+    /// A new run: draws the first population (seed genomes first, repaired into bounds).
+    pub fn new(
+        config: GaConfig,
+        genes: GeneSet,
+        seed: u64,
+        seeds: &[Vec<f64>],
+    ) -> Result<Self, GaError> {
+        config.validate()?;
+        genes.validate()?;
+        let free = genes.free();
+        let n = config.population;
+        let mut genomes: Vec<Vec<f64>> = Vec::with_capacity(n);
+        for (i, s) in seeds.iter().take(n).enumerate() {
+            genes.check_len(s).map_err(|e| GaError::Seed {
+                index: i,
+                what: e.to_string(),
+            })?;
+            let mut g = s.clone();
+            genes.repair(&mut g);
+            genomes.push(g);
+        }
+        let rest = n - genomes.len();
+        let mut rng = stream(seed, 0, 0, P_INIT);
+        let mut units = vec![vec![0.0; free.len()]; rest];
+        match config.init {
+            Init::Uniform => {
+                for u in units.iter_mut() {
+                    for v in u.iter_mut() {
+                        *v = rng.gen();
+                    }
+                }
+            }
+            Init::LatinHypercube => {
+                for j in 0..free.len() {
+                    let mut perm: Vec<usize> = (0..rest).collect();
+                    // Fisher–Yates with the engine's stream
+                    for i in (1..rest).rev() {
+                        let k = rng.gen_range(0..=i);
+                        perm.swap(i, k);
+                    }
+                    for (i, u) in units.iter_mut().enumerate() {
+                        u[j] = (perm[i] as f64 + rng.gen::<f64>()) / rest as f64;
+                    }
+                }
+            }
+        }
+        for u in units {
+            let mut g: Vec<f64> = genes.genes.iter().map(|g| g.midpoint()).collect();
+            for (j, &gi) in free.iter().enumerate() {
+                g[gi] = genes.genes[gi].from_unit(u[j]);
+            }
+            genes.repair(&mut g);
+            genomes.push(g);
+        }
+        Ok(Engine {
+            config,
+            genes,
+            free,
+            cache: HashMap::new(),
+            order: VecDeque::new(),
+            started: Instant::now(),
+            state: GaState {
+                seed,
+                generation: 0,
+                genomes,
+                evals: Vec::new(),
+                evaluations: 0,
+                cache_hits: 0,
+                best: None,
+                best_generation: 0,
+                since_improvement: 0,
+                since_reseed: 0,
+                history: Vec::new(),
+                cache: Vec::new(),
+                elapsed_s: 0.0,
+                finished: None,
+                polished: false,
+                reseeded: false,
+            },
+        })
+    }
+
+    /// Rebuilds an engine from a saved state (see `checkpoint`).
+    pub fn from_state(
+        config: GaConfig,
+        genes: GeneSet,
+        mut state: GaState,
+    ) -> Result<Self, GaError> {
+        config.validate()?;
+        genes.validate()?;
+        let mut e = Engine {
+            free: genes.free(),
+            config,
+            genes,
+            cache: HashMap::new(),
+            order: VecDeque::new(),
+            started: Instant::now(),
+            state: GaState {
+                cache: Vec::new(),
+                ..state.clone()
+            },
+        };
+        for (g, ev) in std::mem::take(&mut state.cache) {
+            e.remember(&g, ev);
+        }
+        Ok(e)
+    }
+
+    /// The state with the cache inlined, ready to serialise.
+    pub fn snapshot(&self) -> GaState {
+        let mut s = self.state.clone();
+        s.elapsed_s = self.elapsed().as_secs_f64();
+        s.cache = self
+            .order
+            .iter()
+            .map(|k| {
+                (
+                    k.iter().map(|b| f64::from_bits(*b)).collect(),
+                    self.cache[k].clone(),
+                )
+            })
+            .collect();
+        s
+    }
+
+    /// Wall time of the run including time before a resume.
+    pub fn elapsed(&self) -> Duration {
+        Duration::from_secs_f64(self.state.elapsed_s) + self.started.elapsed()
+    }
+
+    fn remember(&mut self, g: &[f64], ev: Evaluation) {
+        if self.config.cache_capacity == 0 {
+            return;
+        }
+        let k = bits(g);
+        if self.cache.contains_key(&k) {
+            return;
+        }
+        if self.order.len() >= self.config.cache_capacity {
+            if let Some(old) = self.order.pop_front() {
+                self.cache.remove(&old);
+            }
+        }
+        self.order.push_back(k.clone());
+        self.cache.insert(k, ev);
+    }
+
+    /// The genomes of the current generation that still need an evaluation (cache misses,
+    /// first occurrence only), in index order. Empty once told.
+    pub fn ask(&self) -> Vec<Vec<f64>> {
+        if !self.state.evals.is_empty() {
+            return Vec::new();
+        }
+        let mut seen = std::collections::HashSet::new();
+        let mut out = Vec::new();
+        for g in &self.state.genomes {
+            let k = bits(g);
+            if !self.cache.contains_key(&k) && seen.insert(k) {
+                out.push(g.clone());
+            }
+        }
+        out
+    }
+
+    /// Hands back the evaluations of `ask()`'s genomes (same order) and completes the
+    /// generation: statistics, best, stall bookkeeping. Returns the new history row and whether
+    /// the best improved.
+    pub fn tell(&mut self, asked: &[Vec<f64>], evals: Vec<Evaluation>) -> (GenerationStats, bool) {
+        assert_eq!(
+            asked.len(),
+            evals.len(),
+            "tell() needs one evaluation per asked genome"
+        );
+        let mut fresh: HashMap<Vec<u64>, Evaluation> = HashMap::new();
+        for (g, e) in asked.iter().zip(evals) {
+            self.state.evaluations += 1;
+            fresh.insert(bits(g), e);
+        }
+        let mut out = Vec::with_capacity(self.state.genomes.len());
+        let mut used = std::collections::HashSet::new();
+        for g in &self.state.genomes {
+            let k = bits(g);
+            let e = if let Some(e) = fresh.get(&k) {
+                if !used.insert(k.clone()) {
+                    self.state.cache_hits += 1;
+                }
+                e.clone()
+            } else {
+                self.state.cache_hits += 1;
+                self.cache.get(&k).cloned().unwrap_or_else(|| {
+                    Evaluation::failed(f64::INFINITY, "internal: missing evaluation")
+                })
+            };
+            out.push(e);
+        }
+        for (g, e) in asked
+            .iter()
+            .zip(asked.iter().map(|g| fresh[&bits(g)].clone()))
+        {
+            self.remember(g, e);
+        }
+        self.state.evals = out;
+        self.complete_generation()
+    }
+
+    fn complete_generation(&mut self) -> (GenerationStats, bool) {
+        let c = self.config.constraints;
+        let st = &mut self.state;
+        // best of generation: serial scan, ties to the lower index
+        let mut bi = 0;
+        for i in 1..st.evals.len() {
+            if better(&c, &st.evals[i], &st.evals[bi]) {
+                bi = i;
+            }
+        }
+        let cand = Individual {
+            genes: st.genomes[bi].clone(),
+            eval: st.evals[bi].clone(),
+        };
+        let improved = match &st.best {
+            None => true,
+            Some(b) => better(&c, &cand.eval, &b.eval),
+        };
+        let significant = match &st.best {
+            None => true,
+            Some(b) => {
+                improved
+                    && (!b.eval.is_feasible()
+                        || b.eval.cost - cand.eval.cost > self.config.termination.stall_tolerance)
+            }
+        };
+        if improved {
+            st.best = Some(cand);
+            st.best_generation = st.generation;
+        }
+        if significant {
+            st.since_improvement = 0;
+            st.since_reseed = 0;
+        } else {
+            st.since_improvement += 1;
+            st.since_reseed += 1;
+        }
+        let mut costs: Vec<f64> = st
+            .evals
+            .iter()
+            .filter(|e| e.is_feasible())
+            .map(|e| e.cost)
+            .collect();
+        let feasible = costs.len();
+        costs.sort_by(|a, b| a.total_cmp(b));
+        let (gb, mean, median, worst) = if costs.is_empty() {
+            (f64::NAN, f64::NAN, f64::NAN, f64::NAN)
+        } else {
+            let mut s = 0.0;
+            for &x in &costs {
+                s += x;
+            }
+            let n = costs.len();
+            let med = if n % 2 == 1 {
+                costs[n / 2]
+            } else {
+                0.5 * (costs[n / 2 - 1] + costs[n / 2])
+            };
+            (costs[0], s / n as f64, med, costs[n - 1])
+        };
+        let reseeded = st.reseeded;
+        let stats = GenerationStats {
+            generation: st.generation,
+            evaluations: st.evaluations,
+            cache_hits: st.cache_hits,
+            best_cost: st.best.as_ref().map_or(f64::NAN, |b| b.eval.cost),
+            gen_best: gb,
+            mean,
+            median,
+            worst,
+            feasible,
+            diversity: diversity(&self.genes, &self.free, &st.genomes),
+            reseeded,
+        };
+        st.history.push(stats);
+        (stats, improved)
+    }
+}
+
+impl Engine {
+    /// Ranking of the current generation, best first (stable: ties keep index order).
+    fn ranking(&self) -> Vec<usize> {
+        let c = self.config.constraints;
+        let ev = &self.state.evals;
+        let mut idx: Vec<usize> = (0..ev.len()).collect();
+        idx.sort_by(|&a, &b| {
+            if better(&c, &ev[a], &ev[b]) {
+                std::cmp::Ordering::Less
+            } else if better(&c, &ev[b], &ev[a]) {
+                std::cmp::Ordering::Greater
+            } else {
+                a.cmp(&b)
+            }
+        });
+        idx
+    }
+
+    fn tournament(&self, rng: &mut ChaCha8Rng) -> usize {
+        let Selection::Tournament { size } = self.config.selection;
+        let n = self.state.genomes.len();
+        let c = self.config.constraints;
+        let mut best = rng.gen_range(0..n);
+        for _ in 1..size {
+            let k = rng.gen_range(0..n);
+            let ev = &self.state.evals;
+            if better(&c, &ev[k], &ev[best]) || (!better(&c, &ev[best], &ev[k]) && k < best) {
+                best = k;
+            }
+        }
+        best
+    }
+
+    fn units(&self, g: &[f64]) -> Vec<f64> {
+        self.free
+            .iter()
+            .map(|&j| self.genes.genes[j].to_unit(g[j]))
+            .collect()
+    }
+
+    fn child(&self, parent: &[f64], u: &[f64], touched: &[bool]) -> Vec<f64> {
+        let mut g = parent.to_vec();
+        for (k, &j) in self.free.iter().enumerate() {
+            if touched[k] {
+                g[j] = self.genes.genes[j].from_unit(u[k]);
+            }
+        }
+        self.genes.repair(&mut g);
+        g
+    }
+
+    /// Replaces the evaluated generation by the next one (elites, then offspring).
+    pub fn breed(&mut self) {
+        assert!(
+            !self.state.evals.is_empty(),
+            "breed() needs an evaluated generation"
+        );
+        let n = self.config.population;
+        let gen_next = self.state.generation + 1;
+        let seed = self.state.seed;
+        let rank = self.ranking();
+        let mut next: Vec<Vec<f64>> = Vec::with_capacity(n);
+        for &i in rank.iter().take(self.config.elitism) {
+            next.push(self.state.genomes[i].clone());
+        }
+        let mut pair = 0u64;
+        while next.len() < n {
+            let mut rng = stream(seed, gen_next, pair, P_BREED);
+            pair += 1;
+            let (pa, pb) = (self.tournament(&mut rng), self.tournament(&mut rng));
+            let (ga, gb) = (&self.state.genomes[pa], &self.state.genomes[pb]);
+            let (mut ua, mut ub) = (self.units(ga), self.units(gb));
+            let nf = self.free.len();
+            let (mut ta, mut tb) = (vec![false; nf], vec![false; nf]);
+            self.config
+                .crossover
+                .apply(&mut rng, &mut ua, &mut ub, &mut ta, &mut tb);
+            self.config.mutation.apply(&mut rng, &mut ua, &mut ta);
+            self.config.mutation.apply(&mut rng, &mut ub, &mut tb);
+            let ca = self.child(ga, &ua, &ta);
+            let cb = self.child(gb, &ub, &tb);
+            next.push(ca);
+            if next.len() < n {
+                next.push(cb);
+            }
+        }
+        // stall: re-seed part of the offspring around the best and at random
+        self.state.reseeded = false;
+        if let (Some(s), Some(best)) = (self.config.stall, self.state.best.as_ref()) {
+            if self.state.since_reseed >= s.generations {
+                let slots = n - self.config.elitism;
+                let count = ((slots as f64) * s.fraction).round() as usize;
+                let bu = self.units(&best.genes);
+                for k in 0..count {
+                    let mut rng = stream(seed, gen_next, k as u64, P_RESEED);
+                    let nf = self.free.len();
+                    let u: Vec<f64> = if k % 2 == 0 {
+                        (0..nf)
+                            .map(|j| {
+                                let z: f64 = rng.sample(StandardNormal);
+                                (bu[j] + s.sigma * z).clamp(0.0, 1.0)
+                            })
+                            .collect()
+                    } else {
+                        (0..nf).map(|_| rng.gen()).collect()
+                    };
+                    let g = self.child(&best.genes, &u, &vec![true; nf]);
+                    next[self.config.elitism + k] = g;
+                }
+                self.state.since_reseed = 0;
+                self.state.reseeded = count > 0;
+            }
+        }
+        self.state.genomes = next;
+        self.state.evals.clear();
+        self.state.generation = gen_next;
+    }
+
+    /// The deterministic termination tests (everything but time, cancel and observers).
+    pub fn check_termination(&self) -> Option<TerminationReason> {
+        let t = &self.config.termination;
+        let st = &self.state;
+        if let (Some(target), Some(b)) = (t.target_cost, &st.best) {
+            if b.eval.is_feasible() && b.eval.cost <= target {
+                return Some(TerminationReason::TargetCost);
+            }
+        }
+        if let Some(m) = t.max_generations {
+            if st.generation + 1 >= m {
+                return Some(TerminationReason::MaxGenerations);
+            }
+        }
+        if let Some(m) = t.max_evaluations {
+            if st.evaluations >= m {
+                return Some(TerminationReason::MaxEvaluations);
+            }
+        }
+        if let Some(w) = t.stall_generations {
+            if st.since_improvement >= w {
+                return Some(TerminationReason::Stalled);
+            }
+        }
+        None
+    }
+
+    /// The best individual so far.
+    pub fn best(&self) -> Option<&Individual> {
+        self.state.best.as_ref()
+    }
+
+    /// Runs to termination: evaluate, tell, observe, test, breed. `cancel` stops after the
+    /// current generation (state stays resumable). The optional polish runs at the end.
+    pub fn run<P: Problem + ?Sized>(
+        &mut self,
+        problem: &P,
+        observer: &mut dyn Observer,
+        cancel: Option<&AtomicBool>,
+    ) -> GaResult {
+        if let Some(reason) = self.state.finished {
+            return self.result(reason);
+        }
+        let reason = loop {
+            let t0 = Instant::now();
+            if self.state.evals.is_empty() {
+                let asked = self.ask();
+                let evals = if asked.is_empty() {
+                    Vec::new()
+                } else {
+                    problem.evaluate_batch(&asked)
+                };
+                let before = self.state.evaluations;
+                let (stats, improved) = self.tell(&asked, evals);
+                if improved {
+                    if let Some(b) = &self.state.best {
+                        observer.on_new_best(b, stats.generation);
+                    }
+                }
+                let dt = t0.elapsed().as_secs_f64();
+                let timing = Timing {
+                    elapsed: self.elapsed(),
+                    evals_per_s: if dt > 0.0 {
+                        (self.state.evaluations - before) as f64 / dt
+                    } else {
+                        0.0
+                    },
+                };
+                if stats.reseeded {
+                    observer.on_event(&Event::Reseeded {
+                        generation: stats.generation,
+                        count: 0,
+                    });
+                }
+                if observer.on_generation(&stats, self, &timing) == Control::Stop {
+                    break TerminationReason::ObserverStop;
+                }
+            }
+            if let Some(r) = self.check_termination() {
+                break r;
+            }
+            if let Some(limit) = self.config.termination.max_time_s {
+                if self.elapsed().as_secs_f64() >= limit {
+                    break TerminationReason::TimeBudget;
+                }
+            }
+            if cancel.is_some_and(|c| c.load(Ordering::SeqCst)) {
+                // breed first, so a resume continues with the next generation
+                self.breed();
+                return self.result(TerminationReason::Cancelled);
+            }
+            self.breed();
+        };
+        if !matches!(reason, TerminationReason::ObserverStop) {
+            self.polish(problem, observer);
+        }
+        self.state.finished = Some(reason);
+        let r = self.result(reason);
+        observer.on_finish(&r);
+        r
+    }
+
+    fn result(&self, reason: TerminationReason) -> GaResult {
+        GaResult {
+            best: self.state.best.clone().unwrap_or(Individual {
+                genes: self.state.genomes.first().cloned().unwrap_or_default(),
+                eval: Evaluation::failed(f64::INFINITY, "no evaluation"),
+            }),
+            reason,
+            generations: self.state.generation + 1,
+            evaluations: self.state.evaluations,
+            cache_hits: self.state.cache_hits,
+            seed: self.state.seed,
+        }
+    }
+
+    fn eval_one<P: Problem + ?Sized>(&mut self, problem: &P, g: &[f64]) -> Evaluation {
+        let k = bits(g);
+        if let Some(e) = self.cache.get(&k) {
+            self.state.cache_hits += 1;
+            return e.clone();
+        }
+        self.state.evaluations += 1;
+        let e = problem.evaluate(g);
+        self.remember(g, e.clone());
+        e
+    }
+
+    /// Bounded Nelder–Mead from the best in unit coordinates; keeps the result only if better.
+    fn polish<P: Problem + ?Sized>(&mut self, problem: &P, observer: &mut dyn Observer) {
+        let Some(Polish::NelderMead {
+            max_evaluations,
+            step,
+        }) = self.config.polish
+        else {
+            return;
+        };
+        if self.state.polished || self.free.is_empty() {
+            return;
+        }
+        let Some(best) = self.state.best.clone() else {
+            return;
+        };
+        let budget_left = self
+            .config
+            .termination
+            .max_evaluations
+            .map_or(u64::MAX, |m| m.saturating_sub(self.state.evaluations));
+        let budget = max_evaluations.min(budget_left);
+        observer.on_event(&Event::PolishStarted {
+            evaluations: budget,
+        });
+        let c = self.config.constraints;
+        let nf = self.free.len();
+        let start = self.state.evaluations;
+        let to_genome = |e: &Engine, u: &[f64]| e.child(&best.genes, u, &vec![true; nf]);
+        let u0 = self.units(&best.genes);
+        let mut simplex: Vec<(Vec<f64>, Evaluation)> = vec![(u0.clone(), best.eval.clone())];
+        for j in 0..nf {
+            let mut u = u0.clone();
+            u[j] = if u[j] + step <= 1.0 {
+                u[j] + step
+            } else {
+                u[j] - step
+            };
+            if self.state.evaluations - start >= budget {
+                break;
+            }
+            let g = to_genome(self, &u);
+            let e = self.eval_one(problem, &g);
+            simplex.push((u, e));
+        }
+        let cmp = |a: &(Vec<f64>, Evaluation), b: &(Vec<f64>, Evaluation)| {
+            if better(&c, &a.1, &b.1) {
+                std::cmp::Ordering::Less
+            } else if better(&c, &b.1, &a.1) {
+                std::cmp::Ordering::Greater
+            } else {
+                std::cmp::Ordering::Equal
+            }
+        };
+        while simplex.len() == nf + 1 && self.state.evaluations - start < budget {
+            simplex.sort_by(cmp);
+            let worst = simplex[nf].clone();
+            let mut centroid = vec![0.0; nf];
+            for (u, _) in &simplex[..nf] {
+                for j in 0..nf {
+                    centroid[j] += u[j] / nf as f64;
+                }
+            }
+            let point = |t: f64| -> Vec<f64> {
+                (0..nf)
+                    .map(|j| (centroid[j] + t * (worst.0[j] - centroid[j])).clamp(0.0, 1.0))
+                    .collect()
+            };
+            let ur = point(-1.0);
+            let er = self.eval_one(problem, &to_genome(self, &ur));
+            if better(&c, &er, &simplex[0].1) {
+                let ue = point(-2.0);
+                if self.state.evaluations - start >= budget {
+                    simplex[nf] = (ur, er);
+                    break;
+                }
+                let ee = self.eval_one(problem, &to_genome(self, &ue));
+                simplex[nf] = if better(&c, &ee, &er) {
+                    (ue, ee)
+                } else {
+                    (ur, er)
+                };
+            } else if better(&c, &er, &simplex[nf - 1].1) {
+                simplex[nf] = (ur, er);
+            } else {
+                if self.state.evaluations - start >= budget {
+                    break;
+                }
+                let uc = point(0.5);
+                let ec = self.eval_one(problem, &to_genome(self, &uc));
+                if better(&c, &ec, &worst.1) {
+                    simplex[nf] = (uc, ec);
+                } else {
+                    // shrink towards the best
+                    let b0 = simplex[0].0.clone();
+                    for k in 1..=nf {
+                        if self.state.evaluations - start >= budget {
+                            break;
+                        }
+                        let u: Vec<f64> = (0..nf)
+                            .map(|j| b0[j] + 0.5 * (simplex[k].0[j] - b0[j]))
+                            .collect();
+                        let e = self.eval_one(problem, &to_genome(self, &u));
+                        simplex[k] = (u, e);
+                    }
+                }
+            }
+            // a collapsed simplex cannot improve further
+            let spread = simplex
+                .iter()
+                .map(|(u, _)| {
+                    u.iter()
+                        .zip(&simplex[0].0)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max)
+                })
+                .fold(0.0, f64::max);
+            if spread < 1e-12 {
+                break;
+            }
+        }
+        simplex.sort_by(cmp);
+        if let Some((u, e)) = simplex.into_iter().next() {
+            if better(&c, &e, &best.eval) {
+                observer.on_event(&Event::PolishImproved {
+                    from: best.eval.cost,
+                    to: e.cost,
+                });
+                let g = to_genome(self, &u);
+                let ind = Individual { genes: g, eval: e };
+                observer.on_new_best(&ind, self.state.generation);
+                self.state.best = Some(ind);
+            }
+        }
+        self.state.polished = true;
+    }
+}
+
+fn diversity(genes: &GeneSet, free: &[usize], pop: &[Vec<f64>]) -> f64 {
+    if free.is_empty() || pop.len() < 2 {
+        return 0.0;
+    }
+    let n = pop.len() as f64;
+    let mut total = 0.0;
+    for &j in free {
+        let g = &genes.genes[j];
+        let mut s = 0.0;
+        for x in pop {
+            s += g.to_unit(x[j]);
+        }
+        let m = s / n;
+        let mut v = 0.0;
+        for x in pop {
+            let d = g.to_unit(x[j]) - m;
+            v += d * d;
+        }
+        total += (v / n).sqrt();
+    }
+    total / free.len() as f64
+}

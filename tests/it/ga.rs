@@ -1,0 +1,404 @@
+//! GA engine: known optima, determinism across threads, exact resume, checkpoint errors,
+//! operator invariants.
+
+use mrtune::ga::checkpoint::{self, CheckpointError};
+use mrtune::ga::samples::{Function, TestProblem};
+use mrtune::ga::*;
+use proptest::prelude::*;
+
+fn config(gens: u64) -> GaConfig {
+    GaConfig {
+        termination: Termination {
+            max_generations: Some(gens),
+            ..Default::default()
+        },
+        ..Default::default()
+    }
+}
+
+fn solve(f: Function, seed: u64, cfg: GaConfig) -> (GaResult, TestProblem) {
+    let p = TestProblem::new(f, 10);
+    let mut e = Engine::new(cfg, p.genes().clone(), seed, &[]).unwrap();
+    (e.run(&p, &mut Quiet, None), p)
+}
+
+/// Default settings (population 40, 500 generations ≈ 18 000 evaluations after the cache),
+/// 10-D, seeds 0..10: every seed reaches the stated target. Targets were chosen from measured
+/// worst cases with a margin (README, "GA engine"): sphere 1.3e-6, Rosenbrock 7.2, Rastrigin
+/// 1.0e-4, Ackley 3.7e-3, bound optimum exact, constrained 8.1e-2.
+#[test]
+fn default_ga_reaches_stated_targets_on_ten_seeds() {
+    let targets = [
+        (Function::Sphere, 1e-5),
+        (Function::Rosenbrock, 10.0),
+        (Function::Rastrigin, 1e-3),
+        (Function::Ackley, 1e-2),
+        (Function::BoundOptimum, 1e-12),
+        (Function::Constrained, 0.2),
+    ];
+    for (f, target) in targets {
+        for seed in 0..10 {
+            let (r, p) = solve(f, seed, config(500));
+            assert!(r.best.eval.is_feasible(), "{f:?} seed {seed}: infeasible");
+            let gap = r.best.eval.cost - p.optimum();
+            assert!(
+                gap >= -1e-9 && gap < target,
+                "{f:?} seed {seed}: gap {gap} >= {target}"
+            );
+            assert!(r.evaluations <= 20_000);
+        }
+    }
+}
+
+/// The optimum on a bound is hit exactly (clamping keeps the bound value reachable).
+#[test]
+fn bound_optimum_is_exact() {
+    let (r, _) = solve(Function::BoundOptimum, 3, config(300));
+    assert!(r.best.genes.iter().all(|&x| x == 5.0), "{:?}", r.best.genes);
+}
+
+/// Nelder–Mead polish spends its own budget and never makes the best worse; on Rosenbrock
+/// (a curved valley the GA crawls along) it improves every one of 5 seeds.
+#[test]
+fn polish_improves_rosenbrock_within_its_budget() {
+    for seed in 0..5 {
+        let (plain, _) = solve(Function::Rosenbrock, seed, config(200));
+        let mut cfg = config(200);
+        cfg.polish = Some(Polish::NelderMead {
+            max_evaluations: 3000,
+            step: 0.05,
+        });
+        let (pol, _) = solve(Function::Rosenbrock, seed, cfg);
+        assert!(pol.best.eval.cost < plain.best.eval.cost, "seed {seed}");
+        assert!(pol.evaluations <= plain.evaluations + 3000);
+    }
+}
+
+#[test]
+fn termination_reasons_are_named() {
+    let mut cfg = config(10_000);
+    cfg.termination.target_cost = Some(1e-3);
+    assert_eq!(
+        solve(Function::Sphere, 1, cfg).0.reason,
+        TerminationReason::TargetCost
+    );
+    let mut cfg = config(10_000);
+    cfg.termination.max_evaluations = Some(1000);
+    let (r, _) = solve(Function::Sphere, 1, cfg);
+    assert_eq!(r.reason, TerminationReason::MaxEvaluations);
+    assert!(r.evaluations >= 1000 && r.evaluations < 1040);
+    let mut cfg = config(10_000);
+    cfg.termination.stall_generations = Some(15);
+    cfg.termination.stall_tolerance = 1e-3;
+    assert_eq!(
+        solve(Function::Sphere, 1, cfg).0.reason,
+        TerminationReason::Stalled
+    );
+    assert_eq!(solve(Function::Sphere, 1, config(7)).0.generations, 7);
+    // an external cancel flag stops after the current generation
+    let flag = std::sync::atomic::AtomicBool::new(true);
+    let p = TestProblem::new(Function::Sphere, 10);
+    let mut e = Engine::new(config(100), p.genes().clone(), 1, &[]).unwrap();
+    assert_eq!(
+        e.run(&p, &mut Quiet, Some(&flag)).reason,
+        TerminationReason::Cancelled
+    );
+}
+
+/// Elites and clones are never re-evaluated: the cache is hit and evaluations stay below
+/// generations × population.
+#[test]
+fn cache_prevents_reevaluation() {
+    let (r, _) = solve(Function::Sphere, 2, config(50));
+    assert!(
+        r.cache_hits >= 2 * 49,
+        "elites alone give 2 hits per generation: {}",
+        r.cache_hits
+    );
+    assert_eq!(r.evaluations + r.cache_hits, 50 * 40);
+}
+
+#[test]
+fn stall_reseeding_is_reported() {
+    let mut cfg = config(300);
+    cfg.stall = Some(StallReseed {
+        generations: 5,
+        fraction: 0.5,
+        sigma: 0.05,
+    });
+    let p = TestProblem::new(Function::Rastrigin, 10);
+    let mut e = Engine::new(cfg, p.genes().clone(), 4, &[]).unwrap();
+    struct Count(usize);
+    impl Observer for Count {
+        fn on_event(&mut self, ev: &Event) {
+            if matches!(ev, Event::Reseeded { .. }) {
+                self.0 += 1;
+            }
+        }
+    }
+    let mut c = Count(0);
+    e.run(&p, &mut c, None);
+    assert!(c.0 > 0);
+    assert_eq!(c.0, e.state.history.iter().filter(|h| h.reseeded).count());
+}
+
+/// Seed genomes (warm start) enter the first population, repaired into bounds.
+#[test]
+fn seed_genomes_warm_start() {
+    let p = TestProblem::new(Function::Sphere, 10);
+    let mut e = Engine::new(
+        config(1),
+        p.genes().clone(),
+        0,
+        &[vec![0.0; 10], vec![99.0; 10]],
+    )
+    .unwrap();
+    assert_eq!(e.state.genomes[0], vec![0.0; 10]);
+    assert_eq!(e.state.genomes[1], vec![5.12; 10]);
+    let r = e.run(&p, &mut Quiet, None);
+    assert_eq!(r.best.eval.cost, 0.0);
+}
+
+fn history_bits(e: &Engine) -> Vec<u64> {
+    let mut v = Vec::new();
+    for h in &e.state.history {
+        for x in [
+            h.best_cost,
+            h.gen_best,
+            h.mean,
+            h.median,
+            h.worst,
+            h.diversity,
+        ] {
+            v.push(x.to_bits());
+        }
+        v.push(h.evaluations);
+        v.push(h.cache_hits);
+    }
+    v
+}
+
+fn run_with_threads(threads: usize, f: Function, cfg: GaConfig, seed: u64) -> Engine {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| {
+        let p = TestProblem::new(f, 10);
+        let mut e = Engine::new(cfg, p.genes().clone(), seed, &[]).unwrap();
+        e.run(&p, &mut Quiet, None);
+        e
+    })
+}
+
+#[test]
+fn identical_bits_at_1_2_and_8_threads() {
+    let mut cfg = config(120);
+    cfg.stall = Some(StallReseed {
+        generations: 10,
+        fraction: 0.3,
+        sigma: 0.1,
+    });
+    cfg.polish = Some(Polish::NelderMead {
+        max_evaluations: 200,
+        step: 0.05,
+    });
+    let a = run_with_threads(1, Function::Rastrigin, cfg.clone(), 11);
+    for t in [2, 8] {
+        let b = run_with_threads(t, Function::Rastrigin, cfg.clone(), 11);
+        assert_eq!(history_bits(&a), history_bits(&b), "{t} threads");
+        assert_eq!(a.state.best, b.state.best);
+        assert_eq!(a.state.genomes, b.state.genomes);
+    }
+}
+
+/// Observer that snapshots the engine at one generation.
+struct SnapAt(u64, Option<Vec<u8>>);
+impl Observer for SnapAt {
+    fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
+        if s.generation == self.0 {
+            self.1 = Some(checkpoint::to_bytes(e, "fp"));
+        }
+        Control::Continue
+    }
+}
+
+#[test]
+fn resume_from_any_checkpoint_is_bit_identical() {
+    let mut cfg = config(60);
+    cfg.stall = Some(StallReseed {
+        generations: 6,
+        fraction: 0.3,
+        sigma: 0.1,
+    });
+    cfg.polish = Some(Polish::NelderMead {
+        max_evaluations: 150,
+        step: 0.05,
+    });
+    let p = TestProblem::new(Function::Ackley, 10);
+    let mut full = Engine::new(cfg.clone(), p.genes().clone(), 5, &[]).unwrap();
+    let rf = full.run(&p, &mut Quiet, None);
+    for k in [0, 1, 17, 42, 58] {
+        let mut e = Engine::new(cfg.clone(), p.genes().clone(), 5, &[]).unwrap();
+        let mut snap = SnapAt(k, None);
+        e.run(&p, &mut snap, None);
+        let bytes = snap.1.expect("snapshot taken");
+        let mut resumed = checkpoint::from_bytes(&bytes, "fp").unwrap();
+        let rr = resumed.run(&p, &mut Quiet, None);
+        assert_eq!(rf, rr, "resume at generation {k}");
+        assert_eq!(
+            history_bits(&full),
+            history_bits(&resumed),
+            "history after resume at {k}"
+        );
+    }
+    // a cancelled run saved and resumed also ends where the uninterrupted one does
+    let flag = std::sync::atomic::AtomicBool::new(true);
+    let mut e = Engine::new(cfg.clone(), p.genes().clone(), 5, &[]).unwrap();
+    e.run(&p, &mut Quiet, Some(&flag));
+    let mut resumed = checkpoint::from_bytes(&checkpoint::to_bytes(&e, "fp"), "fp").unwrap();
+    assert_eq!(resumed.run(&p, &mut Quiet, None), rf);
+}
+
+#[test]
+fn bad_checkpoints_are_clear_errors() {
+    let p = TestProblem::new(Function::Sphere, 10);
+    let mut e = Engine::new(config(3), p.genes().clone(), 5, &[]).unwrap();
+    e.run(&p, &mut Quiet, None);
+    let good = checkpoint::to_bytes(&e, "fp");
+    assert!(checkpoint::from_bytes(&good, "fp").is_ok());
+    for cut in [0, 5, 30, good.len() / 2, good.len() - 1] {
+        let r = checkpoint::from_bytes(&good[..cut], "fp");
+        assert!(
+            matches!(r, Err(CheckpointError::Truncated { .. })),
+            "cut {cut}: {:?}",
+            r.err()
+        );
+    }
+    let mut bad = good.clone();
+    let last = bad.len() - 3;
+    bad[last] ^= 0xff;
+    assert_eq!(
+        checkpoint::from_bytes(&bad, "fp").err(),
+        Some(CheckpointError::Checksum)
+    );
+    let mut v2 = good.clone();
+    v2[12] = 99;
+    assert!(matches!(
+        checkpoint::from_bytes(&v2, "fp"),
+        Err(CheckpointError::Version { found: 99, .. })
+    ));
+    assert_eq!(
+        checkpoint::from_bytes(b"hello world, this is not it", "fp").err(),
+        Some(CheckpointError::BadMagic)
+    );
+    assert_eq!(
+        checkpoint::from_bytes(&good, "other").err(),
+        Some(CheckpointError::ProblemMismatch)
+    );
+}
+
+#[test]
+fn ask_tell_drives_the_same_run() {
+    let p = TestProblem::new(Function::Sphere, 10);
+    let cfg = config(30);
+    let mut a = Engine::new(cfg.clone(), p.genes().clone(), 9, &[]).unwrap();
+    let ra = a.run(&p, &mut Quiet, None);
+    let mut b = Engine::new(cfg, p.genes().clone(), 9, &[]).unwrap();
+    loop {
+        let asked = b.ask();
+        let evals: Vec<Evaluation> = asked.iter().map(|g| p.evaluate(g)).collect();
+        b.tell(&asked, evals);
+        if b.check_termination().is_some() {
+            break;
+        }
+        b.breed();
+    }
+    assert_eq!(b.best().unwrap(), &ra.best);
+    assert_eq!(history_bits(&a), history_bits(&b));
+}
+
+#[test]
+fn bad_gene_and_ga_settings_are_rejected() {
+    let genes = GeneSet {
+        genes: vec![Gene::real("kp", "kg", 5.0, 1.0, Scale::Linear)],
+        ordered: vec![],
+    };
+    let e = Engine::new(config(3), genes, 0, &[])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("kp") && e.contains("lower bound 5 > upper bound 1"),
+        "{e}"
+    );
+    let genes = GeneSet {
+        genes: vec![Gene::real("ki", "N·s/m", 0.0, 1.0, Scale::Log)],
+        ordered: vec![],
+    };
+    assert!(Engine::new(config(3), genes, 0, &[])
+        .unwrap_err()
+        .to_string()
+        .contains("log scale"));
+    let mut cfg = config(3);
+    cfg.elitism = 40;
+    let genes = TestProblem::new(Function::Sphere, 2).genes().clone();
+    assert!(Engine::new(cfg, genes, 0, &[])
+        .unwrap_err()
+        .to_string()
+        .contains("ga.elitism"));
+}
+
+fn mixed_genes() -> GeneSet {
+    GeneSet {
+        genes: vec![
+            Gene::real("kp", "kg", 0.0, 30.0, Scale::Linear),
+            Gene::real("ki", "N·s/m", 1.0, 5000.0, Scale::Log),
+            Gene::integer("n", "-", -3, 7),
+            Gene::frozen("kd", "kg·s", 0.0),
+            Gene::real("b0", "-", -1.0, 1.0, Scale::Linear),
+            Gene::real("b1", "-", -1.0, 1.0, Scale::Linear),
+            Gene::real("b2", "-", -1.0, 1.0, Scale::Linear),
+        ],
+        ordered: vec![vec![4, 5, 6]],
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+    /// Every genome the engine produces, through any operator combination and re-seeding,
+    /// stays in bounds, keeps integers integral, frozen genes fixed, and groups ordered.
+    #[test]
+    fn operators_never_leave_bounds_and_groups_stay_ordered(seed in any::<u64>(), blx in any::<bool>(), gauss in any::<bool>()) {
+        let genes = mixed_genes();
+        let mut cfg = config(8);
+        cfg.population = 16;
+        cfg.crossover = if blx { Crossover::Blx { probability: 0.9, alpha: 0.5 } } else { Crossover::Sbx { probability: 0.9, eta: 2.0 } };
+        cfg.mutation = if gauss { Mutation::Gaussian { sigma: 0.5, rate: Some(0.5) } } else { Mutation::Polynomial { eta: 1.0, rate: Some(0.5) } };
+        cfg.stall = Some(StallReseed { generations: 1, fraction: 0.5, sigma: 0.5 });
+        let mut e = Engine::new(cfg, genes.clone(), seed, &[]).unwrap();
+        for _ in 0..8 {
+            for g in &e.state.genomes {
+                prop_assert!(genes.is_valid(g), "{:?}", g);
+            }
+            let asked = e.ask();
+            // a random-ish cost keeps selection busy
+            let evals = asked.iter().map(|g| Evaluation::feasible(g.iter().map(|x| (x * 7.1).sin()).sum())).collect();
+            e.tell(&asked, evals);
+            e.breed();
+        }
+    }
+
+    /// decode(encode(x)) == x: exact for integer and frozen genes, and for real genes within
+    /// 4 ulps (the unit map is a float affine/log transform).
+    #[test]
+    fn unit_map_round_trips(u in 0.0..=1.0f64, k in -3i64..=7) {
+        for g in mixed_genes().genes {
+            let x = match g.kind { GeneKind::Integer { .. } => k as f64, _ => g.from_unit(u) };
+            let y = g.from_unit(g.to_unit(x));
+            match g.kind {
+                GeneKind::Real { .. } => prop_assert!((x - y).abs() <= 4.0 * f64::EPSILON * x.abs().max(1e-300), "{} {x} {y}", g.name),
+                _ => prop_assert_eq!(x, y),
+            }
+        }
+    }
+}
