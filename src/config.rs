@@ -851,13 +851,20 @@ impl FuzzyPidConfig {
                 ));
             }
             for (i, w) in bp.windows(2).enumerate() {
-                if !(w[0].is_finite() && w[1].is_finite() && w[1] > w[0]) {
+                if !(w[0].is_finite() && w[1].is_finite() && w[1] >= w[0]) {
                     return Err(ConfigError::range(
                         format!("{key}.{name}[{}]", i + 1),
                         w[1],
-                        "breakpoints must be finite and strictly ascending",
+                        "breakpoints must be finite and non-decreasing",
                     ));
                 }
+            }
+            if bp[0] >= bp[bp.len() - 1] {
+                return Err(ConfigError::range(
+                    format!("{key}.{name}"),
+                    format!("[{}, {}]", bp[0], bp[bp.len() - 1]),
+                    "the first breakpoint must be below the last",
+                ));
             }
             if bp[0] < -1.0 || bp[bp.len() - 1] > 1.0 {
                 return Err(ConfigError::range(

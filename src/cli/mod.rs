@@ -7,8 +7,13 @@
 //! - 3: I/O failure while writing results
 //! - 130 / 143: interrupted by SIGINT / SIGTERM (state saved)
 
+mod export;
+mod plots;
+mod report;
 mod simulate;
+mod tune;
 mod util;
+mod verify;
 
 use std::process::ExitCode;
 
@@ -62,6 +67,12 @@ struct Cli {
 enum Command {
     /// Simulate the rig (passive baseline and one controller) at each excitation frequency.
     Simulate(simulate::Args),
+    /// Tune a controller with the GA; writes a results folder.
+    Tune(tune::Args),
+    /// Re-simulate gain sets and compare every metric (exit 1 on a regression).
+    Verify(verify::Args),
+    /// Export a gain set for MATLAB, C or other tools.
+    Export(export::Args),
 }
 
 /// Entry point of the binary.
@@ -76,6 +87,9 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Simulate(a) => simulate::run(a),
+        Command::Tune(a) => tune::run(a),
+        Command::Verify(a) => verify::run(a),
+        Command::Export(a) => export::run(a),
     };
     match result {
         Ok(code) => code,

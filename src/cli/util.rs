@@ -45,7 +45,6 @@ pub fn ensure_new(path: &Path, force: bool) -> Result<(), Failure> {
 }
 
 /// Writes `bytes` to `path` atomically: temp file in the same folder, fsync, rename.
-#[allow(dead_code)] // used by `tune` (next)
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
     let dir = path
         .parent()

@@ -129,6 +129,25 @@ mod tests {
         }
     }
 
+    /// Tuning may make two interior breakpoints coincide; the partition must stay finite.
+    #[test]
+    fn coincident_breakpoints_stay_a_partition_of_unity() {
+        let cfg = FuzzyPidConfig {
+            accel_breakpoints: vec![-1.0, 0.2, 0.2, 0.2, 1.0],
+            ..FuzzyPidConfig::default()
+        };
+        let s = FuzzyScheduler::new(&cfg);
+        for k in -100..=100 {
+            let u = k as f64 / 100.0;
+            let mu = s.accel_membership(u);
+            assert!(
+                (mu.iter().sum::<f64>() - 1.0).abs() < 1e-12 && mu.iter().all(|m| m.is_finite())
+            );
+            let (kp, ki) = s.schedule(5.0 * u, 0.01);
+            assert!(kp.is_finite() && ki.is_finite());
+        }
+    }
+
     #[test]
     fn memberships_are_a_partition_of_unity_and_match_triangles() {
         let s = FuzzyScheduler::new(&FuzzyPidConfig::default());

@@ -378,6 +378,9 @@ pub struct GaState {
     pub polished: bool,
     /// The current generation was partly re-seeded after a stall.
     pub reseeded: bool,
+    /// How many individuals that re-seed replaced.
+    #[serde(default)]
+    pub reseeded_count: usize,
 }
 
 /// What happened, for observers.
@@ -386,6 +389,21 @@ pub enum Event {
     Reseeded { generation: u64, count: usize },
     PolishStarted { evaluations: u64 },
     PolishImproved { from: f64, to: f64 },
+}
+
+impl std::fmt::Display for Event {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Event::Reseeded { generation, count } => write!(
+                f,
+                "generation {generation}: stalled, re-seeded {count} individuals around the best and at random"
+            ),
+            Event::PolishStarted { evaluations } => {
+                write!(f, "polishing the best with Nelder–Mead (up to {evaluations} evaluations)")
+            }
+            Event::PolishImproved { from, to } => write!(f, "polish improved the best cost from {from:.6} to {to:.6}"),
+        }
+    }
 }
 
 /// Observer verdict.
@@ -571,6 +589,7 @@ impl Engine {
                 finished: None,
                 polished: false,
                 reseeded: false,
+                reseeded_count: 0,
             },
         })
     }
@@ -888,6 +907,7 @@ impl Engine {
                 }
                 self.state.since_reseed = 0;
                 self.state.reseeded = count > 0;
+                self.state.reseeded_count = count;
             }
         }
         self.state.genomes = next;
@@ -966,7 +986,7 @@ impl Engine {
                 if stats.reseeded {
                     observer.on_event(&Event::Reseeded {
                         generation: stats.generation,
-                        count: 0,
+                        count: self.state.reseeded_count,
                     });
                 }
                 if observer.on_generation(&stats, self, &timing) == Control::Stop {

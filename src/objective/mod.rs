@@ -1,1 +1,460 @@
-//! placeholder
+//! The one bridge between physics and optimiser: objectives (`objectives/*.toml`), the codec
+//! from genes to controller parameters, and the tuning [`Problem`].
+//!
+//! A candidate is scored on every scenario (frequency × plant variant) against the passive rig
+//! of that scenario, computed once at construction:
+//!
+//! ```text
+//! J_s = Σ_d w_rms,d · RMS_d/RMS_d,passive + Σ_d w_pk,d · Peak_d/Peak_d,passive
+//!       + w_I · mean(I)/I_max + w_v · (fraction of time with |v| > v_lim)
+//! J   = Σ_s w_s J_s  (weighted-sum)   or   max_s J_s  (worst-case)
+//! ```
+//! Hard requirements are constraints (Deb's rules in the GA), not terms of J: a metric worse
+//! than passive (`no_worse_than_passive`), a force-tracking RMS error above a bound, and a
+//! diverged run (violation ≥ 1000, earlier divergence worse).
+
+pub mod codec;
+pub mod run;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{
+    parse_toml, ConfigError, ControllerConfig, ForceTrackingConfig, RigConfig, SimulationConfig,
+};
+use crate::control::{ForcePi, Outer};
+use crate::ga::{Evaluation, GeneSet, Problem, Report};
+use crate::sim::report::ScenarioReport;
+use crate::sim::{Metrics, Scenario, Simulator};
+pub use codec::{Codec, Family, GeneSpec};
+
+/// Aggregation over scenarios.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Aggregate {
+    #[default]
+    WeightedSum,
+    WorstCase,
+}
+
+/// A plant variant for robust objectives: scale factors on the nominal rig.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Variant {
+    pub name: String,
+    /// Multiplies every mount stiffness.
+    #[serde(default = "unit")]
+    pub stiffness_scale: f64,
+    /// Multiplies every mount's rubber damping.
+    #[serde(default = "unit")]
+    pub damping_scale: f64,
+    /// Multiplies the engine mass.
+    #[serde(default = "unit")]
+    pub mass_scale: f64,
+    /// Multiplies both inertias.
+    #[serde(default = "unit")]
+    pub inertia_scale: f64,
+    /// Multiplies every excitation frequency (engine speed).
+    #[serde(default = "unit")]
+    pub speed_scale: f64,
+    /// Weight of this variant's scenarios in a weighted sum.
+    #[serde(default = "unit")]
+    pub weight: f64,
+}
+
+fn unit() -> f64 {
+    1.0
+}
+
+/// Weights of the soft terms.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Weights {
+    /// RMS ratios to passive for [bounce, pitch, roll].
+    pub rms: [f64; 3],
+    /// Peak ratios to passive.
+    pub peak: [f64; 3],
+    /// Control effort: mean(I)/I_max (spec §4.5: needed, or the GA saturates the current).
+    pub current: f64,
+    /// Fraction of time with |v| beyond the damper model's validity.
+    #[serde(default)]
+    pub over_v_lim: f64,
+}
+
+/// Hard requirements.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HardConstraints {
+    /// Every RMS and peak value at most its passive value.
+    #[serde(default)]
+    pub no_worse_than_passive: bool,
+    /// Force-tracking RMS error bound [N].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_force_tracking_rms_n: Option<f64>,
+}
+
+/// An objective file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectiveConfig {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Excitation frequencies [Hz].
+    pub frequencies_hz: Vec<f64>,
+    /// Weight per frequency (default all 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frequency_weights: Option<Vec<f64>>,
+    #[serde(default)]
+    pub aggregate: Aggregate,
+    /// Overrides the rig's `[simulation]` (dt, duration, window, bounds).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simulation: Option<SimulationConfig>,
+    /// Plant variants (default: the nominal rig only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub variants: Vec<Variant>,
+    pub weights: Weights,
+    #[serde(default)]
+    pub constraints: HardConstraints,
+}
+
+impl ObjectiveConfig {
+    /// Parses and validates an objective file's text.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let o: ObjectiveConfig = parse_toml(text)?;
+        o.validate()?;
+        Ok(o)
+    }
+
+    /// Checks ranges; the error names the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let nonneg = |k: String, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::range(k, v, "must be finite and >= 0"))
+            }
+        };
+        let pos = |k: String, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::range(k, v, "must be finite and > 0"))
+            }
+        };
+        if self.frequencies_hz.is_empty() {
+            return Err(ConfigError::range(
+                "frequencies_hz",
+                "[]",
+                "needs at least one frequency",
+            ));
+        }
+        for (i, f) in self.frequencies_hz.iter().enumerate() {
+            pos(format!("frequencies_hz[{i}]"), *f)?;
+        }
+        if let Some(w) = &self.frequency_weights {
+            if w.len() != self.frequencies_hz.len() {
+                return Err(ConfigError::range(
+                    "frequency_weights",
+                    format!("{} values", w.len()),
+                    "needs one weight per frequency",
+                ));
+            }
+            for (i, x) in w.iter().enumerate() {
+                nonneg(format!("frequency_weights[{i}]"), *x)?;
+            }
+        }
+        if let Some(s) = &self.simulation {
+            s.validate()?;
+        }
+        for (i, v) in self.variants.iter().enumerate() {
+            for (k, x) in [
+                ("stiffness_scale", v.stiffness_scale),
+                ("mass_scale", v.mass_scale),
+                ("inertia_scale", v.inertia_scale),
+                ("speed_scale", v.speed_scale),
+            ] {
+                pos(format!("variants[{i}].{k}"), x)?;
+            }
+            nonneg(format!("variants[{i}].damping_scale"), v.damping_scale)?;
+            nonneg(format!("variants[{i}].weight"), v.weight)?;
+        }
+        for d in 0..3 {
+            nonneg(format!("weights.rms[{d}]"), self.weights.rms[d])?;
+            nonneg(format!("weights.peak[{d}]"), self.weights.peak[d])?;
+        }
+        nonneg("weights.current".into(), self.weights.current)?;
+        nonneg("weights.over_v_lim".into(), self.weights.over_v_lim)?;
+        if let Some(b) = self.constraints.max_force_tracking_rms_n {
+            pos("constraints.max_force_tracking_rms_n".into(), b)?;
+        }
+        Ok(())
+    }
+
+    /// The variants, or the nominal rig alone.
+    pub fn variants_or_nominal(&self) -> Vec<Variant> {
+        if self.variants.is_empty() {
+            vec![Variant {
+                name: "nominal".into(),
+                stiffness_scale: 1.0,
+                damping_scale: 1.0,
+                mass_scale: 1.0,
+                inertia_scale: 1.0,
+                speed_scale: 1.0,
+                weight: 1.0,
+            }]
+        } else {
+            self.variants.clone()
+        }
+    }
+}
+
+/// The rig of a variant.
+pub fn variant_rig(rig: &RigConfig, v: &Variant, sim: Option<&SimulationConfig>) -> RigConfig {
+    let mut r = rig.clone();
+    for m in &mut r.plant.mounts {
+        m.stiffness_n_per_m *= v.stiffness_scale;
+        m.damping_n_s_per_m *= v.damping_scale;
+    }
+    r.plant.engine_mass_kg *= v.mass_scale;
+    r.plant.pitch_inertia_kg_m2 *= v.inertia_scale;
+    r.plant.roll_inertia_kg_m2 *= v.inertia_scale;
+    if let Some(s) = sim {
+        r.simulation = *s;
+    }
+    r
+}
+
+/// One scenario ready to score: the variant's simulator, excitation, passive metrics, weight.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// `5Hz` for the nominal rig, `stiff+20%@5Hz` for a variant.
+    pub label: String,
+    pub frequency_hz: f64,
+    pub weight: f64,
+    pub sim: Simulator,
+    pub scenario: Scenario,
+    pub passive: Metrics,
+}
+
+/// A candidate's full score.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Score {
+    pub cost: f64,
+    pub violation: f64,
+    pub failure: Option<String>,
+    /// Per-scenario cost J_s.
+    pub scenario_costs: Vec<f64>,
+    pub reports: Vec<ScenarioReport>,
+}
+
+/// Scores controllers of one family on one rig against one objective.
+#[derive(Debug, Clone)]
+pub struct Evaluator {
+    pub objective: ObjectiveConfig,
+    pub prepared: Vec<Prepared>,
+    pub i_max: f64,
+}
+
+/// The objective cannot be set up (the passive rig itself diverges, or a variant is invalid).
+#[derive(Debug, thiserror::Error)]
+pub enum ObjectiveError {
+    #[error("scenario {label}: the passive rig diverges ({why}); check the plant and excitation")]
+    PassiveDiverged { label: String, why: String },
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+}
+
+impl Evaluator {
+    /// Prepares every scenario (runs the passive baselines once).
+    pub fn new(rig: &RigConfig, objective: &ObjectiveConfig) -> Result<Self, ObjectiveError> {
+        objective.validate()?;
+        let mut prepared = Vec::new();
+        let variants = objective.variants_or_nominal();
+        let nominal_only = objective.variants.is_empty();
+        for v in &variants {
+            let r = variant_rig(rig, v, objective.simulation.as_ref());
+            r.validate()?;
+            let sim = Simulator::new(&r);
+            let passive = sim.passive();
+            for (k, &f0) in objective.frequencies_hz.iter().enumerate() {
+                let f = f0 * v.speed_scale;
+                let label = if nominal_only {
+                    format!("{}Hz", fmt_num(f))
+                } else {
+                    format!("{}@{}Hz", v.name, fmt_num(f))
+                };
+                let sc = sim.scenario(f);
+                let p = passive.run(&sc, &mut passive.workspace()).map_err(|d| {
+                    ObjectiveError::PassiveDiverged {
+                        label: label.clone(),
+                        why: d.to_string(),
+                    }
+                })?;
+                let fw = objective.frequency_weights.as_ref().map_or(1.0, |w| w[k]);
+                prepared.push(Prepared {
+                    label,
+                    frequency_hz: f,
+                    weight: fw * v.weight,
+                    sim: sim.clone(),
+                    scenario: sc,
+                    passive: p,
+                });
+            }
+        }
+        Ok(Evaluator {
+            objective: objective.clone(),
+            prepared,
+            i_max: rig.damper.i_max_a,
+        })
+    }
+
+    /// Scores one controller (with its force-loop gains) on every scenario.
+    pub fn score(&self, controller: &ControllerConfig, ft: &ForceTrackingConfig) -> Score {
+        let w = &self.objective.weights;
+        let hc = &self.objective.constraints;
+        let mut costs = Vec::with_capacity(self.prepared.len());
+        let mut reports = Vec::with_capacity(self.prepared.len());
+        let mut violation = 0.0;
+        let mut failure = None;
+        for p in &self.prepared {
+            let mut sim = p.sim.clone();
+            sim.outer = Outer::from_config(controller, sim.i_max);
+            sim.force_pi = ForcePi {
+                kp: ft.kp_a_per_n,
+                ki: ft.ki_a_per_n_s,
+                i_max: sim.i_max,
+            };
+            let mut ws = sim.workspace();
+            let out = sim.run(&p.scenario, &mut ws);
+            let mut r = ScenarioReport::new(p.frequency_hz, controller.name(), &out, &p.passive);
+            r.label = p.label.clone();
+            match &out {
+                Ok(m) => {
+                    let mut j = 0.0;
+                    for d in 0..3 {
+                        let rr = ratio(m.rms[d], p.passive.rms[d]);
+                        let pr = ratio(m.peak[d], p.passive.peak[d]);
+                        j += w.rms[d] * rr + w.peak[d] * pr;
+                        if hc.no_worse_than_passive {
+                            violation += (rr - 1.0).max(0.0) + (pr - 1.0).max(0.0);
+                        }
+                    }
+                    j += w.current * m.mean_current_a / self.i_max;
+                    j += w.over_v_lim * m.over_v_lim_fraction;
+                    if let Some(b) = hc.max_force_tracking_rms_n {
+                        violation += ((m.force_tracking_rms_n - b) / b).max(0.0);
+                    }
+                    costs.push(j);
+                }
+                Err(d) => {
+                    let t_end = p.sim.sim.duration_s;
+                    violation += 1000.0 * (2.0 - d.t / t_end);
+                    failure.get_or_insert_with(|| format!("{}: {}", p.label, d));
+                    costs.push(f64::INFINITY);
+                }
+            }
+            reports.push(r);
+        }
+        let cost = if failure.is_some() {
+            f64::INFINITY
+        } else {
+            match self.objective.aggregate {
+                Aggregate::WeightedSum => costs
+                    .iter()
+                    .zip(&self.prepared)
+                    .map(|(c, p)| c * p.weight)
+                    .sum(),
+                Aggregate::WorstCase => costs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            }
+        };
+        Score {
+            cost,
+            violation,
+            failure,
+            scenario_costs: costs,
+            reports,
+        }
+    }
+
+    /// Labels of the scenarios, in order.
+    pub fn labels(&self) -> Vec<String> {
+        self.prepared.iter().map(|p| p.label.clone()).collect()
+    }
+}
+
+fn ratio(x: f64, passive: f64) -> f64 {
+    if passive > 0.0 {
+        x / passive
+    } else {
+        1.0
+    }
+}
+
+fn fmt_num(f: f64) -> String {
+    if f.fract() == 0.0 {
+        format!("{f:.0}")
+    } else {
+        format!("{f}")
+    }
+}
+
+/// The tuning problem: genes from the codec, cost from the evaluator.
+#[derive(Debug, Clone)]
+pub struct TuningProblem {
+    pub codec: Codec,
+    pub evaluator: Evaluator,
+    /// Identifies rig + objective + genome for checkpoints.
+    pub fingerprint: String,
+}
+
+impl TuningProblem {
+    /// Scores a genome with full per-scenario reports.
+    pub fn score(&self, genome: &[f64]) -> Score {
+        let (c, ft) = self.codec.decode(genome);
+        self.evaluator.score(&c, &ft)
+    }
+}
+
+/// Flattens a score into the engine's report map: per scenario RMS/peak reductions and current,
+/// plus the mean RMS reduction per DOF over scenarios (for progress lines).
+pub fn report_of(score: &Score, labels: &[String]) -> Report {
+    let mut r = Report::new();
+    let mut mean = [0.0; 3];
+    for (s, label) in score.reports.iter().zip(labels) {
+        let red = s.rms_reduction_pct.to_array();
+        for (d, name) in ["bounce", "pitch", "roll"].iter().enumerate() {
+            r.insert(format!("{label}.rms_reduction_pct.{name}"), red[d]);
+            r.insert(
+                format!("{label}.peak_reduction_pct.{name}"),
+                s.peak_reduction_pct.to_array()[d],
+            );
+            mean[d] += red[d] / score.reports.len() as f64;
+        }
+        r.insert(format!("{label}.mean_current_a"), s.mean_current_a);
+    }
+    for (d, name) in ["bounce", "pitch", "roll"].iter().enumerate() {
+        r.insert(format!("mean.rms_reduction_pct.{name}"), mean[d]);
+    }
+    r
+}
+
+impl Problem for TuningProblem {
+    fn genes(&self) -> &GeneSet {
+        &self.codec.genes
+    }
+
+    fn evaluate(&self, genome: &[f64]) -> Evaluation {
+        let s = self.score(genome);
+        Evaluation {
+            cost: s.cost,
+            objectives: Vec::new(),
+            violation: s.violation,
+            report: report_of(&s, &self.evaluator.labels()),
+            failure: s.failure,
+        }
+    }
+
+    fn fingerprint(&self) -> String {
+        self.fingerprint.clone()
+    }
+}

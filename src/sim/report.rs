@@ -5,11 +5,32 @@ use serde::{Deserialize, Serialize};
 
 use super::{reduction_pct, Metrics, Scenario, Simulator, Workspace};
 
+/// JSON has no NaN: a missing metric (infeasible run) is written as `null` and read back as
+/// NaN, so reports round-trip.
+pub mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            s.serialize_f64(*x)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
 /// Bounce, pitch and roll values of one quantity.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Dof {
+    #[serde(with = "nan_as_null")]
     pub bounce: f64,
+    #[serde(with = "nan_as_null")]
     pub pitch: f64,
+    #[serde(with = "nan_as_null")]
     pub roll: f64,
 }
 
@@ -39,6 +60,9 @@ impl Dof {
 /// (pitch, roll). The key names are a stable contract read by scripts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ScenarioReport {
+    /// Scenario name in an objective (`5Hz`, `stiff@5Hz`); empty in `simulate`.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub label: String,
     pub frequency_hz: f64,
     pub controller: String,
     pub feasible: bool,
@@ -51,9 +75,13 @@ pub struct ScenarioReport {
     pub passive_peak: Dof,
     pub rms_reduction_pct: Dof,
     pub peak_reduction_pct: Dof,
+    #[serde(with = "nan_as_null")]
     pub mean_current_a: f64,
+    #[serde(with = "nan_as_null")]
     pub max_current_a: f64,
+    #[serde(with = "nan_as_null")]
     pub force_tracking_rms_n: f64,
+    #[serde(with = "nan_as_null")]
     pub over_v_lim_fraction: f64,
 }
 
@@ -67,6 +95,7 @@ impl ScenarioReport {
     ) -> Self {
         match outcome {
             Ok(m) => ScenarioReport {
+                label: String::new(),
                 frequency_hz,
                 controller: controller.to_string(),
                 feasible: true,
@@ -83,6 +112,7 @@ impl ScenarioReport {
                 over_v_lim_fraction: m.over_v_lim_fraction,
             },
             Err(d) => ScenarioReport {
+                label: String::new(),
                 frequency_hz,
                 controller: controller.to_string(),
                 feasible: false,

@@ -4,3 +4,4 @@
 mod cli;
 mod ga;
 mod physics;
+mod tune;

@@ -1,0 +1,297 @@
+//! PNG plots with a bundled font (DejaVu Sans), so they render on machines without system fonts.
+
+use std::path::Path;
+use std::sync::Once;
+
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
+use rayon::prelude::*;
+
+use mrtune::control::{ForcePi, Outer};
+use mrtune::ga::GenerationStats;
+use mrtune::objective::run::GainSet;
+use mrtune::objective::TuningProblem;
+use mrtune::sim::MemoryTrace;
+
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+/// Registers the bundled font as `sans-serif` (once per process).
+pub fn ensure_font() {
+    REGISTER.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("{e}")
+}
+
+/// Best cost and generation mean against generation.
+pub fn convergence(path: &Path, history: &[GenerationStats]) -> Result<()> {
+    ensure_font();
+    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let pts: Vec<(f64, f64, f64)> = history
+        .iter()
+        .map(|h| (h.generation as f64, h.best_cost, h.mean))
+        .filter(|(_, b, _)| b.is_finite())
+        .collect();
+    if pts.is_empty() {
+        return Ok(());
+    }
+    let xmax = pts.last().map_or(1.0, |p| p.0).max(1.0);
+    let ys: Vec<f64> = pts
+        .iter()
+        .flat_map(|p| [p.1, p.2])
+        .filter(|v| v.is_finite())
+        .collect();
+    let (ymin, ymax) = ys
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    let pad = ((ymax - ymin) * 0.05).max(1e-9);
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Convergence", ("sans-serif", 24))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..xmax, (ymin - pad)..(ymax + pad))
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("generation")
+        .y_desc("cost J")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(LineSeries::new(
+            pts.iter().map(|p| (p.0, p.1)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(err)?
+        .label("best so far")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    chart
+        .draw_series(LineSeries::new(
+            pts.iter().filter(|p| p.2.is_finite()).map(|p| (p.0, p.2)),
+            RED.mix(0.6),
+        ))
+        .map_err(err)?
+        .label("generation mean (feasible)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+/// Passive against tuned accelerations over the last 0.4 s of the window, one panel per DOF.
+pub fn time_history(
+    path: &Path,
+    title: &str,
+    t: &[f64],
+    passive: &[[f64; 3]],
+    tuned: &[[f64; 3]],
+) -> Result<()> {
+    ensure_font();
+    let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (top, rest) = root.split_vertically(40);
+    top.draw(&Text::new(title.to_string(), (12, 10), ("sans-serif", 22)))
+        .map_err(err)?;
+    let panels = rest.split_evenly((3, 1));
+    let names = ["bounce z̈ [m/s²]", "pitch θ̈ [rad/s²]", "roll φ̈ [rad/s²]"];
+    let (t0, t1) = (
+        t.first().copied().unwrap_or(0.0),
+        t.last().copied().unwrap_or(1.0),
+    );
+    for (d, area) in panels.iter().enumerate() {
+        let m = passive
+            .iter()
+            .chain(tuned)
+            .map(|a| a[d].abs())
+            .fold(0.0_f64, f64::max)
+            .max(1e-9)
+            * 1.1;
+        let mut chart = ChartBuilder::on(area)
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(t0..t1, -m..m)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .y_desc(names[d])
+            .x_desc("time [s]")
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
+        chart
+            .draw_series(LineSeries::new(
+                t.iter().zip(passive).map(|(x, a)| (*x, a[d])),
+                BLACK.mix(0.6),
+            ))
+            .map_err(err)?
+            .label("passive")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        chart
+            .draw_series(LineSeries::new(
+                t.iter().zip(tuned).map(|(x, a)| (*x, a[d])),
+                BLUE.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label("tuned")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}
+
+/// Grouped bars of RMS and peak reductions per scenario and DOF.
+pub fn reductions(path: &Path, best: &GainSet) -> Result<()> {
+    ensure_font();
+    let root = BitMapBackend::new(path, (1000, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let mut bars: Vec<(String, f64, f64)> = Vec::new();
+    for s in &best.scenarios {
+        let r = s.rms_reduction_pct.to_array();
+        let p = s.peak_reduction_pct.to_array();
+        for (d, n) in ["z", "θ", "φ"].iter().enumerate() {
+            bars.push((format!("{} {n}", s.label), r[d], p[d]));
+        }
+    }
+    let lo = bars
+        .iter()
+        .flat_map(|b| [b.1, b.2])
+        .filter(|v| v.is_finite())
+        .fold(0.0_f64, f64::min);
+    let n = bars.len().max(1);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Reduction against the passive mount (%)",
+            ("sans-serif", 22),
+        )
+        .margin(12)
+        .x_label_area_size(50)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..n as f64, (lo.min(0.0) - 8.0)..115.0)
+        .map_err(err)?;
+    let y0 = lo.min(0.0) - 1.5;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(0)
+        .y_desc("%")
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(err)?;
+    // one label under each pair of bars (tick positions of a float axis would not line up)
+    chart
+        .draw_series(
+            bars.iter()
+                .enumerate()
+                .map(|(i, b)| Text::new(b.0.clone(), (i as f64 + 0.2, y0), ("sans-serif", 13))),
+        )
+        .map_err(err)?;
+    chart
+        .draw_series(
+            bars.iter()
+                .enumerate()
+                .filter(|(_, b)| b.1.is_finite())
+                .map(|(i, b)| {
+                    let x = i as f64;
+                    Rectangle::new([(x + 0.1, 0.0), (x + 0.48, b.1)], BLUE.filled())
+                }),
+        )
+        .map_err(err)?
+        .label("RMS")
+        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], BLUE.filled()));
+    chart
+        .draw_series(
+            bars.iter()
+                .enumerate()
+                .filter(|(_, b)| b.2.is_finite())
+                .map(|(i, b)| {
+                    let x = i as f64;
+                    Rectangle::new([(x + 0.52, 0.0), (x + 0.9, b.2)], RED.mix(0.7).filled())
+                }),
+        )
+        .map_err(err)?
+        .label("peak")
+        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], RED.filled()));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+/// All plots of a finished tuning run.
+pub fn run_plots(
+    dir: &Path,
+    problem: &TuningProblem,
+    best: &GainSet,
+    genome: &[f64],
+    history: &[GenerationStats],
+) -> Result<()> {
+    convergence(&dir.join("convergence.png"), history)?;
+    reductions(&dir.join("reductions.png"), best)?;
+    let (c, ft) = problem.codec.decode(genome);
+    problem
+        .evaluator
+        .prepared
+        .par_iter()
+        .map(|p| -> Result<()> {
+            let win = p.sim.sim.window_s;
+            let from = (win[1] - 0.4).max(win[0]);
+            let keep = |tr: &MemoryTrace| -> (Vec<f64>, Vec<[f64; 3]>) {
+                tr.t.iter()
+                    .zip(&tr.acc)
+                    .filter(|(t, _)| **t > from && **t <= win[1])
+                    .map(|(t, a)| (*t, *a))
+                    .unzip()
+            };
+            let pas = p.sim.passive();
+            let mut tp = MemoryTrace::default();
+            let _ = pas.run_traced(&p.scenario, &mut pas.workspace(), &mut tp);
+            let mut sim = p.sim.clone();
+            sim.outer = Outer::from_config(&c, sim.i_max);
+            sim.force_pi = ForcePi {
+                kp: ft.kp_a_per_n,
+                ki: ft.ki_a_per_n_s,
+                i_max: sim.i_max,
+            };
+            let mut tt = MemoryTrace::default();
+            let _ = sim.run_traced(&p.scenario, &mut sim.workspace(), &mut tt);
+            let (t, a_p) = keep(&tp);
+            let (_, a_t) = keep(&tt);
+            let n = a_p.len().min(a_t.len());
+            let name = p.label.replace(['@', ' ', '/'], "_");
+            time_history(
+                &dir.join(format!("time_{name}.png")),
+                &format!("{}: passive vs tuned {}", p.label, c.name()),
+                &t[..n],
+                &a_p[..n],
+                &a_t[..n],
+            )
+        })
+        .collect::<Result<Vec<()>>>()?;
+    Ok(())
+}

@@ -1,0 +1,103 @@
+//! Human-readable summaries: the morning table of a tuning run.
+
+use std::path::Path;
+
+use mrtune::ga::GaResult;
+use mrtune::objective::run::GainSet;
+
+fn pct(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.1}")
+    } else {
+        "–".into()
+    }
+}
+
+/// `summary.md`: reductions against passive and against the untuned base gains.
+pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "# mrtune tuning summary: {:?} on `{}`\n\n",
+        best.controller, best.objective.name
+    ));
+    s.push_str(&format!(
+        "- seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n",
+        r.seed, r.generations, r.evaluations, r.cache_hits, best.termination
+    ));
+    s.push_str(&format!(
+        "- objective J = {:.6} (fitness C_p − J = {:.6}), violation {}, {}\n",
+        best.objective.cost,
+        best.objective.fitness,
+        best.objective.violation,
+        if best.objective.feasible {
+            "feasible"
+        } else {
+            "INFEASIBLE"
+        }
+    ));
+    s.push_str(&format!(
+        "- untuned base gains: J = {:.6}\n- config hash {}\n- mrtune {}; reproduce with `mrtune verify {}`\n\n",
+        base.objective.cost,
+        best.config_hash,
+        best.mrtune_version,
+        dir.join("best.json").display()
+    ));
+    s.push_str("## Tuned gains\n\n| parameter | value | unit | tuned |\n|---|---:|---|---|\n");
+    for p in &best.parameters {
+        s.push_str(&format!(
+            "| {} | {:.6} | {} | {} |\n",
+            p.name,
+            p.value,
+            p.unit,
+            if p.tuned { "yes" } else { "frozen" }
+        ));
+    }
+    s.push_str("\n## Reductions against the passive mount (%)\n\n");
+    s.push_str(
+        "| scenario | gains | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ | mean I [A] |\n",
+    );
+    s.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    for (t, u) in best.scenarios.iter().zip(&base.scenarios) {
+        for (name, x) in [("untuned", u), ("tuned", t)] {
+            let a = x.rms_reduction_pct.to_array();
+            let p = x.peak_reduction_pct.to_array();
+            s.push_str(&format!(
+                "| {} | {name} | {} | {} | {} | {} | {} | {} | {:.3} |\n",
+                t.label,
+                pct(a[0]),
+                pct(a[1]),
+                pct(a[2]),
+                pct(p[0]),
+                pct(p[1]),
+                pct(p[2]),
+                x.mean_current_a
+            ));
+        }
+    }
+    s.push_str("\n## Tuned against untuned (% further reduction of RMS / peak)\n\n");
+    s.push_str("| scenario | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ |\n|---|---:|---:|---:|---:|---:|---:|\n");
+    for (t, u) in best.scenarios.iter().zip(&base.scenarios) {
+        let f = |a: [f64; 3], b: [f64; 3], d: usize| pct(100.0 * (b[d] - a[d]) / b[d]);
+        let (tr, ur) = (t.rms.to_array(), u.rms.to_array());
+        let (tp, up) = (t.peak.to_array(), u.peak.to_array());
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            t.label,
+            f(tr, ur, 0),
+            f(tr, ur, 1),
+            f(tr, ur, 2),
+            f(tp, up, 0),
+            f(tp, up, 1),
+            f(tp, up, 2)
+        ));
+    }
+    s.push_str("\n## Passive reference (RMS, m/s² and rad/s²)\n\n| scenario | z̈ | θ̈ | φ̈ |\n|---|---:|---:|---:|\n");
+    for t in &best.scenarios {
+        let p = t.passive_rms.to_array();
+        s.push_str(&format!(
+            "| {} | {:.4} | {:.4} | {:.4} |\n",
+            t.label, p[0], p[1], p[2]
+        ));
+    }
+    s
+}

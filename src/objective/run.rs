@@ -1,0 +1,364 @@
+//! Tuning-run configuration (`configs/*.toml`), its self-contained resolved form
+//! (`config.resolved.toml`), and the gain set a run produces (`best.json`).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::{Codec, Evaluator, Family, GeneSpec, ObjectiveConfig, ObjectiveError, TuningProblem};
+use crate::config::{parse_toml, ConfigError, ControllerConfig, ForceTrackingConfig, RigConfig};
+use crate::ga::{GaConfig, GaResult};
+use crate::sim::report::ScenarioReport;
+
+/// Output settings of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    /// Write the checkpoint every this many generations (and on stop).
+    #[serde(default = "five")]
+    pub checkpoint_every: u64,
+    /// Render PNG plots at the end.
+    #[serde(default = "yes")]
+    pub plots: bool,
+}
+
+fn five() -> u64 {
+    5
+}
+fn yes() -> bool {
+    true
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig {
+            checkpoint_every: 5,
+            plots: true,
+        }
+    }
+}
+
+/// A run config as written by a user. Paths are relative to the config file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Rig description (default: the embedded `configs/rig.toml`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rig: Option<String>,
+    /// Damper model file replacing the rig's damper.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damper: Option<String>,
+    /// Objective file.
+    pub objective: String,
+    /// Controller family to tune.
+    pub controller: Family,
+    /// Base controller whose values the frozen genes keep (default: the rig's `[controller]`
+    /// if of the same family, else the family's defaults).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<ControllerConfig>,
+    /// Seed of the GA's random streams.
+    #[serde(default)]
+    pub seed: u64,
+    /// Put the base (untuned) gains into the first population.
+    #[serde(default = "yes")]
+    pub warm_start: bool,
+    /// Which parameters are tuned and within which bounds; the others are frozen.
+    #[serde(default)]
+    pub genome: BTreeMap<String, GeneSpec>,
+    pub ga: GaConfig,
+    #[serde(default)]
+    pub output: OutputConfig,
+}
+
+impl RunConfig {
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        parse_toml(text)
+    }
+}
+
+/// Everything a run depends on, with files inlined: written as `config.resolved.toml`, read
+/// back by `--resume`, and hashed into `best.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResolvedRun {
+    pub mrtune_version: String,
+    pub seed: u64,
+    pub controller: Family,
+    pub warm_start: bool,
+    #[serde(default)]
+    pub genome: BTreeMap<String, GeneSpec>,
+    pub base: ControllerConfig,
+    pub output: OutputConfig,
+    pub ga: GaConfig,
+    pub objective: ObjectiveConfig,
+    pub rig: RigConfig,
+}
+
+impl ResolvedRun {
+    /// Validates every part; errors name the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.rig.validate()?;
+        self.objective.validate()?;
+        self.ga
+            .validate()
+            .map_err(|e| ConfigError::range("ga", "", &e.to_string()))?;
+        Codec::new(
+            self.controller,
+            &self.genome,
+            &self.base,
+            &self.rig.force_tracking,
+        )?;
+        Ok(())
+    }
+
+    /// TOML text of this resolved run.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("resolved run serialises to TOML")
+    }
+
+    /// SHA-256 (hex) of the resolved config with the wall-clock budget removed, so that
+    /// extending `--max-time` on resume keeps the identity of the run.
+    pub fn hash(&self) -> String {
+        let mut c = self.clone();
+        c.ga.termination.max_time_s = None;
+        let digest = Sha256::digest(c.to_toml().as_bytes());
+        digest.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The tuning problem (runs the passive baselines).
+    pub fn problem(&self) -> Result<TuningProblem, ObjectiveError> {
+        let codec = Codec::new(
+            self.controller,
+            &self.genome,
+            &self.base,
+            &self.rig.force_tracking,
+        )?;
+        let evaluator = Evaluator::new(&self.rig, &self.objective)?;
+        Ok(TuningProblem {
+            codec,
+            evaluator,
+            fingerprint: self.hash(),
+        })
+    }
+}
+
+/// One named parameter of a gain set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Param {
+    pub name: String,
+    pub value: f64,
+    pub unit: String,
+    /// False for frozen parameters.
+    pub tuned: bool,
+}
+
+/// The objective's verdict on a gain set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectiveValue {
+    pub name: String,
+    #[serde(with = "crate::sim::report::nan_as_null")]
+    pub cost: f64,
+    /// `C_p − J` with C_p = 10 (the thesis' positive fitness).
+    #[serde(with = "crate::sim::report::nan_as_null")]
+    pub fitness: f64,
+    pub violation: f64,
+    pub feasible: bool,
+    /// Per-scenario cost J_s, in scenario order.
+    pub scenario_costs: Vec<f64>,
+}
+
+/// Format tag of `best.json`.
+pub const GAIN_SET_FORMAT: u32 = 1;
+
+/// A tuned gain set with everything needed to re-simulate it (`best.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GainSet {
+    pub format: u32,
+    pub mrtune_version: String,
+    pub controller: Family,
+    pub parameters: Vec<Param>,
+    pub controller_config: ControllerConfig,
+    pub force_tracking: ForceTrackingConfig,
+    pub objective: ObjectiveValue,
+    pub scenarios: Vec<ScenarioReport>,
+    pub seed: u64,
+    pub generations: u64,
+    pub evaluations: u64,
+    pub termination: String,
+    pub config_hash: String,
+    pub rig: RigConfig,
+    pub objective_config: ObjectiveConfig,
+}
+
+/// Score of a genome as stored in a gain set.
+pub fn objective_value(
+    problem: &TuningProblem,
+    genome: &[f64],
+) -> (ObjectiveValue, Vec<ScenarioReport>) {
+    let s = problem.score(genome);
+    let feasible = s.violation == 0.0 && s.cost.is_finite();
+    (
+        ObjectiveValue {
+            name: problem.evaluator.objective.name.clone(),
+            cost: s.cost,
+            fitness: 10.0 - s.cost,
+            violation: s.violation,
+            feasible,
+            scenario_costs: s.scenario_costs.clone(),
+        },
+        s.reports,
+    )
+}
+
+impl GainSet {
+    /// Builds the gain set of a finished (or stopped) run.
+    pub fn from_result(run: &ResolvedRun, problem: &TuningProblem, r: &GaResult) -> Self {
+        Self::from_genome(run, problem, &r.best.genes, r)
+    }
+
+    /// Builds a gain set for any genome of the problem (e.g. the untuned base).
+    pub fn from_genome(
+        run: &ResolvedRun,
+        problem: &TuningProblem,
+        genome: &[f64],
+        r: &GaResult,
+    ) -> Self {
+        let (c, ft) = problem.codec.decode(genome);
+        let (objective, scenarios) = objective_value(problem, genome);
+        let parameters = problem
+            .codec
+            .genes
+            .genes
+            .iter()
+            .zip(genome)
+            .map(|(g, &v)| Param {
+                name: g.name.clone(),
+                value: v,
+                unit: g.unit.clone(),
+                tuned: g.is_free(),
+            })
+            .collect();
+        GainSet {
+            format: GAIN_SET_FORMAT,
+            mrtune_version: env!("CARGO_PKG_VERSION").into(),
+            controller: run.controller,
+            parameters,
+            controller_config: c,
+            force_tracking: ft,
+            objective,
+            scenarios,
+            seed: r.seed,
+            generations: r.generations,
+            evaluations: r.evaluations,
+            termination: r.reason.to_string(),
+            config_hash: run.hash(),
+            rig: run.rig.clone(),
+            objective_config: run.objective.clone(),
+        }
+    }
+
+    /// Re-simulates the gain set with its recorded rig and objective.
+    pub fn rescore(&self) -> Result<(ObjectiveValue, Vec<ScenarioReport>), ObjectiveError> {
+        let ev = Evaluator::new(&self.rig, &self.objective_config)?;
+        let s = ev.score(&self.controller_config, &self.force_tracking);
+        let feasible = s.violation == 0.0 && s.cost.is_finite();
+        Ok((
+            ObjectiveValue {
+                name: self.objective_config.name.clone(),
+                cost: s.cost,
+                fitness: 10.0 - s.cost,
+                violation: s.violation,
+                feasible,
+                scenario_costs: s.scenario_costs.clone(),
+            },
+            s.reports,
+        ))
+    }
+}
+
+/// One compared quantity of `verify`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Difference {
+    pub what: String,
+    pub recorded: f64,
+    pub now: f64,
+    pub rel: f64,
+}
+
+/// Relative difference, 0 for two NaNs (both infeasible).
+pub fn rel_diff(a: f64, b: f64) -> f64 {
+    if a.is_nan() && b.is_nan() || a == b {
+        return 0.0;
+    }
+    if a.is_nan() || b.is_nan() || a.is_infinite() || b.is_infinite() {
+        return f64::INFINITY;
+    }
+    (a - b).abs() / a.abs().max(b.abs()).max(1e-300)
+}
+
+/// Every metric of a gain set against a re-simulation, in a fixed order.
+pub fn compare(g: &GainSet, now: &(ObjectiveValue, Vec<ScenarioReport>)) -> Vec<Difference> {
+    let mut out = Vec::new();
+    let mut push = |what: String, a: f64, b: f64| {
+        out.push(Difference {
+            rel: rel_diff(a, b),
+            what,
+            recorded: a,
+            now: b,
+        })
+    };
+    push("objective.cost".into(), g.objective.cost, now.0.cost);
+    push(
+        "objective.violation".into(),
+        g.objective.violation,
+        now.0.violation,
+    );
+    if g.scenarios.len() != now.1.len() {
+        push(
+            "scenario count".into(),
+            g.scenarios.len() as f64,
+            now.1.len() as f64,
+        );
+        return out;
+    }
+    for (a, b) in g.scenarios.iter().zip(&now.1) {
+        let l = &a.label;
+        for (name, x, y) in [
+            ("rms", a.rms, b.rms),
+            ("peak", a.peak, b.peak),
+            ("passive_rms", a.passive_rms, b.passive_rms),
+            ("passive_peak", a.passive_peak, b.passive_peak),
+            (
+                "rms_reduction_pct",
+                a.rms_reduction_pct,
+                b.rms_reduction_pct,
+            ),
+            (
+                "peak_reduction_pct",
+                a.peak_reduction_pct,
+                b.peak_reduction_pct,
+            ),
+        ] {
+            for (d, dn) in ["bounce", "pitch", "roll"].iter().enumerate() {
+                push(format!("{l}.{name}.{dn}"), x.to_array()[d], y.to_array()[d]);
+            }
+        }
+        push(
+            format!("{l}.mean_current_a"),
+            a.mean_current_a,
+            b.mean_current_a,
+        );
+        push(
+            format!("{l}.max_current_a"),
+            a.max_current_a,
+            b.max_current_a,
+        );
+        push(
+            format!("{l}.force_tracking_rms_n"),
+            a.force_tracking_rms_n,
+            b.force_tracking_rms_n,
+        );
+    }
+    out
+}

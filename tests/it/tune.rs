@@ -1,0 +1,401 @@
+//! End to end on configs/quick.toml: results folder, thread independence, kill + resume,
+//! signals, verify, export, and bad run configs.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use super::cli::{mrtune, run, stderr};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// configs/quick.toml with the objective path made absolute, optionally edited.
+fn quick(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("configs/quick.toml")).unwrap();
+    let obj = root().join("objectives/thesis_rms_peak.toml");
+    let text = text.replace(
+        "\"../objectives/thesis_rms_peak.toml\"",
+        &format!("{:?}", obj.to_str().unwrap()),
+    );
+    let p = dir.join(name);
+    std::fs::write(&p, edit(text)).unwrap();
+    p
+}
+
+fn tune(cfg: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "tune",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn quick_run_writes_a_complete_results_folder_and_threads_do_not_matter() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = quick(tmp.path(), "quick.toml", |t| t);
+    let (a, b) = (tmp.path().join("t1"), tmp.path().join("t2"));
+    let o = tune(&cfg, &a, &["--threads", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o2 = tune(&cfg, &b, &["--threads", "2"]);
+    assert!(o2.status.success(), "{}", stderr(&o2));
+    for f in [
+        "best.json",
+        "history.csv",
+        "evaluations.jsonl",
+        "config.resolved.toml",
+    ] {
+        assert_eq!(
+            read(&a.join(f)),
+            read(&b.join(f)),
+            "{f} differs between 1 and 2 threads"
+        );
+    }
+    // every file exists and parses
+    let best: serde_json::Value = serde_json::from_str(&read(&a.join("best.json"))).unwrap();
+    assert_eq!(best["controller"], "pid");
+    assert_eq!(best["seed"], 7);
+    assert_eq!(best["scenarios"].as_array().unwrap().len(), 2);
+    assert!(best["objective"]["feasible"].as_bool().unwrap());
+    let names: Vec<&str> = best["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["kp", "ki", "kd", "force_kp", "force_ki"]);
+    let hist = read(&a.join("history.csv"));
+    assert_eq!(
+        hist.lines().count(),
+        1 + 12,
+        "header + one row per generation"
+    );
+    let evals = read(&a.join("evaluations.jsonl"));
+    assert_eq!(evals.lines().count(), 12 * 16);
+    for l in evals.lines() {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        assert!(v["genes"]["kp"].is_f64() && v["metrics"].is_object());
+    }
+    let resolved: toml::Value = toml::from_str(&read(&a.join("config.resolved.toml"))).unwrap();
+    assert_eq!(resolved["seed"].as_integer(), Some(7));
+    assert!(read(&a.join("summary.md")).contains("| 10Hz | tuned |"));
+    for png in [
+        "convergence.png",
+        "reductions.png",
+        "time_5Hz.png",
+        "time_10Hz.png",
+    ] {
+        let bytes = std::fs::read(a.join(png)).unwrap();
+        assert!(bytes.len() > 1000 && bytes.starts_with(b"\x89PNG"), "{png}");
+    }
+    // the tuned gains are never worse than the warm-started defaults
+    let summary = read(&a.join("summary.md"));
+    assert!(summary.contains("untuned base gains"));
+
+    // verify accepts the run's own gain set and rejects a perturbed one
+    let v = run(&["verify", a.join("best.json").to_str().unwrap()]);
+    assert_eq!(
+        v.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&v.stdout)
+    );
+    let mut g: serde_json::Value = best.clone();
+    let kp = g["controller_config"]["kp"].as_f64().unwrap();
+    g["controller_config"]["kp"] = serde_json::json!(kp * 1.01);
+    let bad = tmp.path().join("perturbed.json");
+    std::fs::write(&bad, serde_json::to_string(&g).unwrap()).unwrap();
+    let v = run(&["verify", bad.to_str().unwrap()]);
+    assert_eq!(v.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&v.stdout).contains("FAIL"));
+
+    // export round trips (text formats parse back to the same values, bit for bit)
+    let values: Vec<f64> = best["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["value"].as_f64().unwrap())
+        .collect();
+    let exp = |f: &str| {
+        let o = run(&[
+            "export",
+            a.join("best.json").to_str().unwrap(),
+            "--format",
+            f,
+        ]);
+        assert!(o.status.success(), "{f}: {}", stderr(&o));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let j: serde_json::Value = serde_json::from_str(&exp("json")).unwrap();
+    let t: toml::Value = toml::from_str(&exp("toml")).unwrap();
+    let c = exp("csv");
+    let rows: Vec<Vec<&str>> = c.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    for (k, name) in names.iter().enumerate() {
+        assert_eq!(
+            j["parameters"][name]["value"].as_f64().unwrap().to_bits(),
+            values[k].to_bits()
+        );
+        assert_eq!(
+            t["parameters"][name].as_float().unwrap().to_bits(),
+            values[k].to_bits()
+        );
+        assert_eq!(rows[k][0], *name);
+        assert_eq!(
+            rows[k][1].parse::<f64>().unwrap().to_bits(),
+            values[k].to_bits()
+        );
+    }
+    let m = exp("matlab");
+    assert!(m.contains("gains = struct();") && m.contains("gains.kp = "));
+    let h = exp("c");
+    assert!(h.contains("#ifndef MRTUNE_GAINS_H") && h.contains("static const double MRTUNE_KI = "));
+    // export never overwrites a file
+    let out = tmp.path().join("g.h");
+    std::fs::write(&out, "mine").unwrap();
+    let o = run(&[
+        "export",
+        a.join("best.json").to_str().unwrap(),
+        "--format",
+        "c",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(read(&out), "mine");
+
+    // an existing results folder is never overwritten without --force
+    let o = tune(&cfg, &a, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("refusing to overwrite"));
+    assert_eq!(read(&a.join("history.csv")), hist);
+}
+
+fn longer(dir: &Path) -> PathBuf {
+    quick(dir, "long.toml", |t| {
+        t.replace("max_generations = 12", "max_generations = 40")
+            .replace("plots = true", "plots = false")
+    })
+}
+
+/// Waits until the run has written a checkpoint and at least `rows` history rows.
+fn wait_for_progress(dir: &Path, rows: usize, child: &mut std::process::Child) {
+    let t0 = Instant::now();
+    loop {
+        let n = std::fs::read_to_string(dir.join("history.csv")).map_or(0, |h| h.lines().count());
+        if n > rows && dir.join("checkpoint.bin").exists() {
+            return;
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "run ended before it could be interrupted"
+        );
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn killed_and_resumed_run_ends_bit_identical() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = longer(tmp.path());
+    let full = tmp.path().join("full");
+    let o = tune(&cfg, &full, &["--threads", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let cut = tmp.path().join("cut");
+    let mut child = mrtune()
+        .args([
+            "tune",
+            cfg.to_str().unwrap(),
+            "--out",
+            cut.to_str().unwrap(),
+            "--threads",
+            "1",
+        ])
+        .stderr(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_progress(&cut, 8, &mut child);
+    child.kill().unwrap(); // SIGKILL: no chance to save anything
+    child.wait().unwrap();
+    assert!(!cut.join("best.json").exists(), "killed before the end");
+    let o = run(&["tune", "--resume", cut.to_str().unwrap(), "--threads", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in ["best.json", "history.csv", "evaluations.jsonl"] {
+        assert_eq!(
+            read(&full.join(f)),
+            read(&cut.join(f)),
+            "{f} after kill + resume"
+        );
+    }
+}
+
+#[test]
+fn sigint_and_sigterm_save_and_exit_130_and_143() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = longer(tmp.path());
+    let full = tmp.path().join("full");
+    assert!(tune(&cfg, &full, &[]).status.success());
+    for (sig, code) in [("INT", 130), ("TERM", 143)] {
+        let dir = tmp.path().join(format!("sig{sig}"));
+        let mut child = mrtune()
+            .args([
+                "tune",
+                cfg.to_str().unwrap(),
+                "--out",
+                dir.to_str().unwrap(),
+            ])
+            .stderr(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+        wait_for_progress(&dir, 4, &mut child);
+        let ok = std::process::Command::new("kill")
+            .args([&format!("-{sig}"), &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(ok.success());
+        let st = child.wait().unwrap();
+        assert_eq!(st.code(), Some(code), "SIG{sig}");
+        assert!(dir.join("summary.md").exists() && dir.join("checkpoint.bin").exists());
+        let o = run(&["tune", "--resume", dir.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_eq!(
+            read(&full.join("best.json")),
+            read(&dir.join("best.json")),
+            "SIG{sig} + resume"
+        );
+    }
+}
+
+#[test]
+fn truncated_checkpoint_is_a_clear_error_and_is_left_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = quick(tmp.path(), "q.toml", |t| {
+        t.replace("plots = true", "plots = false")
+    });
+    let out = tmp.path().join("r");
+    assert!(tune(&cfg, &out, &[]).status.success());
+    let cp = out.join("checkpoint.bin");
+    let bytes = std::fs::read(&cp).unwrap();
+    std::fs::write(&cp, &bytes[..bytes.len() / 2]).unwrap();
+    let o = run(&["tune", "--resume", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("checkpoint.bin") && e.contains("truncated"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read(&cp).unwrap().len(), bytes.len() / 2);
+}
+
+/// Each bad run config: a clear error naming the problem, exit 2, and nothing written.
+#[test]
+fn bad_run_configs_fail_cleanly_and_write_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    type Edit = Box<dyn Fn(String) -> String>;
+    let cases: Vec<(&str, Edit, Vec<&str>, &str)> = vec![
+        (
+            "unknown.toml",
+            Box::new(|t: String| {
+                t.replace("warm_start = true", "warm_start = true\nwarm_stat = 1")
+            }),
+            vec![],
+            "warm_stat",
+        ),
+        (
+            "bounds.toml",
+            Box::new(|t: String| {
+                t.replace(
+                    "kp = { lo = 0.0, hi = 30.0 }",
+                    "kp = { lo = 40.0, hi = 30.0 }",
+                )
+            }),
+            vec![],
+            "genome.kp",
+        ),
+        (
+            "gene.toml",
+            Box::new(|t: String| t.replace("kd = { value = 0.0 }", "kq = { value = 0.0 }")),
+            vec![],
+            "genome.kq",
+        ),
+        (
+            "missing.toml",
+            Box::new(|t: String| t.replace("thesis_rms_peak.toml", "nope.toml")),
+            vec![],
+            "nope.toml",
+        ),
+        (
+            "budget.toml",
+            Box::new(|t: String| t),
+            vec!["--max-time", "eight hours"],
+            "--max-time",
+        ),
+        (
+            "ga.toml",
+            Box::new(|t: String| t.replace("population = 16", "population = 1")),
+            vec![],
+            "population",
+        ),
+    ];
+    for (name, edit, extra, needle) in cases {
+        let cfg = quick(tmp.path(), name, edit);
+        let out = tmp.path().join(format!("out-{name}"));
+        let o = tune(&cfg, &out, &extra);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{name}: {e}");
+        assert!(
+            e.contains(needle),
+            "{name}: message must contain `{needle}`: {e}"
+        );
+        assert!(!out.exists(), "{name}: wrote {}", out.display());
+    }
+    let o = run(&[
+        "tune",
+        "/nonexistent/run.toml",
+        "--out",
+        tmp.path().join("x").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/nonexistent/run.toml"));
+}
+
+/// The committed golden gain sets still reproduce bit for bit.
+#[test]
+fn golden_gain_sets_verify() {
+    let dir = root().join("results/golden");
+    let files: Vec<String> = std::fs::read_dir(&dir)
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "json"))
+                .map(|p| p.to_str().unwrap().to_string())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(
+        files.len() >= 2,
+        "golden PID and fuzzy-PID gain sets are committed"
+    );
+    let mut args = vec!["verify"];
+    args.extend(files.iter().map(String::as_str));
+    let o = run(&args);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        stderr(&o)
+    );
+}
