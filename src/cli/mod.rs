@@ -11,6 +11,7 @@ mod export;
 mod plots;
 mod report;
 mod simulate;
+mod study;
 mod tune;
 mod util;
 mod verify;
@@ -73,6 +74,8 @@ enum Command {
     Verify(verify::Args),
     /// Export a gain set for MATLAB, C or other tools.
     Export(export::Args),
+    /// The thesis comparison table: baselines, untuned and GA-tuned controllers vs passive.
+    Study(study::Args),
 }
 
 /// Entry point of the binary.
@@ -90,6 +93,7 @@ pub fn main() -> ExitCode {
         Command::Tune(a) => tune::run(a),
         Command::Verify(a) => verify::run(a),
         Command::Export(a) => export::run(a),
+        Command::Study(a) => study::run(a),
     };
     match result {
         Ok(code) => code,
