@@ -59,9 +59,18 @@ pub fn run(a: Args) -> CliResult {
     let mut rows: Vec<(String, Score)> = Vec::new();
     for (name, c) in [
         ("passive-on (I_max)", ControllerConfig::PassiveOn),
-        ("skyhook (c_sky 2000)", ControllerConfig::Skyhook(SkyhookConfig::default())),
-        ("PID (untuned defaults)", ControllerConfig::Pid(PidConfig::default())),
-        ("fuzzy-PID (untuned defaults)", ControllerConfig::FuzzyPid(FuzzyPidConfig::default())),
+        (
+            "skyhook (c_sky 2000)",
+            ControllerConfig::Skyhook(SkyhookConfig::default()),
+        ),
+        (
+            "PID (untuned defaults)",
+            ControllerConfig::Pid(PidConfig::default()),
+        ),
+        (
+            "fuzzy-PID (untuned defaults)",
+            ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
+        ),
     ] {
         rows.push((name.to_string(), ev.score(&c, &ft)));
     }
@@ -95,7 +104,13 @@ pub fn run(a: Args) -> CliResult {
     for p in &ev.prepared {
         println!(
             "| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
-            p.label, p.passive.rms[0], p.passive.rms[1], p.passive.rms[2], p.passive.peak[0], p.passive.peak[1], p.passive.peak[2]
+            p.label,
+            p.passive.rms[0],
+            p.passive.rms[1],
+            p.passive.rms[2],
+            p.passive.peak[0],
+            p.passive.peak[1],
+            p.passive.peak[2]
         );
     }
     println!("\nReduction against passive, % (RMS z̈/θ̈/φ̈ | peak z̈/θ̈/φ̈), mean coil current:\n");
@@ -115,7 +130,11 @@ pub fn run(a: Args) -> CliResult {
                 cell(p[1]),
                 cell(p[2]),
                 r.mean_current_a,
-                if k == 0 { format!("{:.4}", s.cost) } else { String::new() }
+                if k == 0 {
+                    format!("{:.4}", s.cost)
+                } else {
+                    String::new()
+                }
             );
         }
     }
