@@ -29,6 +29,7 @@
 
 pub mod config;
 pub mod control;
+pub mod fit;
 pub mod ga;
 pub mod model;
 pub mod objective;

@@ -8,6 +8,7 @@
 //! - 130 / 143: interrupted by SIGINT / SIGTERM (state saved)
 
 mod export;
+mod fit;
 mod plots;
 mod report;
 mod simulate;
@@ -76,6 +77,10 @@ enum Command {
     Export(export::Args),
     /// The thesis comparison table: baselines, untuned and GA-tuned controllers vs passive.
     Study(study::Args),
+    /// Run the virtual damper test rig and write a dataset (CSV + metadata).
+    Characterize(fit::CharacterizeArgs),
+    /// Fit a damper model (polynomial, hard-point, Bouc–Wen) to test data.
+    Fit(fit::FitArgs),
 }
 
 /// Entry point of the binary.
@@ -94,6 +99,8 @@ pub fn main() -> ExitCode {
         Command::Verify(a) => verify::run(a),
         Command::Export(a) => export::run(a),
         Command::Study(a) => study::run(a),
+        Command::Characterize(a) => fit::characterize_cmd(a),
+        Command::Fit(a) => fit::fit_cmd(a),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,408 @@
+//! `mrtune characterize` (virtual test rig → dataset) and `mrtune fit` (dataset → damper model
+//! file, fit report, loop plots).
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{anyhow, Context};
+use clap::ValueEnum;
+use plotters::prelude::*;
+
+use super::plots::ensure_font;
+use super::util::{read_text, write_atomic};
+use super::{input, io, CliResult};
+use mrtune::config::{parse_toml, DamperConfig, DamperModelConfig};
+use mrtune::fit::data::{current_levels, parse_csv, same_level, to_csv, Sample, COLUMNS};
+use mrtune::fit::models::{
+    fit_bouc_wen_ga, fit_hard_point, fit_polynomial_ga, fit_polynomial_ls, report,
+};
+use mrtune::fit::rig::{characterize, RigTestConfig};
+use mrtune::ga::{Control, Engine, GenerationStats, Observer, Timing};
+
+#[derive(clap::Args, Debug)]
+pub struct CharacterizeArgs {
+    /// Virtual rig config (TOML; default: spec §3.1.4 test on the scaled Bouc–Wen damper).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output folder for dataset.csv and dataset.meta.json.
+    #[arg(long, default_value = "objectives/data")]
+    out: PathBuf,
+    /// Overwrite an existing dataset.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn characterize_cmd(a: CharacterizeArgs) -> CliResult {
+    let cfg: RigTestConfig = match &a.config {
+        Some(p) => parse_toml(&read_text(p)?)
+            .with_context(|| format!("invalid test-rig config {}", p.display()))
+            .map_err(input)?,
+        None => RigTestConfig::default(),
+    };
+    cfg.validate()
+        .with_context(|| {
+            format!(
+                "invalid test-rig config {}",
+                a.config
+                    .as_deref()
+                    .unwrap_or(Path::new("(defaults)"))
+                    .display()
+            )
+        })
+        .map_err(input)?;
+    let data = a.out.join("dataset.csv");
+    if data.exists() && !a.force {
+        return Err(input(anyhow!(
+            "{} exists; refusing to overwrite it (pass --force)",
+            data.display()
+        )));
+    }
+    let samples = characterize(&cfg);
+    fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))
+        .map_err(io)?;
+    write_atomic(&data, to_csv(&samples).as_bytes())?;
+    let meta = serde_json::json!({
+        "mrtune_version": env!("CARGO_PKG_VERSION"),
+        "generator": "mrtune characterize (virtual crank-slider rig)",
+        "columns": COLUMNS,
+        "units": ["-", "s", "m", "m/s", "m/s^2", "A", "N"],
+        "samples": samples.len(),
+        "tests": cfg.frequencies_hz.len() * cfg.currents_a.len(),
+        "first_cycle_dropped": true,
+        "config": cfg,
+    });
+    write_atomic(
+        &a.out.join("dataset.meta.json"),
+        serde_json::to_string_pretty(&meta).map_err(io)?.as_bytes(),
+    )?;
+    println!(
+        "wrote {} ({} samples, {} tests) and dataset.meta.json",
+        data.display(),
+        samples.len(),
+        cfg.frequencies_hz.len() * cfg.currents_a.len()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Model {
+    Polynomial,
+    HardPoint,
+    BoucWen,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    Ls,
+    Ga,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct FitArgs {
+    /// Test data (CSV: test_id,time_s,displacement_m,[velocity_m_s,acceleration_m_s2,]current_a,force_n).
+    data: PathBuf,
+    #[arg(long, value_enum, default_value = "polynomial")]
+    model: Model,
+    /// Fitting method (default: ls, except bouc-wen which needs ga).
+    #[arg(long, value_enum)]
+    method: Option<Method>,
+    /// Seed of a GA fit.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Population of a Bouc–Wen GA fit.
+    #[arg(long, default_value_t = 40)]
+    population: usize,
+    /// Generations of a Bouc–Wen GA fit.
+    #[arg(long, default_value_t = 60)]
+    generations: u64,
+    /// Cut-off of the zero-phase low-pass used when velocity/acceleration must be derived [Hz].
+    #[arg(long, default_value_t = 50.0)]
+    cutoff_hz: f64,
+    /// Output folder for damper.toml, fit_report.json and the plots.
+    #[arg(long)]
+    out: PathBuf,
+    /// Overwrite existing outputs.
+    #[arg(long)]
+    force: bool,
+}
+
+struct Progress;
+impl Observer for Progress {
+    fn on_generation(&mut self, s: &GenerationStats, _: &Engine, t: &Timing) -> Control {
+        if s.generation % 20 == 0 {
+            eprintln!(
+                "  gen {} evals {} best RMS {:.4} N ({:.0}/s)",
+                s.generation, s.evaluations, s.best_cost, t.evals_per_s
+            );
+        }
+        Control::Continue
+    }
+}
+
+pub fn fit_cmd(a: FitArgs) -> CliResult {
+    let method = a.method.unwrap_or(if a.model == Model::BoucWen {
+        Method::Ga
+    } else {
+        Method::Ls
+    });
+    match (a.model, method) {
+        (Model::HardPoint, Method::Ga) => {
+            return Err(input(anyhow!(
+                "--model hard-point is fitted by --method ls only"
+            )))
+        }
+        (Model::BoucWen, Method::Ls) => {
+            return Err(input(anyhow!(
+                "--model bouc-wen is nonlinear in its parameters: use --method ga"
+            )))
+        }
+        _ => {}
+    }
+    let text = read_text(&a.data)?;
+    let ds = parse_csv(&text, a.cutoff_hz)
+        .with_context(|| format!("invalid data file {}", a.data.display()))
+        .map_err(input)?;
+    let target = a.out.join("damper.toml");
+    if target.exists() && !a.force {
+        return Err(input(anyhow!(
+            "{} exists; refusing to overwrite it (pass --force)",
+            target.display()
+        )));
+    }
+    let s = &ds.samples;
+    let levels = current_levels(s);
+    eprintln!(
+        "{}: {} samples, {} current levels ({} A){}",
+        a.data.display(),
+        s.len(),
+        levels.len(),
+        levels
+            .iter()
+            .map(|c| format!("{c}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        if ds.derived {
+            ", velocity and acceleration derived from displacement"
+        } else {
+            ""
+        }
+    );
+    let (model, name, seed, evals) = match (a.model, method) {
+        (Model::Polynomial, Method::Ls) => (
+            DamperModelConfig::Polynomial(fit_polynomial_ls(s)),
+            "polynomial",
+            None,
+            None,
+        ),
+        (Model::Polynomial, Method::Ga) => {
+            let f = fit_polynomial_ga(s, a.seed, &mut Progress);
+            (f.model, "polynomial", Some(f.seed), Some(f.evaluations))
+        }
+        (Model::HardPoint, _) => (
+            DamperModelConfig::HardPoint(
+                fit_hard_point(s).map_err(|e| input(anyhow!("{}: {e}", a.data.display())))?,
+            ),
+            "hard-point",
+            None,
+            None,
+        ),
+        (Model::BoucWen, _) => {
+            if a.population < 2 {
+                return Err(input(anyhow!("--population must be >= 2")));
+            }
+            let f = fit_bouc_wen_ga(s, a.seed, a.population, a.generations, &mut Progress);
+            (f.model, "bouc-wen", Some(f.seed), Some(f.evaluations))
+        }
+    };
+    let i_max = levels.last().copied().filter(|&c| c > 0.0).unwrap_or(1.5);
+    let damper = DamperConfig {
+        i_max_a: i_max,
+        coil_lag_per_s: 190.0,
+        model,
+    };
+    damper.validate("").map_err(|e| {
+        input(anyhow!(
+            "the fitted model is not valid ({e}); check the data"
+        ))
+    })?;
+    let (mut rep, pred) = report(
+        &damper,
+        s,
+        name,
+        if method == Method::Ls { "ls" } else { "ga" },
+    )
+    .ok_or_else(|| input(anyhow!("the fitted model diverges on the data")))?;
+    rep.derived_kinematics = ds.derived;
+    rep.seed = seed;
+    rep.evaluations = evals;
+    fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))
+        .map_err(io)?;
+    let toml_text = format!(
+        "# damper model fitted by mrtune {} from {} ({name}, {})\n# RMS error {:.4} N, max {:.4} N, R² {:.6}\n{}",
+        env!("CARGO_PKG_VERSION"),
+        a.data.display(),
+        rep.method,
+        rep.rms_error_n,
+        rep.max_error_n,
+        rep.r2,
+        toml::to_string(&damper).map_err(io)?
+    );
+    write_atomic(&target, toml_text.as_bytes())?;
+    write_atomic(
+        &a.out.join("fit_report.json"),
+        format!("{}\n", serde_json::to_string_pretty(&rep).map_err(io)?).as_bytes(),
+    )?;
+    plot_loops(&a.out, s, &pred).map_err(|e| io(e.context("rendering fit plots")))?;
+    println!(
+        "{name} fit ({}): RMS error {:.3} N, max {:.3} N, R² {:.5}",
+        rep.method, rep.rms_error_n, rep.max_error_n, rep.r2
+    );
+    for l in &rep.per_current {
+        println!(
+            "  {:>5.2} A: RMS {:>7.3} N ({:>5.1} %), max {:>7.3} N ({:>5.1} %)",
+            l.current_a, l.rms_error_n, l.rms_error_pct, l.max_error_n, l.max_error_pct
+        );
+    }
+    println!(
+        "wrote {}, fit_report.json and plots in {}",
+        target.display(),
+        a.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("{e}")
+}
+
+/// Force–velocity and force–displacement loops (measured thin, fitted thick, one colour per
+/// current) and peak force against current.
+fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
+    ensure_font();
+    let levels = current_levels(s);
+    let fmax = s
+        .iter()
+        .map(|x| x.force.abs())
+        .chain(pred.iter().map(|p| p.abs()))
+        .fold(0.0, f64::max)
+        * 1.1;
+    for (file, title, xname, pick) in [
+        (
+            "force_velocity.png",
+            "Force–velocity loops",
+            "velocity [m/s]",
+            0,
+        ),
+        (
+            "force_displacement.png",
+            "Force–displacement loops",
+            "displacement [m]",
+            1,
+        ),
+    ] {
+        let xs = |x: &Sample| if pick == 0 { x.v } else { x.x };
+        let xm = s.iter().map(|x| xs(x).abs()).fold(0.0, f64::max) * 1.05;
+        let path = dir.join(file);
+        let root = BitMapBackend::new(&path, (1000, 700)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("{title}: measured (thin) vs fitted (thick)"),
+                ("sans-serif", 22),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-xm..xm, -fmax..fmax)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc(xname)
+            .y_desc("force [N]")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(err)?;
+        for (k, &l) in levels.iter().enumerate() {
+            let col = Palette99::pick(k).to_rgba();
+            let idx: Vec<usize> = (0..s.len())
+                .filter(|&j| same_level(s[j].current, l))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(
+                    idx.iter().map(|&j| (xs(&s[j]), s[j].force)),
+                    col.mix(0.5),
+                ))
+                .map_err(err)?;
+            chart
+                .draw_series(LineSeries::new(
+                    idx.iter().map(|&j| (xs(&s[j]), pred[j])),
+                    col.stroke_width(2),
+                ))
+                .map_err(err)?
+                .label(format!("{l} A"))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    let path = dir.join("force_current.png");
+    let root = BitMapBackend::new(&path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let imax = levels.last().copied().unwrap_or(1.0).max(1e-3) * 1.05;
+    let peaks: Vec<(f64, f64, f64)> = levels
+        .iter()
+        .map(|&l| {
+            let idx = (0..s.len()).filter(|&j| same_level(s[j].current, l));
+            let (m, p) = idx.fold((0.0_f64, 0.0_f64), |(m, p), j| {
+                (m.max(s[j].force.abs()), p.max(pred[j].abs()))
+            });
+            (l, m, p)
+        })
+        .collect();
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Peak damping force against current", ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..imax, 0.0..fmax)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("current [A]")
+        .y_desc("peak |force| [N]")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(LineSeries::new(peaks.iter().map(|p| (p.0, p.1)), BLACK).point_size(4))
+        .map_err(err)?
+        .label("measured")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    chart
+        .draw_series(
+            LineSeries::new(peaks.iter().map(|p| (p.0, p.2)), BLUE.stroke_width(2)).point_size(3),
+        )
+        .map_err(err)?
+        .label("fitted")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
