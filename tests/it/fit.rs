@@ -230,7 +230,7 @@ fn bad_csvs_name_the_line() {
             "text.csv",
             {
                 let mut l = lines.clone();
-                l[10] = l[10].rsplitn(2, ',').nth(1).unwrap().to_string() + ",twelve";
+                l[10] = l[10].rsplit_once(',').unwrap().0.to_string() + ",twelve";
                 l.join("\n")
             },
             "line 11",
