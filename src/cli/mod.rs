@@ -7,7 +7,9 @@
 //! - 3: I/O failure while writing results
 //! - 130 / 143: interrupted by SIGINT / SIGTERM (state saved)
 
+mod eval;
 mod export;
+mod external;
 mod fit;
 mod plots;
 mod report;
@@ -81,6 +83,8 @@ enum Command {
     Characterize(fit::CharacterizeArgs),
     /// Fit a damper model (polynomial, hard-point, Bouc–Wen) to test data.
     Fit(fit::FitArgs),
+    /// Evaluate a run config's objective over JSON lines on stdin (for external optimisers).
+    Eval(eval::Args),
 }
 
 /// Entry point of the binary.
@@ -101,6 +105,7 @@ pub fn main() -> ExitCode {
         Command::Study(a) => study::run(a),
         Command::Characterize(a) => fit::characterize_cmd(a),
         Command::Fit(a) => fit::fit_cmd(a),
+        Command::Eval(a) => eval::run(a),
     };
     match result {
         Ok(code) => code,

@@ -12,13 +12,17 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use super::external::CommandProblem;
 use super::util::{load_damper, load_rig, read_text, write_atomic};
 use super::{input, io, CliResult, Failure};
 use mrtune::config::RigConfig;
+use mrtune::ga::GaConfig;
 use mrtune::ga::{
     checkpoint, Control, Engine, GaResult, GenerationStats, Observer, Problem, Timing,
 };
-use mrtune::objective::run::{GainSet, ResolvedRun, RunConfig};
+use mrtune::objective::run::{
+    GainSet, ObjectiveRef, OutputConfig, ResolvedExternal, ResolvedRun, RunConfig,
+};
 use mrtune::objective::{ObjectiveConfig, TuningProblem};
 
 #[derive(clap::Args, Debug)]
@@ -72,13 +76,213 @@ fn relative(base: &Path, p: &str) -> PathBuf {
     }
 }
 
+/// What a run optimises: the simulator-based objective or an external command.
+pub enum Job {
+    Model {
+        run: ResolvedRun,
+        problem: TuningProblem,
+    },
+    External {
+        ext: ResolvedExternal,
+        problem: CommandProblem,
+    },
+}
+
+impl Job {
+    pub fn problem(&self) -> &dyn Problem {
+        match self {
+            Job::Model { problem, .. } => problem,
+            Job::External { problem, .. } => problem,
+        }
+    }
+    fn fingerprint(&self) -> String {
+        match self {
+            Job::Model { run, .. } => run.hash(),
+            Job::External { ext, .. } => ext.hash(),
+        }
+    }
+    fn ga(&self) -> &GaConfig {
+        match self {
+            Job::Model { run, .. } => &run.ga,
+            Job::External { ext, .. } => &ext.ga,
+        }
+    }
+    fn output(&self) -> OutputConfig {
+        match self {
+            Job::Model { run, .. } => run.output,
+            Job::External { ext, .. } => ext.output,
+        }
+    }
+    fn seed(&self) -> u64 {
+        match self {
+            Job::Model { run, .. } => run.seed,
+            Job::External { ext, .. } => ext.seed,
+        }
+    }
+    fn to_toml(&self) -> String {
+        match self {
+            Job::Model { run, .. } => run.to_toml(),
+            Job::External { ext, .. } => ext.to_toml(),
+        }
+    }
+    fn warm_start_genomes(&self) -> Vec<Vec<f64>> {
+        match self {
+            Job::Model { run, problem } if run.warm_start => vec![problem.codec.base_genome()],
+            Job::External { ext, problem } if ext.warm_start => {
+                vec![problem.genes().genes.iter().map(|g| g.midpoint()).collect()]
+            }
+            _ => vec![],
+        }
+    }
+    fn describe(&self) -> String {
+        match self {
+            Job::Model { run, problem } => format!(
+                "tuning {:?} on {} scenario(s) ({})",
+                run.controller,
+                problem.evaluator.prepared.len(),
+                problem.evaluator.labels().join(", ")
+            ),
+            Job::External { ext, .. } => {
+                format!("external objective `{}`", ext.external.command.join(" "))
+            }
+        }
+    }
+}
+
+/// The resolved form of a run config, before the problem is built.
+pub enum Resolved {
+    Model(ResolvedRun),
+    External(ResolvedExternal),
+}
+
+impl Resolved {
+    fn set_seed(&mut self, seed: u64) {
+        match self {
+            Resolved::Model(r) => r.seed = seed,
+            Resolved::External(e) => e.seed = seed,
+        }
+    }
+    fn set_max_time(&mut self, t: Option<f64>) {
+        match self {
+            Resolved::Model(r) => r.ga.termination.max_time_s = t,
+            Resolved::External(e) => e.ga.termination.max_time_s = t,
+        }
+    }
+    fn validate(&self) -> Result<(), mrtune::config::ConfigError> {
+        match self {
+            Resolved::Model(r) => r.validate(),
+            Resolved::External(e) => e.validate(),
+        }
+    }
+    /// Validation for other commands (eval).
+    pub fn validate_pub(&self) -> Result<(), mrtune::config::ConfigError> {
+        self.validate()
+    }
+    fn seed(&self) -> u64 {
+        match self {
+            Resolved::Model(r) => r.seed,
+            Resolved::External(e) => e.seed,
+        }
+    }
+
+    /// Builds the problem (passive baselines, or the worker processes); `threads` sizes the
+    /// default worker count.
+    pub fn into_job(self, threads: usize) -> Result<Job, Failure> {
+        match self {
+            Resolved::Model(run) => {
+                let problem = run
+                    .problem()
+                    .context("cannot set up the objective")
+                    .map_err(input)?;
+                Ok(Job::Model { run, problem })
+            }
+            Resolved::External(ext) => {
+                let genes = ext.genes().map_err(input)?;
+                let cwd = PathBuf::from(ext.external.cwd.clone().unwrap_or_else(|| ".".into()));
+                let workers = ext.external.workers.unwrap_or(threads.max(1));
+                let problem = CommandProblem::new(
+                    genes,
+                    &ext.external,
+                    ext.external.command.clone(),
+                    cwd,
+                    workers,
+                )
+                .with_context(|| {
+                    format!(
+                        "cannot start the external objective `{}`",
+                        ext.external.command.join(" ")
+                    )
+                })
+                .map_err(input)?;
+                Ok(Job::External { ext, problem })
+            }
+        }
+    }
+}
+
 /// Reads a run config and inlines every file it names.
-fn resolve(path: &Path) -> Result<ResolvedRun, Failure> {
+pub fn resolve(path: &Path) -> Result<Resolved, Failure> {
     let text = read_text(path)?;
     let rc = RunConfig::from_toml(&text)
         .with_context(|| format!("invalid run config {}", path.display()))
         .map_err(input)?;
     let dir = path.parent().unwrap_or(Path::new("."));
+    let objective = match &rc.objective {
+        ObjectiveRef::Command(c) => {
+            if rc.rig.is_some()
+                || rc.damper.is_some()
+                || rc.controller.is_some()
+                || rc.base.is_some()
+            {
+                return Err(input(anyhow!(
+                    "invalid run config {}: `rig`, `damper`, `controller` and `base` have no meaning with an external objective",
+                    path.display()
+                )));
+            }
+            let mut c = c.clone();
+            if let Some(p) = c.command.first_mut() {
+                if p.contains('/') && !Path::new(p.as_str()).is_absolute() {
+                    *p = relative(dir, p).to_string_lossy().into_owned();
+                }
+            }
+            let cwd = c
+                .cwd
+                .as_deref()
+                .map_or(dir.to_path_buf(), |d| relative(dir, d));
+            let cwd = if cwd.as_os_str().is_empty() {
+                PathBuf::from(".")
+            } else {
+                cwd
+            };
+            c.cwd = Some(
+                fs::canonicalize(&cwd)
+                    .unwrap_or(cwd)
+                    .to_string_lossy()
+                    .into_owned(),
+            );
+            return Ok(Resolved::External(ResolvedExternal {
+                mrtune_version: env!("CARGO_PKG_VERSION").into(),
+                seed: rc.seed,
+                warm_start: rc.warm_start,
+                genome: rc.genome,
+                output: rc.output,
+                ga: rc.ga,
+                external: c,
+            }));
+        }
+        ObjectiveRef::File(f) => {
+            let op = relative(dir, f);
+            ObjectiveConfig::from_toml(&read_text(&op)?)
+                .with_context(|| format!("invalid objective {}", op.display()))
+                .map_err(input)?
+        }
+    };
+    let controller = rc.controller.ok_or_else(|| {
+        input(anyhow!(
+            "invalid run config {}: `controller = \"pid\"` or `\"fuzzy-pid\"` is needed with an objective file",
+            path.display()
+        ))
+    })?;
     let mut rig = match &rc.rig {
         Some(r) => load_rig(&relative(dir, r))?,
         None => RigConfig::default(),
@@ -86,15 +290,11 @@ fn resolve(path: &Path) -> Result<ResolvedRun, Failure> {
     if let Some(d) = &rc.damper {
         rig.damper = load_damper(&relative(dir, d))?;
     }
-    let op = relative(dir, &rc.objective);
-    let objective = ObjectiveConfig::from_toml(&read_text(&op)?)
-        .with_context(|| format!("invalid objective {}", op.display()))
-        .map_err(input)?;
     let base = rc.base.clone().unwrap_or_else(|| rig.controller.clone());
-    Ok(ResolvedRun {
+    Ok(Resolved::Model(ResolvedRun {
         mrtune_version: env!("CARGO_PKG_VERSION").into(),
         seed: rc.seed,
-        controller: rc.controller,
+        controller,
         warm_start: rc.warm_start,
         genome: rc.genome,
         base,
@@ -102,7 +302,32 @@ fn resolve(path: &Path) -> Result<ResolvedRun, Failure> {
         ga: rc.ga,
         objective,
         rig,
-    })
+    }))
+}
+
+/// Reads a results folder's `config.resolved.toml`.
+fn read_resolved(path: &Path) -> Result<Resolved, Failure> {
+    let text = read_text(path)?;
+    let v: toml::Value = mrtune::config::parse_toml(&text)
+        .with_context(|| format!("invalid {}", path.display()))
+        .map_err(input)?;
+    let r = if v.get("external").is_some() {
+        Resolved::External(
+            mrtune::config::parse_toml(&text)
+                .with_context(|| format!("invalid {}", path.display()))
+                .map_err(input)?,
+        )
+    } else {
+        Resolved::Model(
+            mrtune::config::parse_toml(&text)
+                .with_context(|| format!("invalid {}", path.display()))
+                .map_err(input)?,
+        )
+    };
+    r.validate()
+        .with_context(|| format!("invalid {}", path.display()))
+        .map_err(input)?;
+    Ok(r)
 }
 
 fn utc_stamp() -> String {
@@ -284,47 +509,46 @@ impl Observer for RunObserver<'_> {
 pub fn run(a: Args) -> CliResult {
     let max_time = a.max_time.as_deref().map(parse_budget).transpose()?;
     let resuming = a.resume.is_some();
-    let (run, dir, problem, mut engine) = if let Some(dir) = &a.resume {
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let (job, dir, mut engine) = if let Some(dir) = &a.resume {
         let rp = dir.join(RESOLVED);
-        let mut run: ResolvedRun = mrtune::config::parse_toml(&read_text(&rp)?)
-            .with_context(|| format!("invalid {}", rp.display()))
-            .map_err(input)?;
-        run.validate()
-            .with_context(|| format!("invalid {}", rp.display()))
-            .map_err(input)?;
+        let mut resolved = read_resolved(&rp)?;
         if max_time.is_some() {
-            run.ga.termination.max_time_s = max_time;
+            resolved.set_max_time(max_time);
         }
-        let problem = run.problem().map_err(input)?;
+        let job = resolved.into_job(threads)?;
         let cp = dir.join(CHECKPOINT);
         let bytes = fs::read(&cp)
             .with_context(|| format!("cannot read {}", cp.display()))
             .map_err(input)?;
-        let mut engine = checkpoint::from_bytes(&bytes, &problem.fingerprint())
+        let mut engine = checkpoint::from_bytes(&bytes, &job.fingerprint())
             .with_context(|| format!("cannot resume from {}", cp.display()))
             .map_err(input)?;
-        engine.config.termination.max_time_s = run.ga.termination.max_time_s;
-        (run, dir.clone(), problem, engine)
+        engine.config.termination.max_time_s = job.ga().termination.max_time_s;
+        (job, dir.clone(), engine)
     } else {
         let path = a
             .config
             .as_ref()
             .expect("clap requires CONFIG without --resume");
-        let mut run = resolve(path)?;
+        let mut resolved = resolve(path)?;
         if let Some(s) = a.seed {
-            run.seed = s;
+            resolved.set_seed(s);
         }
         if max_time.is_some() {
-            run.ga.termination.max_time_s = max_time;
+            resolved.set_max_time(max_time);
         }
-        run.validate()
+        resolved
+            .validate()
             .with_context(|| format!("invalid run config {}", path.display()))
             .map_err(input)?;
         let dir = a.out.clone().unwrap_or_else(|| {
             let stem = path
                 .file_stem()
                 .map_or("run".into(), |s| s.to_string_lossy().into_owned());
-            PathBuf::from("results").join(format!("{stem}-s{}-{}", run.seed, utc_stamp()))
+            PathBuf::from("results").join(format!("{stem}-s{}-{}", resolved.seed(), utc_stamp()))
         });
         if dir.exists() && fs::read_dir(&dir).map_or(true, |mut d| d.next().is_some()) && !a.force {
             return Err(input(anyhow!(
@@ -332,30 +556,26 @@ pub fn run(a: Args) -> CliResult {
                 dir.display()
             )));
         }
-        let problem = run
-            .problem()
-            .with_context(|| format!("cannot set up the objective of {}", path.display()))
-            .map_err(input)?;
-        let seeds = if run.warm_start {
-            vec![problem.codec.base_genome()]
-        } else {
-            vec![]
-        };
+        let job = resolved.into_job(threads).map_err(|f| match f {
+            Failure::Input(e) => input(e.context(format!("run config {}", path.display()))),
+            other => other,
+        })?;
         let engine = Engine::new(
-            run.ga.clone(),
-            problem.codec.genes.clone(),
-            run.seed,
-            &seeds,
+            job.ga().clone(),
+            job.problem().genes().clone(),
+            job.seed(),
+            &job.warm_start_genomes(),
         )
         .with_context(|| format!("invalid GA settings in {}", path.display()))
         .map_err(input)?;
         fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create {}", dir.display()))
             .map_err(io)?;
-        write_atomic(&dir.join(RESOLVED), run.to_toml().as_bytes())?;
+        write_atomic(&dir.join(RESOLVED), job.to_toml().as_bytes())?;
         let _ = fs::remove_file(dir.join(EVALUATIONS));
-        (run, dir, problem, engine)
+        (job, dir, engine)
     };
+    let problem = job.problem();
 
     // evaluations.jsonl continues where the checkpoint stands
     let last = engine.state.history.last().map(|h| h.generation);
@@ -384,7 +604,7 @@ pub fn run(a: Args) -> CliResult {
 
     let tty = std::io::stderr().is_terminal();
     let bar = tty.then(|| {
-        let b = match run.ga.termination.max_generations {
+        let b = match job.ga().termination.max_generations {
             Some(n) => ProgressBar::new(n),
             None => ProgressBar::new_spinner(),
         };
@@ -399,23 +619,20 @@ pub fn run(a: Args) -> CliResult {
         b
     });
     eprintln!(
-        "mrtune {}: tuning {:?} on {} scenario(s) ({}), seed {}, population {}, {} free gene(s); results in {}",
+        "mrtune {}: {}, seed {}, population {}, {} free gene(s); results in {}",
         env!("CARGO_PKG_VERSION"),
-        run.controller,
-        problem.evaluator.prepared.len(),
-        problem.evaluator.labels().join(", "),
-        run.seed,
-        run.ga.population,
-        problem.codec.genes.free().len(),
+        job.describe(),
+        job.seed(),
+        job.ga().population,
+        problem.genes().free().len(),
         dir.display()
     );
     let mut obs = RunObserver {
         dir: &dir,
-        fingerprint: problem.fingerprint(),
-        every: run.output.checkpoint_every,
+        fingerprint: job.fingerprint(),
+        every: job.output().checkpoint_every,
         names: problem
-            .codec
-            .genes
+            .genes()
             .genes
             .iter()
             .map(|g| g.name.clone())
@@ -429,7 +646,7 @@ pub fn run(a: Args) -> CliResult {
         .num_threads(a.threads.unwrap_or(0))
         .build()
         .map_err(|e| input(anyhow!("--threads: {e}")))?;
-    let result = pool.install(|| engine.run(&problem, &mut obs, Some(&cancel)));
+    let result = pool.install(|| engine.run(problem, &mut obs, Some(&cancel)));
     if let Some(b) = &obs.bar {
         b.finish_and_clear();
     }
@@ -438,15 +655,26 @@ pub fn run(a: Args) -> CliResult {
     }
     obs.save(&engine)?;
     let interrupted = result.reason == mrtune::ga::TerminationReason::Cancelled;
-    finish(
-        &dir,
-        &run,
-        &problem,
-        &result,
-        !interrupted && run.output.plots,
-        &pool,
-        &engine.state.history,
-    )?;
+    let plots = !interrupted && job.output().plots;
+    match &job {
+        Job::Model { run, problem } => finish(
+            &dir,
+            run,
+            problem,
+            &result,
+            plots,
+            &pool,
+            &engine.state.history,
+        )?,
+        Job::External { ext, problem } => finish_external(
+            &dir,
+            ext,
+            problem.genes(),
+            &result,
+            plots,
+            &engine.state.history,
+        )?,
+    }
     if interrupted {
         let code = if term.load(Ordering::SeqCst) {
             143
@@ -481,6 +709,57 @@ fn finish(
     println!("{summary}");
     if plots {
         pool.install(|| super::plots::run_plots(dir, problem, &best, &r.best.genes, history))
+            .map_err(|e| io(e.context("rendering plots")))?;
+    }
+    Ok(())
+}
+
+/// best.json and summary.md of an external-objective run.
+fn finish_external(
+    dir: &Path,
+    ext: &ResolvedExternal,
+    genes: &mrtune::ga::GeneSet,
+    r: &GaResult,
+    plots: bool,
+    history: &[GenerationStats],
+) -> Result<(), Failure> {
+    let params: Vec<serde_json::Value> = genes
+        .genes
+        .iter()
+        .zip(&r.best.genes)
+        .map(|(g, v)| serde_json::json!({"name": g.name, "value": v, "tuned": g.is_free()}))
+        .collect();
+    let e = &r.best.eval;
+    let best = serde_json::json!({
+        "format": 1, "kind": "external", "mrtune_version": env!("CARGO_PKG_VERSION"),
+        "command": ext.external.command, "parameters": params, "cost": e.cost,
+        "violation": e.violation, "feasible": e.is_feasible(), "failure": e.failure,
+        "metrics": e.report, "seed": r.seed, "generations": r.generations,
+        "evaluations": r.evaluations, "termination": r.reason.to_string(), "config_hash": ext.hash(),
+    });
+    write_atomic(
+        &dir.join(BEST),
+        format!("{}\n", serde_json::to_string_pretty(&best).map_err(io)?).as_bytes(),
+    )?;
+    let mut s = format!(
+        "# mrtune run with an external objective\n\n- command `{}`\n- seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n- best cost {:.9} (violation {}, {})\n\n| parameter | value |\n|---|---:|\n",
+        ext.external.command.join(" "),
+        r.seed,
+        r.generations,
+        r.evaluations,
+        r.cache_hits,
+        r.reason,
+        e.cost,
+        e.violation,
+        if e.is_feasible() { "feasible" } else { "infeasible" }
+    );
+    for (g, v) in genes.genes.iter().zip(&r.best.genes) {
+        s.push_str(&format!("| {} | {:.9} |\n", g.name, v));
+    }
+    write_atomic(&dir.join(SUMMARY), s.as_bytes())?;
+    println!("{s}");
+    if plots {
+        super::plots::convergence(&dir.join("convergence.png"), history)
             .map_err(|e| io(e.context("rendering plots")))?;
     }
     Ok(())

@@ -49,10 +49,12 @@ pub struct RunConfig {
     /// Damper model file replacing the rig's damper.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub damper: Option<String>,
-    /// Objective file.
-    pub objective: String,
-    /// Controller family to tune.
-    pub controller: Family,
+    /// Objective: a file (`"../objectives/x.toml"`), or an external command
+    /// (`{ kind = "command", command = ["python3", "worker.py"], ... }`).
+    pub objective: ObjectiveRef,
+    /// Controller family to tune (needed with an objective file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<Family>,
     /// Base controller whose values the frozen genes keep (default: the rig's `[controller]`
     /// if of the same family, else the family's defaults).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -74,6 +76,147 @@ pub struct RunConfig {
 impl RunConfig {
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         parse_toml(text)
+    }
+}
+
+/// Where the cost comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ObjectiveRef {
+    /// An objective file scored by mrtune's simulator.
+    File(String),
+    /// An external program speaking the `mrtune eval` protocol.
+    Command(CommandObjective),
+}
+
+/// The only tag of an external objective table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CommandTag {
+    Command,
+}
+
+fn default_timeout() -> f64 {
+    60.0
+}
+fn one_u32() -> u32 {
+    1
+}
+
+/// An external objective: `workers` processes of `command`, each reading one JSON request per
+/// line on stdin (`{"id", "genes", "params"}`) and answering one JSON line
+/// (`{"id", "cost", "violation"?, "feasible"?, "metrics"?, "error"?}`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommandObjective {
+    pub kind: CommandTag,
+    /// Program and arguments; a relative program path is relative to the run config.
+    pub command: Vec<String>,
+    /// Worker processes (default: one per thread).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub workers: Option<usize>,
+    /// Per-evaluation timeout [s]; a worker that does not answer in time is killed.
+    #[serde(default = "default_timeout")]
+    pub timeout_s: f64,
+    /// Retries of a candidate after its worker crashed or hung.
+    #[serde(default = "one_u32")]
+    pub retries: u32,
+    /// Working directory of the workers (default: the run config's folder).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cwd: Option<String>,
+}
+
+impl CommandObjective {
+    /// Checks the settings; errors name the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.command.is_empty() || self.command[0].is_empty() {
+            return Err(ConfigError::range(
+                "objective.command",
+                "[]",
+                "needs a program",
+            ));
+        }
+        if !(self.timeout_s.is_finite() && self.timeout_s > 0.0) {
+            return Err(ConfigError::range(
+                "objective.timeout_s",
+                self.timeout_s,
+                "must be > 0",
+            ));
+        }
+        if self.workers == Some(0) {
+            return Err(ConfigError::range("objective.workers", 0, "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// A run whose cost comes from an external command: written as `config.resolved.toml`
+/// (recognised by its `[external]` table). Genes come from `[genome]` (sorted by name; every
+/// entry needs bounds or a value).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResolvedExternal {
+    pub mrtune_version: String,
+    pub seed: u64,
+    pub warm_start: bool,
+    pub genome: BTreeMap<String, GeneSpec>,
+    pub output: OutputConfig,
+    pub ga: GaConfig,
+    pub external: CommandObjective,
+}
+
+impl ResolvedExternal {
+    /// The genes: one per `[genome]` entry, in name order.
+    pub fn genes(&self) -> Result<crate::ga::GeneSet, ConfigError> {
+        use crate::ga::{Gene, GeneKind};
+        if self.genome.is_empty() {
+            return Err(ConfigError::range(
+                "genome",
+                "{}",
+                "an external objective needs its genes in [genome]",
+            ));
+        }
+        let mut genes = Vec::new();
+        for (name, spec) in &self.genome {
+            let kind = match *spec {
+                GeneSpec::Free { lo, hi, scale } => GeneKind::Real { lo, hi, scale },
+                GeneSpec::Frozen { value } => GeneKind::Frozen { value },
+            };
+            genes.push(Gene {
+                name: name.clone(),
+                unit: "-".into(),
+                kind,
+            });
+        }
+        let set = crate::ga::GeneSet {
+            genes,
+            ordered: vec![],
+        };
+        set.validate()
+            .map_err(|e| ConfigError::range("genome", "", &e.to_string()))?;
+        Ok(set)
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.external.validate()?;
+        self.ga
+            .validate()
+            .map_err(|e| ConfigError::range("ga", "", &e.to_string()))?;
+        self.genes().map(|_| ())
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("resolved run serialises to TOML")
+    }
+
+    /// SHA-256 (hex) without the wall-clock budget.
+    pub fn hash(&self) -> String {
+        let mut c = self.clone();
+        c.ga.termination.max_time_s = None;
+        Sha256::digest(c.to_toml().as_bytes())
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
     }
 }
 

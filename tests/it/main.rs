@@ -2,6 +2,7 @@
 #![allow(clippy::needless_range_loop, clippy::field_reassign_with_default)]
 
 mod cli;
+mod eval;
 mod fit;
 mod ga;
 mod physics;
