@@ -390,6 +390,8 @@ struct RunObserver<'a> {
     fingerprint: String,
     every: u64,
     names: Vec<String>,
+    units: Vec<String>,
+    free: Vec<bool>,
     bar: Option<ProgressBar>,
     last_log: Instant,
     evals: BufWriter<fs::File>,
@@ -427,8 +429,21 @@ impl RunObserver<'_> {
                 )
             })
             .unwrap_or_default();
+        let genes = best
+            .map(|b| {
+                self.names
+                    .iter()
+                    .zip(&self.units)
+                    .zip(&b.genes)
+                    .zip(&self.free)
+                    .filter(|(_, free)| **free)
+                    .map(|(((n, u), v), _)| format!("{n} = {v:.5} {u}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .unwrap_or_default();
         format!(
-            "gen {} evals {} ({:.0}/s, cache {}) best J = {:.5}{} {red}",
+            "gen {} evals {} ({:.0}/s, cache {}) best J = {:.5}{} {red} [{genes}]",
             s.generation,
             s.evaluations,
             t.evals_per_s,
@@ -637,6 +652,13 @@ pub fn run(a: Args) -> CliResult {
             .iter()
             .map(|g| g.name.clone())
             .collect(),
+        units: problem
+            .genes()
+            .genes
+            .iter()
+            .map(|g| g.unit.clone())
+            .collect(),
+        free: problem.genes().genes.iter().map(|g| g.is_free()).collect(),
         bar,
         last_log: Instant::now(),
         evals: BufWriter::new(evals),

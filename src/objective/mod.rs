@@ -458,3 +458,84 @@ impl Problem for TuningProblem {
         self.fingerprint.clone()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ROBUST: &str = include_str!("../../objectives/robust_variants.toml");
+    const THESIS: &str = include_str!("../../objectives/thesis_rms_peak.toml");
+
+    /// The robust objective: 7 variants × 2 frequencies, scored by the worst scenario.
+    #[test]
+    fn robust_objective_is_the_worst_case_over_variants() {
+        let o = ObjectiveConfig::from_toml(ROBUST).unwrap();
+        let ev = Evaluator::new(&RigConfig::default(), &o).unwrap();
+        assert_eq!(ev.prepared.len(), 14);
+        assert!(ev.labels().contains(&"stiff+20%@5Hz".to_string()));
+        assert!(ev.labels().contains(&"fast+10%@11Hz".to_string()));
+        let c = RigConfig::default().controller;
+        let s = ev.score(&c, &RigConfig::default().force_tracking);
+        let worst = s
+            .scenario_costs
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(s.cost, worst);
+        // the nominal scenarios score like the thesis objective's
+        let t = Evaluator::new(
+            &RigConfig::default(),
+            &ObjectiveConfig::from_toml(THESIS).unwrap(),
+        )
+        .unwrap();
+        let st = t.score(&c, &RigConfig::default().force_tracking);
+        assert_eq!(st.scenario_costs[..], s.scenario_costs[..2]);
+        assert_eq!(st.cost, st.scenario_costs[0] + st.scenario_costs[1]);
+    }
+
+    /// Without the effort term, constant full current beats the default PID (spec §4.5); with
+    /// the thesis weights the current term is what the PID saves.
+    #[test]
+    fn effort_term_changes_the_ranking_of_passive_on() {
+        let mut o = ObjectiveConfig::from_toml(THESIS).unwrap();
+        let rig = RigConfig::default();
+        let ft = rig.force_tracking;
+        o.weights.current = 0.0;
+        let ev = Evaluator::new(&rig, &o).unwrap();
+        let on = ev.score(&ControllerConfig::PassiveOn, &ft).cost;
+        let pid = ev.score(&rig.controller, &ft).cost;
+        assert!(on < pid, "passive-on {on} vs pid {pid}");
+        o.weights.current = 5.0;
+        let ev = Evaluator::new(&rig, &o).unwrap();
+        assert!(
+            ev.score(&ControllerConfig::PassiveOn, &ft).cost > ev.score(&rig.controller, &ft).cost
+        );
+    }
+
+    /// A diverging candidate is infeasible with a reason, never a panic; a diverging passive
+    /// baseline is a setup error naming the scenario.
+    #[test]
+    fn diverging_candidate_is_infeasible() {
+        let mut rig = RigConfig::default();
+        rig.simulation.max_displacement_m = 1e-4;
+        let mut o = ObjectiveConfig::from_toml(THESIS).unwrap();
+        let e = Evaluator::new(&rig, &o).unwrap_err().to_string();
+        assert!(e.contains("5Hz") && e.contains("passive"), "{e}");
+        // the stiff Bouc–Wen model overflows at a 5 ms step while the linear passive rig does not
+        rig.simulation.max_displacement_m = 0.05;
+        rig.damper.model = crate::config::DamperModelConfig::BoucWen(Default::default());
+        o.simulation = Some(SimulationConfig {
+            dt_s: 5e-3,
+            ..SimulationConfig::default()
+        });
+        let ev = Evaluator::new(&rig, &o).unwrap();
+        let s = ev.score(&ControllerConfig::PassiveOn, &rig.force_tracking);
+        assert!(s.violation >= 1000.0 && s.cost.is_infinite(), "{s:?}");
+        assert!(
+            s.failure.as_deref().unwrap().contains("5Hz"),
+            "{:?}",
+            s.failure
+        );
+        assert!(!s.reports[0].feasible);
+    }
+}
