@@ -231,9 +231,10 @@ pub struct Simulator {
     pub v_lim: f64,
     frequencies: Vec<f64>,
     run_up: Option<(f64, f64)>,
-    site_x: [f64; MAX_DAMPERS],
-    site_y: [f64; MAX_DAMPERS],
+    site_x: Lanes,
+    site_y: Lanes,
     bank_eligible: bool,
+    bank_lines: BankLines,
 }
 
 /// The simulator's right-hand side at one RK4 stage, with everything held over the step.
@@ -262,35 +263,60 @@ pub const MAX_DAMPERS: usize = crate::config::MAX_MOUNTS;
 
 /// Dampers evaluated together in the default model's bank.
 const LANES: usize = 4;
+/// Lane groups covering [`MAX_DAMPERS`].
+const CHUNKS: usize = MAX_DAMPERS / LANES;
+
+/// One value per damper, grouped in lanes.
+type Lanes = [[f64; LANES]; CHUNKS];
 
 /// The default damper model's per-step coefficients and branch weights for all dampers, as
-/// structure of arrays (padded with zeros to whole lanes).
+/// structure of arrays in lanes of four (padded with zeros).
 #[derive(Debug, Clone, Copy, Default)]
 struct PolyBank {
     v_lim: f64,
-    w: [f64; MAX_DAMPERS],
-    m1: [f64; MAX_DAMPERS],
-    m3: [f64; MAX_DAMPERS],
-    m5: [f64; MAX_DAMPERS],
-    d0: [f64; MAX_DAMPERS],
-    d2: [f64; MAX_DAMPERS],
-    d4: [f64; MAX_DAMPERS],
-    d6: [f64; MAX_DAMPERS],
-    c_post: [f64; MAX_DAMPERS],
+    w: Lanes,
+    m1: Lanes,
+    m3: Lanes,
+    m5: Lanes,
+    d0: Lanes,
+    d2: Lanes,
+    d4: Lanes,
+    d6: Lanes,
+    c_post: Lanes,
+}
+
+/// The bank's eight per-step values as lines in the current: value = base + slope·I, in the
+/// order m1, m3, m5, d0, d2, d4, d6, c_post. Computed once per simulator with the same
+/// operations as [`DamperModel::hold`] so both paths agree to the last bit.
+#[derive(Debug, Clone, Copy, Default)]
+struct BankLines {
+    pos_b: [f64; 7],
+    pos_c: [f64; 7],
+    neg_b: [f64; 7],
+    neg_c: [f64; 7],
+    c_post: [f64; 2],
 }
 
 impl PolyBank {
     #[inline(always)]
-    fn load(&mut self, d: usize, h: &Held) {
+    fn load(&mut self, d: usize, k: &BankLines, current: f64, w: f64) {
         if d < MAX_DAMPERS {
-            self.m1[d] = h.mean[1];
-            self.m3[d] = h.mean[3];
-            self.m5[d] = h.mean[5];
-            self.d0[d] = h.diff[0];
-            self.d2[d] = h.diff[2];
-            self.d4[d] = h.diff[4];
-            self.d6[d] = h.diff[6];
-            self.c_post[d] = h.c_post;
+            let (c, l) = (d / LANES, d % LANES);
+            // as in DamperModel::hold: a_i = b_i + c_i I per branch, then half sum / difference
+            let a = |i: usize| {
+                let ap = k.pos_b[i] + k.pos_c[i] * current;
+                let an = k.neg_b[i] + k.neg_c[i] * current;
+                (0.5 * (ap + an), 0.5 * (ap - an))
+            };
+            self.m1[c][l] = a(1).0;
+            self.m3[c][l] = a(3).0;
+            self.m5[c][l] = a(5).0;
+            self.d0[c][l] = a(0).1;
+            self.d2[c][l] = a(2).1;
+            self.d4[c][l] = a(4).1;
+            self.d6[c][l] = a(6).1;
+            self.c_post[c][l] = k.c_post[0] + k.c_post[1] * current;
+            self.w[c][l] = w;
         }
     }
 }
@@ -328,18 +354,29 @@ impl Simulator {
                 .min(h.velocities.last().map_or(f64::INFINITY, |v| v.abs())),
             DamperModel::BoucWen(_) => f64::INFINITY,
         };
-        let mut site_x = [0.0; MAX_DAMPERS];
-        let mut site_y = [0.0; MAX_DAMPERS];
+        let mut site_x: Lanes = Default::default();
+        let mut site_y: Lanes = Default::default();
         for (d, s) in sites.iter().take(MAX_DAMPERS).enumerate() {
-            site_x[d] = s.x;
-            site_y[d] = s.y;
+            site_x[d / LANES][d % LANES] = s.x;
+            site_y[d / LANES][d % LANES] = s.y;
         }
         let bank_eligible = matches!(&damper, DamperModel::Polynomial(p) if p.antisymmetric && p.n <= 7)
             && sites.len() <= MAX_DAMPERS;
+        let mut bank_lines = BankLines::default();
+        if let DamperModel::Polynomial(p) = &damper {
+            if p.n <= 7 {
+                bank_lines.pos_b[..p.n].copy_from_slice(&p.pos_b[..p.n]);
+                bank_lines.pos_c[..p.n].copy_from_slice(&p.pos_c[..p.n]);
+                bank_lines.neg_b[..p.n].copy_from_slice(&p.neg_b[..p.n]);
+                bank_lines.neg_c[..p.n].copy_from_slice(&p.neg_c[..p.n]);
+                bank_lines.c_post = p.c_post;
+            }
+        }
         Simulator {
             site_x,
             site_y,
             bank_eligible,
+            bank_lines,
             plant,
             branch: cfg.damper.model.branch_mode(),
             damper,
@@ -435,33 +472,45 @@ impl Simulator {
             // Structure-of-arrays path of the default model: no dispatch, no branches, and the
             // loop over dampers vectorises.
             let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
-            // Lanes of four dampers; padding lanes have zero coefficients and add exact zeros.
-            let chunks = nd.div_ceil(LANES).min(MAX_DAMPERS / LANES);
+            // Lanes of four dampers on fixed-size arrays (one bounds check per chunk, no
+            // branches), so the per-lane arithmetic vectorises; padding lanes have zero
+            // coefficients and add exact zeros, and the sums run in damper order.
+            let chunks = nd.div_ceil(LANES).min(CHUNKS);
+            let (vl, qd0, qd1, qd2) = (b.v_lim, qd[0], qd[1], qd[2]);
             for c in 0..chunks {
-                let o = c * LANES;
+                let (sx, sy) = (&self.site_x[c], &self.site_y[c]);
+                let (m1, m3, m5) = (&b.m1[c], &b.m3[c], &b.m5[c]);
+                let (d0, d2, d4, d6) = (&b.d0[c], &b.d2[c], &b.d4[c], &b.d6[c]);
+                let (cp, w) = (&b.c_post[c], &b.w[c]);
                 let mut f0 = [0.0; LANES];
                 let mut f1 = [0.0; LANES];
+                let mut f = [0.0; LANES];
                 for l in 0..LANES {
-                    let d = o + l;
-                    let (sx, sy) = (self.site_x[d], self.site_y[d]);
-                    let v = qd[0] + sx * qd[1] + sy * qd[2];
-                    let vc = v.clamp(-b.v_lim, b.v_lim);
+                    let v = qd0 + sx[l] * qd1 + sy[l] * qd2;
+                    // the clamp as selects: NaN passes through
+                    let vc = if v > vl {
+                        vl
+                    } else if v < -vl {
+                        -vl
+                    } else {
+                        v
+                    };
                     (f0[l], f1[l]) = antisymmetric_parts(
-                        [b.m1[d], b.m3[d], b.m5[d]],
-                        [b.d0[d], b.d2[d], b.d4[d], b.d6[d]],
-                        b.c_post[d],
+                        [m1[l], m3[l], m5[l]],
+                        [d0[l], d2[l], d4[l], d6[l]],
+                        cp[l],
                         v,
                         vc,
                     );
+                    f[l] = f0[l] + w[l] * f1[l];
                 }
                 for l in 0..LANES {
-                    let d = o + l;
-                    let f = f0[l] + b.w[d] * f1[l];
-                    s0 += f;
-                    s1 += self.site_x[d] * f;
-                    s2 += self.site_y[d] * f;
+                    s0 += f[l];
+                    s1 += sx[l] * f[l];
+                    s2 += sy[l] * f[l];
                 }
                 if let Some(p) = parts.as_deref_mut() {
+                    let o = c * LANES;
                     for l in 0..LANES.min(nd - o) {
                         p[o + l] = (f0[l], f1[l]);
                     }
@@ -641,10 +690,10 @@ impl Simulator {
                 } else {
                     current[d] = i_cmd[d];
                 }
-                self.damper.hold(current[d], &mut held[d]);
                 if use_bank {
-                    bank.load(d, &held[d]);
-                    bank.w[d] = w[d];
+                    bank.load(d, &self.bank_lines, current[d], w[d]);
+                } else {
+                    self.damper.hold(current[d], &mut held[d]);
                 }
             }
             let bank_ref = if use_bank { Some(&bank) } else { None };
