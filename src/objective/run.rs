@@ -6,10 +6,20 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::{Codec, Evaluator, Family, GeneSpec, ObjectiveConfig, ObjectiveError, TuningProblem};
+use super::{
+    Codec, Evaluator, Family, GeneSpec, ObjectiveConfig, ObjectiveError, Score, TuningProblem,
+};
 use crate::config::{parse_toml, ConfigError, ControllerConfig, ForceTrackingConfig, RigConfig};
 use crate::ga::{GaConfig, GaResult};
 use crate::sim::report::ScenarioReport;
+
+/// Lower-case hex SHA-256 of a text.
+fn sha256_hex(text: &str) -> String {
+    Sha256::digest(text.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
 
 /// Output settings of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -213,10 +223,7 @@ impl ResolvedExternal {
     pub fn hash(&self) -> String {
         let mut c = self.clone();
         c.ga.termination.max_time_s = None;
-        Sha256::digest(c.to_toml().as_bytes())
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect()
+        sha256_hex(&c.to_toml())
     }
 }
 
@@ -265,8 +272,7 @@ impl ResolvedRun {
     pub fn hash(&self) -> String {
         let mut c = self.clone();
         c.ga.termination.max_time_s = None;
-        let digest = Sha256::digest(c.to_toml().as_bytes());
-        digest.iter().map(|b| format!("{b:02x}")).collect()
+        sha256_hex(&c.to_toml())
     }
 
     /// The tuning problem (runs the passive baselines).
@@ -339,16 +345,19 @@ pub fn objective_value(
     problem: &TuningProblem,
     genome: &[f64],
 ) -> (ObjectiveValue, Vec<ScenarioReport>) {
-    let s = problem.score(genome);
-    let feasible = s.violation == 0.0 && s.cost.is_finite();
+    value_of(&problem.evaluator.objective.name, problem.score(genome))
+}
+
+/// The objective value and the scenario reports of a score.
+fn value_of(name: &str, s: Score) -> (ObjectiveValue, Vec<ScenarioReport>) {
     (
         ObjectiveValue {
-            name: problem.evaluator.objective.name.clone(),
+            name: name.to_string(),
             cost: s.cost,
             fitness: 10.0 - s.cost,
             violation: s.violation,
-            feasible,
-            scenario_costs: s.scenario_costs.clone(),
+            feasible: s.violation == 0.0 && s.cost.is_finite(),
+            scenario_costs: s.scenario_costs,
         },
         s.reports,
     )
@@ -405,18 +414,7 @@ impl GainSet {
     pub fn rescore(&self) -> Result<(ObjectiveValue, Vec<ScenarioReport>), ObjectiveError> {
         let ev = Evaluator::new(&self.rig, &self.objective_config)?;
         let s = ev.score(&self.controller_config, &self.force_tracking);
-        let feasible = s.violation == 0.0 && s.cost.is_finite();
-        Ok((
-            ObjectiveValue {
-                name: self.objective_config.name.clone(),
-                cost: s.cost,
-                fitness: 10.0 - s.cost,
-                violation: s.violation,
-                feasible,
-                scenario_costs: s.scenario_costs.clone(),
-            },
-            s.reports,
-        ))
+        Ok(value_of(&self.objective_config.name, s))
     }
 }
 

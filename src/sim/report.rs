@@ -132,12 +132,16 @@ impl ScenarioReport {
     }
 }
 
-/// Runs `sim` and its passive baseline on `sc` and compares them.
+/// Runs `sim` and its passive baseline on `sc` and compares them. A diverging passive rig
+/// (possible only with extreme excitation or tight bounds) leaves the baseline and the
+/// reductions NaN (`null` in JSON) rather than comparing against zeros.
 pub fn compare(sim: &Simulator, controller: &str, sc: &Scenario) -> ScenarioReport {
     let passive = sim.passive();
-    let p = passive
-        .run(sc, &mut passive.workspace())
-        .unwrap_or_default();
+    let p = passive.run(sc, &mut passive.workspace()).unwrap_or(Metrics {
+        rms: [f64::NAN; 3],
+        peak: [f64::NAN; 3],
+        ..Metrics::default()
+    });
     let mut ws: Workspace = sim.workspace();
     ScenarioReport::new(sc.frequency_hz, controller, &sim.run(sc, &mut ws), &p)
 }
