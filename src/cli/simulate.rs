@@ -274,8 +274,8 @@ fn print_table(reports: &[ScenarioReport]) {
     }
     println!();
     println!(
-        "{:>7}  {:>30}  {:>30}",
-        "f [Hz]", "passive RMS (m/s², rad/s² ×2)", "controlled RMS"
+        "{:>7}  {:<29}  {:<29}",
+        "f [Hz]", "passive RMS z̈, θ̈, φ̈", "controlled RMS z̈, θ̈, φ̈"
     );
     for r in reports {
         println!(
