@@ -137,11 +137,13 @@ impl ScenarioReport {
 /// reductions NaN (`null` in JSON) rather than comparing against zeros.
 pub fn compare(sim: &Simulator, controller: &str, sc: &Scenario) -> ScenarioReport {
     let passive = sim.passive();
-    let p = passive.run(sc, &mut passive.workspace()).unwrap_or(Metrics {
-        rms: [f64::NAN; 3],
-        peak: [f64::NAN; 3],
-        ..Metrics::default()
-    });
+    let p = passive
+        .run(sc, &mut passive.workspace())
+        .unwrap_or(Metrics {
+            rms: [f64::NAN; 3],
+            peak: [f64::NAN; 3],
+            ..Metrics::default()
+        });
     let mut ws: Workspace = sim.workspace();
     ScenarioReport::new(sc.frequency_hz, controller, &sim.run(sc, &mut ws), &p)
 }
