@@ -542,6 +542,12 @@ pub fn run(a: Args) -> CliResult {
             .with_context(|| format!("cannot resume from {}", cp.display()))
             .map_err(input)?;
         engine.config.termination.max_time_s = job.ga().termination.max_time_s;
+        // a run stopped by its wall-clock budget continues when given a new budget
+        if max_time.is_some()
+            && engine.state.finished == Some(mrtune::ga::TerminationReason::TimeBudget)
+        {
+            engine.state.finished = None;
+        }
         (job, dir.clone(), engine)
     } else {
         let path = a

@@ -399,3 +399,31 @@ fn golden_gain_sets_verify() {
         stderr(&o)
     );
 }
+
+/// A run stopped by its wall-clock budget says so, and `--resume --max-time` continues it to
+/// its generation limit.
+#[test]
+fn time_budget_stops_and_a_new_budget_continues() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = quick(tmp.path(), "q.toml", |t| {
+        t.replace("plots = true", "plots = false")
+    });
+    let out = tmp.path().join("r");
+    let o = tune(&cfg, &out, &["--max-time", "1ms"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let best: serde_json::Value = serde_json::from_str(&read(&out.join("best.json"))).unwrap();
+    assert_eq!(best["termination"], "wall-clock budget spent");
+    assert!(best["generations"].as_u64().unwrap() < 12);
+    let o = run(&[
+        "tune",
+        "--resume",
+        out.to_str().unwrap(),
+        "--max-time",
+        "1h",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let best: serde_json::Value = serde_json::from_str(&read(&out.join("best.json"))).unwrap();
+    assert_eq!(best["termination"], "maximum generations reached");
+    assert_eq!(best["generations"], 12);
+    assert_eq!(read(&out.join("history.csv")).lines().count(), 13);
+}
