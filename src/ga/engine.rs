@@ -679,6 +679,9 @@ impl Engine {
     /// Hands back the evaluations of `ask()`'s genomes (same order) and completes the
     /// generation: statistics, best, stall bookkeeping. Returns the new history row and whether
     /// the best improved.
+    ///
+    /// # Panics
+    /// If `evals` and `asked` differ in length (a driver bug, not bad data).
     pub fn tell(&mut self, asked: &[Vec<f64>], evals: Vec<Evaluation>) -> (GenerationStats, bool) {
         assert_eq!(
             asked.len(),
@@ -848,6 +851,9 @@ impl Engine {
     }
 
     /// Replaces the evaluated generation by the next one (elites, then offspring).
+    ///
+    /// # Panics
+    /// If the current generation has not been told its evaluations (a driver bug).
     pub fn breed(&mut self) {
         assert!(
             !self.state.evals.is_empty(),
