@@ -165,7 +165,7 @@ pub enum DamperModel {
 
 /// Force parts of an antisymmetric polynomial of order ≤ 6 at velocity `v` clamped to `vc`:
 /// the mean curve is odd (`m` = a1, a3, a5) and the half difference even (`d` = a0, a2, a4, a6).
-/// One function, so the simulator's vectorised bank and [`DamperModel::force_parts`] agree to
+/// One function, so the simulator's structure-of-arrays bank and [`DamperModel::force_parts`] agree to
 /// the last bit.
 #[inline(always)]
 pub fn antisymmetric_parts(m: [f64; 3], d: [f64; 4], c_post: f64, v: f64, vc: f64) -> (f64, f64) {

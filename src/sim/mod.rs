@@ -469,12 +469,12 @@ impl Simulator {
         let qd = &rest[..3];
         let mut g = gen;
         if let Some(b) = bank {
-            // Structure-of-arrays path of the default model: no dispatch, no branches, and the
-            // loop over dampers vectorises.
+            // Structure-of-arrays path of the default model: no dispatch and no branches.
             let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
-            // Lanes of four dampers on fixed-size arrays (one bounds check per chunk, no
-            // branches), so the per-lane arithmetic vectorises; padding lanes have zero
-            // coefficients and add exact zeros, and the sums run in damper order.
+            // Lanes of four dampers on fixed-size arrays (one bounds check per chunk), laid out
+            // so the per-lane arithmetic can vectorise (the compiler packs part of it; the
+            // step is latency-bound either way, see README "Benchmarks"). Padding lanes have
+            // zero coefficients and add exact zeros, and the sums run in damper order.
             let chunks = nd.div_ceil(LANES).min(CHUNKS);
             let (vl, qd0, qd1, qd2) = (b.v_lim, qd[0], qd[1], qd[2]);
             for c in 0..chunks {
