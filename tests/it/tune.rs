@@ -97,9 +97,15 @@ fn quick_run_writes_a_complete_results_folder_and_threads_do_not_matter() {
         let bytes = std::fs::read(a.join(png)).unwrap();
         assert!(bytes.len() > 1000 && bytes.starts_with(b"\x89PNG"), "{png}");
     }
-    // the tuned gains are never worse than the warm-started defaults
+    // warm start + elitism: the tuned gains are never worse than the untuned defaults
     let summary = read(&a.join("summary.md"));
-    assert!(summary.contains("untuned base gains"));
+    let untuned: f64 = summary
+        .split("untuned base gains: J = ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|x| x.parse().ok())
+        .expect("summary states the untuned J");
+    assert!(best["objective"]["cost"].as_f64().unwrap() <= untuned);
 
     // verify accepts the run's own gain set and rejects a perturbed one
     let v = run(&["verify", a.join("best.json").to_str().unwrap()]);
