@@ -19,7 +19,9 @@
 //! bit-identical at any thread count, and a resumed run ends where an uninterrupted one does.
 //! The physics layers (`model`, `control`, `sim`) hold no randomness and no threads.
 
-#![forbid(unsafe_code)]
+// One audited exception: `sim` calls its AVX2 copy of the step loop after detecting the CPU
+// features at run time (see `Simulator::run_traced`). Nothing else may use `unsafe`.
+#![deny(unsafe_code)]
 // Index loops over small fixed arrays mirror the equations (row r, damper d) and keep the hot
 // loops in the shape the vectoriser wants.
 #![allow(clippy::needless_range_loop)]

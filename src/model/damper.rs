@@ -48,7 +48,7 @@ impl BranchMode {
                     previous
                 }
             }
-            BranchMode::Tanh { accel_scale } => (acc / accel_scale).tanh(),
+            BranchMode::Tanh { accel_scale } => super::tanh::tanh(acc / accel_scale),
             BranchMode::Mean => 0.0,
         }
     }

@@ -4,6 +4,7 @@
 
 pub mod damper;
 pub mod plant;
+pub mod tanh;
 
 pub use damper::{BranchMode, DamperModel, Held};
 pub use plant::{Excitation, Mount, Plant};

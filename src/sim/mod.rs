@@ -172,45 +172,25 @@ impl TraceSink for MemoryTrace {
     }
 }
 
-/// Every buffer of a run, reused across runs of the same simulator shape.
+/// The heap buffers of a run whose state length is not known at compile time (internal damper
+/// states), reused across runs of the same simulator shape. The common shapes run entirely on
+/// stack arrays and do not touch it.
 #[derive(Debug, Clone)]
 pub struct Workspace {
     x: Vec<f64>,
     rk: Rk4,
-    held: Vec<Held>,
-    current: Vec<f64>,
-    i_cmd: Vec<f64>,
-    w: Vec<f64>,
-    acc: Vec<f64>,
-    v: Vec<f64>,
-    f_meas: Vec<f64>,
-    f_des: Vec<f64>,
-    outer: Vec<OuterState>,
-    pi: Vec<f64>,
-    parts: Vec<(f64, f64)>,
 }
 
 impl Workspace {
-    fn new(n_state: usize, nd: usize) -> Self {
+    fn new(n_state: usize) -> Self {
         Workspace {
             x: vec![0.0; n_state],
             rk: Rk4::new(n_state),
-            held: vec![Held::default(); nd],
-            current: vec![0.0; nd],
-            i_cmd: vec![0.0; nd],
-            w: vec![0.0; nd],
-            acc: vec![0.0; nd],
-            v: vec![0.0; nd],
-            f_meas: vec![0.0; nd],
-            f_des: vec![f64::NAN; nd],
-            outer: vec![OuterState::default(); nd],
-            pi: vec![0.0; nd],
-            parts: vec![(0.0, 0.0); nd],
         }
     }
 
-    fn fits(&self, n_state: usize, nd: usize) -> bool {
-        self.x.len() == n_state && self.held.len() == nd
+    fn fits(&self, n_state: usize) -> bool {
+        self.x.len() == n_state
     }
 }
 
@@ -261,6 +241,9 @@ impl rk4::Derivatives for StageRhs<'_> {
 /// Most dampers a simulator supports (validated in the config).
 pub const MAX_DAMPERS: usize = crate::config::MAX_MOUNTS;
 
+/// The damper-count parameter of the step loop for a count known only at run time.
+const ANY: usize = usize::MAX;
+
 /// Dampers evaluated together in the default model's bank.
 const LANES: usize = 4;
 /// Lane groups covering [`MAX_DAMPERS`].
@@ -298,25 +281,70 @@ struct BankLines {
 }
 
 impl PolyBank {
+    /// Loads the coefficients of dampers `0..nd` at their held currents, with the branch
+    /// weights `w`. Lane by lane, so the arithmetic vectorises across dampers; the operations
+    /// are those of [`DamperModel::hold`] (a_i = b_i + c_i I per branch, then the half sum or
+    /// half difference), so both paths agree to the last bit.
     #[inline(always)]
-    fn load(&mut self, d: usize, k: &BankLines, current: f64, w: f64) {
-        if d < MAX_DAMPERS {
-            let (c, l) = (d / LANES, d % LANES);
-            // as in DamperModel::hold: a_i = b_i + c_i I per branch, then half sum / difference
-            let a = |i: usize| {
-                let ap = k.pos_b[i] + k.pos_c[i] * current;
-                let an = k.neg_b[i] + k.neg_c[i] * current;
-                (0.5 * (ap + an), 0.5 * (ap - an))
+    fn load(
+        &mut self,
+        k: &BankLines,
+        nd: usize,
+        current: &[f64; MAX_DAMPERS],
+        w: &[f64; MAX_DAMPERS],
+    ) {
+        let chunks = nd.div_ceil(LANES).min(CHUNKS);
+        for c in 0..chunks {
+            let mut i = [0.0; LANES];
+            let mut wl = [0.0; LANES];
+            for l in 0..LANES {
+                // padding lanes carry zero coefficients whatever their current
+                if c * LANES + l < nd {
+                    i[l] = current[c * LANES + l];
+                    wl[l] = w[c * LANES + l];
+                }
+            }
+            let line = |j: usize, odd: bool| {
+                let mut out = [0.0; LANES];
+                for l in 0..LANES {
+                    let ap = k.pos_b[j] + k.pos_c[j] * i[l];
+                    let an = k.neg_b[j] + k.neg_c[j] * i[l];
+                    out[l] = if odd {
+                        0.5 * (ap + an)
+                    } else {
+                        0.5 * (ap - an)
+                    };
+                }
+                out
             };
-            self.m1[c][l] = a(1).0;
-            self.m3[c][l] = a(3).0;
-            self.m5[c][l] = a(5).0;
-            self.d0[c][l] = a(0).1;
-            self.d2[c][l] = a(2).1;
-            self.d4[c][l] = a(4).1;
-            self.d6[c][l] = a(6).1;
-            self.c_post[c][l] = k.c_post[0] + k.c_post[1] * current;
-            self.w[c][l] = w;
+            self.m1[c] = line(1, true);
+            self.m3[c] = line(3, true);
+            self.m5[c] = line(5, true);
+            self.d0[c] = line(0, false);
+            self.d2[c] = line(2, false);
+            self.d4[c] = line(4, false);
+            self.d6[c] = line(6, false);
+            for l in 0..LANES {
+                self.c_post[c][l] = k.c_post[0] + k.c_post[1] * i[l];
+            }
+            // padding lanes: zero coefficients, so they add exact zeros
+            for l in 0..LANES {
+                if c * LANES + l >= nd {
+                    for a in [
+                        &mut self.m1,
+                        &mut self.m3,
+                        &mut self.m5,
+                        &mut self.d0,
+                        &mut self.d2,
+                        &mut self.d4,
+                        &mut self.d6,
+                        &mut self.c_post,
+                    ] {
+                        a[c][l] = 0.0;
+                    }
+                }
+            }
+            self.w[c] = wl;
         }
     }
 }
@@ -441,7 +469,7 @@ impl Simulator {
 
     /// A workspace sized for this simulator.
     pub fn workspace(&self) -> Workspace {
-        Workspace::new(self.state_len(), self.dampers())
+        Workspace::new(self.state_len())
     }
 
     /// Runs one scenario and returns its metrics, or where and why it diverged.
@@ -560,49 +588,91 @@ impl Simulator {
     }
 
     /// [`Simulator::run`] with every step's signals sent to `sink`.
+    ///
+    /// On x86-64 CPUs with AVX2 and FMA the step loop runs in a copy compiled for them (wider
+    /// registers for the damper lanes). The results are bit-identical to the baseline build's:
+    /// Rust never contracts `a * b + c` into a fused multiply-add, so both copies perform the
+    /// same IEEE-754 operations in the same order (a test compares them).
     pub fn run_traced<T: TraceSink>(
         &self,
         sc: &Scenario,
         ws: &mut Workspace,
         sink: &mut T,
     ) -> Result<Metrics, Diverged> {
-        // The common case (no internal damper states) runs on stack arrays of known length.
-        if self.state_len() == 6 {
-            self.run_core::<6, T>(sc, ws, sink)
-        } else {
-            self.run_core::<0, T>(sc, ws, sink)
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: `run_avx2` is only unsafe to call on a CPU without the features it is
+            // compiled with, and both were detected just above.
+            #[allow(unsafe_code)]
+            return unsafe { self.run_avx2(sc, ws, sink) };
         }
+        self.run_shaped(sc, ws, sink)
     }
 
-    /// The step loop; `N > 0` is the state length known at compile time (stack buffers),
-    /// `N = 0` uses the workspace's vectors.
-    fn run_core<const N: usize, T: TraceSink>(
+    /// [`Simulator::run_traced`] on the baseline instruction set whatever the CPU offers
+    /// (for the test that both builds of the step loop agree bit for bit).
+    #[doc(hidden)]
+    pub fn run_traced_baseline<T: TraceSink>(
         &self,
         sc: &Scenario,
         ws: &mut Workspace,
         sink: &mut T,
     ) -> Result<Metrics, Diverged> {
-        let nd = self.dampers();
+        self.run_shaped(sc, ws, sink)
+    }
+
+    /// The step loop compiled for AVX2 and FMA (callers check the CPU first).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(unsafe_code)]
+    unsafe fn run_avx2<T: TraceSink>(
+        &self,
+        sc: &Scenario,
+        ws: &mut Workspace,
+        sink: &mut T,
+    ) -> Result<Metrics, Diverged> {
+        self.run_shaped(sc, ws, sink)
+    }
+
+    /// Picks the step loop compiled for this simulator's shape. The common shapes (no internal
+    /// damper states; no damper or the four of the default layout) are compiled for their
+    /// sizes: stack arrays, unrolled loops, no bounds checks.
+    #[inline(always)]
+    fn run_shaped<T: TraceSink>(
+        &self,
+        sc: &Scenario,
+        ws: &mut Workspace,
+        sink: &mut T,
+    ) -> Result<Metrics, Diverged> {
+        match (self.state_len(), self.dampers()) {
+            (6, 0) => self.run_core::<6, 0, T>(sc, ws, sink),
+            (6, 4) => self.run_core::<6, 4, T>(sc, ws, sink),
+            (6, _) => self.run_core::<6, ANY, T>(sc, ws, sink),
+            _ => self.run_core::<0, ANY, T>(sc, ws, sink),
+        }
+    }
+
+    /// The step loop. `N > 0` is the state length known at compile time (stack buffers),
+    /// `N = 0` uses the workspace's vectors; `D` is the number of dampers, or [`ANY`] for a
+    /// count known only at run time. Per-damper signals always live on the stack. Inlined into
+    /// each instruction-set copy of the loop.
+    #[inline(always)]
+    fn run_core<const N: usize, const D: usize, T: TraceSink>(
+        &self,
+        sc: &Scenario,
+        ws: &mut Workspace,
+        sink: &mut T,
+    ) -> Result<Metrics, Diverged> {
+        let nd = if D == ANY { self.dampers() } else { D };
+        debug_assert_eq!(nd, self.dampers());
+        // validated in the config; the bound lets the compiler drop the index checks
+        let nd = nd.min(MAX_DAMPERS);
         let ni = self.damper.internal_states();
         let n_state = self.state_len();
-        if !ws.fits(n_state, nd) {
-            *ws = Workspace::new(n_state, nd);
+        if !ws.fits(n_state) {
+            *ws = Workspace::new(n_state);
         }
-        let Workspace {
-            x,
-            rk,
-            held,
-            current,
-            i_cmd,
-            w,
-            acc,
-            v,
-            f_meas,
-            f_des,
-            outer,
-            pi,
-            parts,
-        } = ws;
+        let Workspace { x, rk } = ws;
         let mut stack = [[0.0_f64; N]; 6];
         let [sx, sk1, sk2, sk3, sk4, stmp] = &mut stack;
         let (x, mut kbuf, tmp): (&mut [f64], [&mut [f64]; 4], &mut [f64]) = if N > 0 {
@@ -621,15 +691,24 @@ impl Simulator {
             )
         };
         x.fill(0.0);
-        current.fill(0.0);
-        i_cmd.fill(0.0);
-        w.fill(self.branch.initial_weight());
-        acc.fill(0.0);
-        v.fill(0.0);
-        f_meas.fill(0.0);
-        f_des.fill(f64::NAN);
-        outer.fill(OuterState::default());
-        pi.fill(0.0);
+        // per damper: positions, feedback choice and every signal of the step
+        let mut px = [0.0_f64; MAX_DAMPERS];
+        let mut py = [0.0_f64; MAX_DAMPERS];
+        let mut body_fb = [false; MAX_DAMPERS];
+        for (d, s) in self.sites.iter().take(nd).enumerate() {
+            (px[d], py[d], body_fb[d]) = (s.x, s.y, s.body_feedback);
+        }
+        let mut held = [Held::default(); MAX_DAMPERS];
+        let mut current = [0.0_f64; MAX_DAMPERS];
+        let mut i_cmd = [0.0_f64; MAX_DAMPERS];
+        let mut w = [self.branch.initial_weight(); MAX_DAMPERS];
+        let mut acc = [0.0_f64; MAX_DAMPERS];
+        let mut v = [0.0_f64; MAX_DAMPERS];
+        let mut f_meas = [0.0_f64; MAX_DAMPERS];
+        let mut f_des = [f64::NAN; MAX_DAMPERS];
+        let mut outer = [OuterState::default(); MAX_DAMPERS];
+        let mut pi = [0.0_f64; MAX_DAMPERS];
+        let mut parts = [(0.0_f64, 0.0_f64); MAX_DAMPERS];
 
         let dt = self.sim.dt_s;
         let steps = self.sim.steps();
@@ -659,14 +738,13 @@ impl Simulator {
             let t = k as f64 * dt;
             // 1. mount velocities
             for d in 0..nd {
-                let s = &self.sites[d];
-                v[d] = x[3] + s.x * x[4] + s.y * x[5];
+                v[d] = x[3] + px[d] * x[4] + py[d] * x[5];
             }
             // 2.–3. outer loop and force tracking, once per control period
             if k == next_control {
                 next_control += every;
                 for d in 0..nd {
-                    let (a_in, v_in) = if self.sites[d].body_feedback {
+                    let (a_in, v_in) = if body_fb[d] {
                         (acc_body[0], x[3])
                     } else {
                         (acc[d], v[d])
@@ -690,9 +768,11 @@ impl Simulator {
                 } else {
                     current[d] = i_cmd[d];
                 }
-                if use_bank {
-                    bank.load(d, &self.bank_lines, current[d], w[d]);
-                } else {
+            }
+            if use_bank {
+                bank.load(&self.bank_lines, nd, &current, &w);
+            } else {
+                for d in 0..nd {
                     self.damper.hold(current[d], &mut held[d]);
                 }
             }
@@ -718,9 +798,6 @@ impl Simulator {
                 [f(t), f(t + 0.5 * dt), f(t + dt)]
             };
             {
-                let held = &*held;
-                let w = &*w;
-                let bank = bank_ref;
                 let [a, b, c, d] = &mut kbuf;
                 rk4::step_with(
                     x,
@@ -732,9 +809,9 @@ impl Simulator {
                         nd,
                         ni,
                         gens: &gens,
-                        held,
-                        w,
-                        bank,
+                        held: &held[..nd],
+                        w: &w[..nd],
+                        bank: bank_ref,
                     },
                 );
             }
@@ -772,29 +849,43 @@ impl Simulator {
                 ni,
                 x,
                 gens[2],
-                held,
-                w,
+                &held[..nd],
+                &w[..nd],
                 &mut *tmp,
-                Some(parts),
+                Some(&mut parts[..nd]),
                 bank_ref,
             );
             // 7. branch weights, then measured forces at the end of the step
             for d in 0..nd {
-                let s = &self.sites[d];
-                acc[d] = acc_body[0] + s.x * acc_body[1] + s.y * acc_body[2];
+                acc[d] = acc_body[0] + px[d] * acc_body[1] + py[d] * acc_body[2];
                 if uses_branch {
                     w[d] = self.branch.weight(acc[d], w[d]);
                 }
-                v[d] = x[3] + s.x * x[4] + s.y * x[5];
+                v[d] = x[3] + px[d] * x[4] + py[d] * x[5];
                 // same state and current as step 6, only the branch weight moved
                 f_meas[d] = parts[d].0 + w[d] * parts[d].1;
             }
             // 8. samples
             let kk = k + 1;
             if kk > n0 && kk <= n1 {
-                m.add(&acc_body, current, v, f_meas, f_des, self.v_lim);
+                m.add(
+                    &acc_body,
+                    &current[..nd],
+                    &v[..nd],
+                    &f_meas[..nd],
+                    &f_des[..nd],
+                    self.v_lim,
+                );
             }
-            sink.record(t1, x, &acc_body, v, f_meas, current, f_des);
+            sink.record(
+                t1,
+                x,
+                &acc_body,
+                &v[..nd],
+                &f_meas[..nd],
+                &current[..nd],
+                &f_des[..nd],
+            );
         }
         Ok(m.finish(nd))
     }

@@ -350,3 +350,73 @@ fn hard_branch_mode_runs() {
     assert!(matches!(s.branch, BranchMode::Hard { .. }));
     s.run(&s.scenario(5.0), &mut s.workspace()).unwrap();
 }
+
+/// Every shape of the step loop (no damper, the four-damper default, one damper, internal
+/// Bouc–Wen states, the hard-point table, hard branches) gives the same bits in the copy
+/// compiled for the CPU's extensions (AVX2 + FMA where present) and in the baseline x86-64
+/// build, signal by signal over the whole run. Exact equality: both copies must perform the
+/// same IEEE-754 operations in the same order. On a CPU without the extensions both calls run
+/// the baseline and the test still checks that the trace is repeatable.
+#[test]
+fn instruction_set_copies_of_the_step_loop_agree_bit_for_bit() {
+    let pid = ControllerConfig::Pid(PidConfig {
+        kp: 20.0,
+        ki: 2500.0,
+        kd: 0.01,
+        ..Default::default()
+    });
+    let mut cases: Vec<(&str, RigConfig)> = Vec::new();
+    let mut c = rig();
+    c.controller = ControllerConfig::Passive;
+    cases.push(("passive", c));
+    let mut c = rig();
+    c.controller = pid.clone();
+    cases.push(("pid", c));
+    let mut c = rig();
+    c.controller = ControllerConfig::FuzzyPid(FuzzyPidConfig::default());
+    cases.push(("fuzzy-pid", c));
+    let mut c = rig();
+    c.controller = ControllerConfig::Skyhook(SkyhookConfig::default());
+    c.placement = Placement::Single {
+        position_m: [0.05, -0.02],
+        feedback: Default::default(),
+    };
+    cases.push(("skyhook, one damper", c));
+    let mut c = rig();
+    c.controller = pid.clone();
+    c.damper.model = DamperModelConfig::BoucWen(Default::default());
+    cases.push(("bouc-wen", c));
+    let mut c = rig();
+    c.controller = pid.clone();
+    c.damper.model = DamperModelConfig::HardPoint(Default::default());
+    cases.push(("hard-point", c));
+    let mut c = with_branch(rig(), BranchKind::Hard);
+    c.controller = pid;
+    cases.push(("hard branch", c));
+    for (name, mut cfg) in cases {
+        cfg.simulation.duration_s = 0.5;
+        cfg.simulation.window_s = [0.1, 0.5];
+        let s = Simulator::new(&cfg);
+        let sc = s.scenario(10.0);
+        let (mut a, mut b) = (MemoryTrace::default(), MemoryTrace::default());
+        let ma = s.run_traced(&sc, &mut s.workspace(), &mut a).unwrap();
+        let mb = s
+            .run_traced_baseline(&sc, &mut s.workspace(), &mut b)
+            .unwrap();
+        let bits = |t: &MemoryTrace, m: &mrtune::sim::Metrics| -> Vec<u64> {
+            let mut v: Vec<u64> = Vec::new();
+            for k in 0..t.t.len() {
+                v.extend(t.x[k].iter().chain(&t.acc[k]).map(|x| x.to_bits()));
+                for sig in [&t.v[k], &t.f[k], &t.i[k], &t.f_des[k]] {
+                    v.extend(sig.iter().map(|x| x.to_bits()));
+                }
+            }
+            v.extend(m.rms.iter().chain(&m.peak).map(|x| x.to_bits()));
+            v.push(m.force_tracking_rms_n.to_bits());
+            v.push(m.mean_current_a.to_bits());
+            v
+        };
+        assert_eq!(a.t.len(), 5000, "{name}");
+        assert!(bits(&a, &ma) == bits(&b, &mb), "{name}: the copies differ");
+    }
+}
