@@ -1,13 +1,16 @@
 //! A/B timing helper: median ms per 3 s scenario for `pid` and `fuzzy-pid`, plus a checksum of
 //! the metrics bits (so two builds can be compared for speed and for bit-identity).
 //!
-//! Run: `cargo run --release --example prof_ab [runs]`
+//! Run: `cargo run --release --example prof_ab [runs] [baseline]`; `baseline` times the
+//! baseline x86-64 copy of the step loop instead of the one picked for this CPU.
 use mrtune::config::{ControllerConfig, FuzzyPidConfig, RigConfig};
+use mrtune::sim::NoTrace;
 fn main() {
     let runs: usize = std::env::args()
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(200);
+    let baseline = std::env::args().nth(2).as_deref() == Some("baseline");
     for kind in ["pid", "fuzzy-pid"] {
         let mut cfg = RigConfig::default();
         if kind == "fuzzy-pid" {
@@ -26,7 +29,13 @@ fn main() {
         let mut t = Vec::with_capacity(runs);
         for _ in 0..runs {
             let t0 = std::time::Instant::now();
-            std::hint::black_box(s.run(std::hint::black_box(&sc), &mut ws).unwrap());
+            let sc = std::hint::black_box(&sc);
+            let m = if baseline {
+                s.run_traced_baseline(sc, &mut ws, &mut NoTrace)
+            } else {
+                s.run(sc, &mut ws)
+            };
+            std::hint::black_box(m.unwrap());
             t.push(t0.elapsed().as_secs_f64() * 1e3);
         }
         t.sort_by(f64::total_cmp);
