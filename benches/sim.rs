@@ -4,7 +4,7 @@
 //! Run: `cargo bench --bench sim`
 
 use mrtune::config::{ControllerConfig, FuzzyPidConfig, RigConfig};
-use mrtune::sim::Simulator;
+use mrtune::sim::{NoTrace, Simulator};
 
 fn main() {
     divan::main();
@@ -27,6 +27,19 @@ fn scenario_3s(bencher: divan::Bencher, kind: &str) {
     let sc = s.scenario(10.0);
     let mut ws = s.workspace();
     bencher.bench_local(|| s.run(divan::black_box(&sc), &mut ws).unwrap());
+}
+
+/// The same scenario on the baseline x86-64 copy of the step loop (what a CPU without AVX2
+/// and FMA runs; the results are bit-identical).
+#[divan::bench(args = ["pid", "fuzzy-pid"], sample_count = 30)]
+fn scenario_3s_baseline_isa(bencher: divan::Bencher, kind: &str) {
+    let s = sim(kind, 3.0);
+    let sc = s.scenario(10.0);
+    let mut ws = s.workspace();
+    bencher.bench_local(|| {
+        s.run_traced_baseline(divan::black_box(&sc), &mut ws, &mut NoTrace)
+            .unwrap()
+    });
 }
 
 /// Cost per step, measured as a 1000-step run divided by 1000 in the report's reading.
