@@ -548,6 +548,9 @@ impl Simulator {
             g[1] -= s1;
             g[2] -= s2;
         } else {
+            // summed as in the bank (damper order, then subtracted), so that both paths give
+            // the same bits for the default model (a unit test checks)
+            let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
             for d in 0..nd {
                 let s = &self.sites[d];
                 let disp = q[0] + s.x * q[1] + s.y * q[2];
@@ -558,9 +561,9 @@ impl Simulator {
                     p[d] = (f0, f1);
                 }
                 let f = f0 + w[d] * f1;
-                g[0] -= f;
-                g[1] -= s.x * f;
-                g[2] -= s.y * f;
+                s0 += f;
+                s1 += s.x * f;
+                s2 += s.y * f;
                 if ni > 0 {
                     self.damper.internal_derivatives(
                         &held[d],
@@ -571,6 +574,9 @@ impl Simulator {
                     );
                 }
             }
+            g[0] -= s0;
+            g[1] -= s1;
+            g[2] -= s2;
         }
         let c = if nd > 0 {
             &self.plant.c_semi_active
@@ -965,4 +971,63 @@ pub fn reduction_pct(passive: &[f64; 3], x: &[f64; 3]) -> [f64; 3] {
         };
     }
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{MountConfig, PidConfig};
+
+    /// The default damper's structure-of-arrays bank and the generic per-damper path
+    /// (`DamperModel::hold` + `force_parts`) must give the same bits, step by step, for the
+    /// four-damper shape and for six dampers (two lane groups, two padding lanes). Exact
+    /// equality: the bank's comments promise the same operations in the same order.
+    #[test]
+    fn damper_bank_agrees_with_the_generic_damper_path_bit_for_bit() {
+        for mounts in [4usize, 6] {
+            let mut cfg = RigConfig::default();
+            cfg.controller = ControllerConfig::Pid(PidConfig {
+                kp: 20.0,
+                ki: 3000.0,
+                kd: 0.01,
+                ..Default::default()
+            });
+            let template = cfg.plant.mounts[0].clone();
+            cfg.plant.mounts = (0..mounts)
+                .map(|i| {
+                    let a = 2.0 * std::f64::consts::PI * i as f64 / mounts as f64 + 0.3;
+                    MountConfig {
+                        name: format!("m{i}"),
+                        position_m: [0.12 * a.cos(), 0.09 * a.sin()],
+                        ..template.clone()
+                    }
+                })
+                .collect();
+            cfg.simulation.duration_s = 0.5;
+            cfg.simulation.window_s = [0.1, 0.5];
+            cfg.validate().unwrap();
+            let banked = Simulator::new(&cfg);
+            assert!(banked.bank_eligible, "{mounts} mounts");
+            let mut generic = banked.clone();
+            generic.bank_eligible = false;
+            let sc = banked.scenario(10.0);
+            let (mut a, mut b) = (MemoryTrace::default(), MemoryTrace::default());
+            let ma = banked.run_traced(&sc, &mut banked.workspace(), &mut a);
+            let mb = generic.run_traced(&sc, &mut generic.workspace(), &mut b);
+            assert_eq!(ma.unwrap(), mb.unwrap(), "{mounts} mounts: metrics");
+            assert_eq!(a.t.len(), 5000);
+            for k in 0..a.t.len() {
+                let same = a.x[k].map(f64::to_bits) == b.x[k].map(f64::to_bits)
+                    && a.f[k]
+                        .iter()
+                        .zip(&b.f[k])
+                        .all(|(p, q)| p.to_bits() == q.to_bits())
+                    && a.i[k]
+                        .iter()
+                        .zip(&b.i[k])
+                        .all(|(p, q)| p.to_bits() == q.to_bits());
+                assert!(same, "{mounts} mounts: paths part at step {k}");
+            }
+        }
+    }
 }
