@@ -985,13 +985,15 @@ mod tests {
     #[test]
     fn damper_bank_agrees_with_the_generic_damper_path_bit_for_bit() {
         for mounts in [4usize, 6] {
-            let mut cfg = RigConfig::default();
-            cfg.controller = ControllerConfig::Pid(PidConfig {
-                kp: 20.0,
-                ki: 3000.0,
-                kd: 0.01,
+            let mut cfg = RigConfig {
+                controller: ControllerConfig::Pid(PidConfig {
+                    kp: 20.0,
+                    ki: 3000.0,
+                    kd: 0.01,
+                    ..Default::default()
+                }),
                 ..Default::default()
-            });
+            };
             let template = cfg.plant.mounts[0].clone();
             cfg.plant.mounts = (0..mounts)
                 .map(|i| {
