@@ -30,7 +30,7 @@ fn scenario_3s(bencher: divan::Bencher, kind: &str) {
 }
 
 /// The same scenario on the baseline x86-64 copy of the step loop (what a CPU without AVX2
-/// and FMA runs; the results are bit-identical).
+/// runs; the results are bit-identical).
 #[divan::bench(args = ["pid", "fuzzy-pid"], sample_count = 30)]
 fn scenario_3s_baseline_isa(bencher: divan::Bencher, kind: &str) {
     let s = sim(kind, 3.0);

@@ -595,10 +595,10 @@ impl Simulator {
 
     /// [`Simulator::run`] with every step's signals sent to `sink`.
     ///
-    /// On x86-64 CPUs with AVX2 and FMA the step loop runs in a copy compiled for them (wider
+    /// On x86-64 CPUs with AVX2 the step loop runs in a copy compiled for it (four-wide
     /// registers for the damper lanes). The results are bit-identical to the baseline build's:
-    /// Rust never contracts `a * b + c` into a fused multiply-add, so both copies perform the
-    /// same IEEE-754 operations in the same order (a test compares them).
+    /// FMA is not enabled, and Rust never contracts `a * b + c` anyway, so both copies perform
+    /// the same IEEE-754 operations in the same order (a test compares them).
     pub fn run_traced<T: TraceSink>(
         &self,
         sc: &Scenario,
@@ -606,7 +606,7 @@ impl Simulator {
         sink: &mut T,
     ) -> Result<Metrics, Diverged> {
         #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        if std::is_x86_feature_detected!("avx2") {
             // SAFETY: `run_avx2` is only unsafe to call on a CPU without the features it is
             // compiled with, and both were detected just above.
             #[allow(unsafe_code)]
@@ -627,9 +627,9 @@ impl Simulator {
         self.run_shaped(sc, ws, sink)
     }
 
-    /// The step loop compiled for AVX2 and FMA (callers check the CPU first).
+    /// The step loop compiled for AVX2 (callers check the CPU first).
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
+    #[target_feature(enable = "avx2")]
     #[allow(unsafe_code)]
     unsafe fn run_avx2<T: TraceSink>(
         &self,

@@ -353,7 +353,7 @@ fn hard_branch_mode_runs() {
 
 /// Every shape of the step loop (no damper, the four-damper default, one damper, internal
 /// Bouc–Wen states, the hard-point table, hard branches) gives the same bits in the copy
-/// compiled for the CPU's extensions (AVX2 + FMA where present) and in the baseline x86-64
+/// compiled for the CPU's extensions (AVX2 where present) and in the baseline x86-64
 /// build, signal by signal over the whole run. Exact equality: both copies must perform the
 /// same IEEE-754 operations in the same order. On a CPU without the extensions both calls run
 /// the baseline and the test still checks that the trace is repeatable.
