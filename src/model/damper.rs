@@ -220,29 +220,37 @@ fn locate(grid: &[f64], x: f64) -> (usize, f64) {
 }
 
 impl HardPoint {
-    #[inline]
-    fn row_force(&self, rows: &[Vec<f64>], h: &Held, v: f64) -> f64 {
+    /// Forces of both branches at velocity `v` with the held current row and fraction: one
+    /// grid search serves both tables. Bilinear inside the grid (velocity first, then
+    /// current); beyond it, the edge value plus the linear tail c_post (v − v_edge).
+    #[inline(always)]
+    fn branch_forces(&self, h: &Held, v: f64) -> (f64, f64) {
         let vs = &self.velocities;
         let n = vs.len();
-        let at = |r: usize, idx: usize, frac: f64| {
-            let row = &rows[r];
-            row[idx] + frac * (row[idx + 1] - row[idx])
+        let (edge, outside) = if v > vs[n - 1] {
+            (vs[n - 1], true)
+        } else if v < vs[0] {
+            (vs[0], true)
+        } else {
+            (v, false)
         };
-        let interp = |vv: f64| {
-            let (j, fv) = locate(vs, vv);
-            let lo = at(h.row, j, fv);
-            if self.currents.len() < 2 {
-                lo
+        let (j, fv) = locate(vs, edge);
+        let two_rows = self.currents.len() >= 2;
+        let interp = |rows: &[Vec<f64>]| {
+            let at = |row: &[f64]| row[j] + fv * (row[j + 1] - row[j]);
+            let lo = at(&rows[h.row]);
+            if two_rows {
+                lo + h.frac * (at(&rows[h.row + 1]) - lo)
             } else {
-                lo + h.frac * (at(h.row + 1, j, fv) - lo)
+                lo
             }
         };
-        if v > vs[n - 1] {
-            interp(vs[n - 1]) + h.c_post * (v - vs[n - 1])
-        } else if v < vs[0] {
-            interp(vs[0]) + h.c_post * (v - vs[0])
+        let (fp, fneg) = (interp(&self.pos), interp(&self.neg));
+        if outside {
+            let tail = h.c_post * (v - edge);
+            (fp + tail, fneg + tail)
         } else {
-            interp(v)
+            (fp, fneg)
         }
     }
 }
@@ -334,8 +342,7 @@ impl DamperModel {
                 }
             }
             DamperModel::HardPoint(t) => {
-                let fp = t.row_force(&t.pos, h, v);
-                let fneg = t.row_force(&t.neg, h, v);
+                let (fp, fneg) = t.branch_forces(h, v);
                 (0.5 * (fp + fneg), 0.5 * (fp - fneg))
             }
             DamperModel::BoucWen(b) => {
