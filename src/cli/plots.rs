@@ -5,6 +5,7 @@ use std::sync::Once;
 
 use anyhow::{anyhow, Result};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use rayon::prelude::*;
 
 use mrtune::control::{ForcePi, Outer};
@@ -63,6 +64,7 @@ pub fn convergence(path: &Path, history: &[GenerationStats]) -> Result<()> {
         .configure_mesh()
         .x_desc("generation")
         .y_desc("cost J")
+        .x_label_formatter(&|x| format!("{x:.0}"))
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(err)?;
@@ -92,7 +94,9 @@ pub fn convergence(path: &Path, history: &[GenerationStats]) -> Result<()> {
     root.present().map_err(err)
 }
 
-/// Passive against tuned accelerations over the last 0.4 s of the window, one panel per DOF.
+/// Passive against tuned accelerations over the last 0.4 s of the window, one panel per DOF,
+/// with the legend in the title bar (the signals fill every panel, so a legend inside one
+/// would hide data).
 pub fn time_history(
     path: &Path,
     title: &str,
@@ -101,17 +105,35 @@ pub fn time_history(
     tuned: &[[f64; 3]],
 ) -> Result<()> {
     ensure_font();
+    let passive_style = RGBColor(120, 120, 120).stroke_width(1);
+    let tuned_style = BLUE.stroke_width(2);
     let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let (top, rest) = root.split_vertically(40);
     top.draw(&Text::new(title.to_string(), (12, 10), ("sans-serif", 22)))
         .map_err(err)?;
+    for (k, (name, style)) in [("passive", passive_style), ("tuned", tuned_style)]
+        .into_iter()
+        .enumerate()
+    {
+        let x = 700 + 140 * k as i32;
+        top.draw(&PathElement::new(vec![(x, 22), (x + 30, 22)], style))
+            .map_err(err)?;
+        top.draw(&Text::new(name, (x + 38, 13), ("sans-serif", 16)))
+            .map_err(err)?;
+    }
     let panels = rest.split_evenly((3, 1));
-    let names = ["bounce z̈ [m/s²]", "pitch θ̈ [rad/s²]", "roll φ̈ [rad/s²]"];
+    let names = [
+        "bounce acceleration [m/s²]",
+        "pitch acceleration [rad/s²]",
+        "roll acceleration [rad/s²]",
+    ];
     let (t0, t1) = (
         t.first().copied().unwrap_or(0.0),
         t.last().copied().unwrap_or(1.0),
     );
+    // about two points per pixel column: finer adds nothing but jagged joins
+    let stride = (t.len() / 1800).max(1);
     for (d, area) in panels.iter().enumerate() {
         let m = passive
             .iter()
@@ -133,29 +155,17 @@ pub fn time_history(
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(err)?;
-        chart
-            .draw_series(LineSeries::new(
-                t.iter().zip(passive).map(|(x, a)| (*x, a[d])),
-                BLACK.mix(0.6),
-            ))
-            .map_err(err)?
-            .label("passive")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-        chart
-            .draw_series(LineSeries::new(
-                t.iter().zip(tuned).map(|(x, a)| (*x, a[d])),
-                BLUE.stroke_width(2),
-            ))
-            .map_err(err)?
-            .label("tuned")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
-        chart
-            .configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(err)?;
+        for (series, style) in [(passive, passive_style), (tuned, tuned_style)] {
+            chart
+                .draw_series(LineSeries::new(
+                    t.iter()
+                        .zip(series)
+                        .step_by(stride)
+                        .map(|(x, a)| (*x, a[d])),
+                    style,
+                ))
+                .map_err(err)?;
+        }
     }
     root.present().map_err(err)
 }
@@ -198,13 +208,37 @@ pub fn reductions(path: &Path, best: &GainSet) -> Result<()> {
         .label_style(("sans-serif", 12))
         .draw()
         .map_err(err)?;
-    // one label under each pair of bars (tick positions of a float axis would not line up)
+    // one label centred under each pair of bars (tick positions of a float axis would not
+    // line up), and each bar's value at its end
+    let centred = |size: u32, v: VPos| {
+        ("sans-serif", size)
+            .into_font()
+            .into_text_style(&root)
+            .pos(Pos::new(HPos::Center, v))
+    };
     chart
         .draw_series(
             bars.iter()
                 .enumerate()
-                .map(|(i, b)| Text::new(b.0.clone(), (i as f64 + 0.2, y0), ("sans-serif", 13))),
+                .map(|(i, b)| Text::new(b.0.clone(), (i as f64 + 0.5, y0), centred(13, VPos::Top))),
         )
+        .map_err(err)?;
+    let value = |x: f64, v: f64| {
+        let (y, anchor) = if v >= 0.0 {
+            (v + 0.8, VPos::Bottom)
+        } else {
+            (v - 0.8, VPos::Top)
+        };
+        Text::new(format!("{v:.1}"), (x, y), centred(12, anchor))
+    };
+    chart
+        .draw_series(bars.iter().enumerate().flat_map(|(i, b)| {
+            let x = i as f64;
+            [(x + 0.29, b.1), (x + 0.71, b.2)]
+                .into_iter()
+                .filter(|(_, v)| v.is_finite())
+                .map(move |(x, v)| value(x, v))
+        }))
         .map_err(err)?;
     chart
         .draw_series(
