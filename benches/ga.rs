@@ -39,7 +39,7 @@ impl Problem for Busy {
     fn evaluate(&self, x: &[f64]) -> Evaluation {
         let mut s = x[0];
         for k in 0..self.1 {
-            s = (s * 1.000_000_1 + k as f64 * 1e-12).sin();
+            s = libm::sin(s * 1.000_000_1 + k as f64 * 1e-12);
         }
         Evaluation::feasible(divan::black_box(s))
     }

@@ -1104,7 +1104,7 @@ impl ExcitationConfig {
                     k as f64 / (s.count - 1) as f64
                 };
                 f.push(if s.log {
-                    s.start_hz * (s.stop_hz / s.start_hz).powf(u)
+                    s.start_hz * libm::pow(s.stop_hz / s.start_hz, u)
                 } else {
                     s.start_hz + u * (s.stop_hz - s.start_hz)
                 });

@@ -69,7 +69,7 @@ mod tests {
         };
         let mut s = 0.0;
         for k in 0..10_000 {
-            let f_des = 1e4 * ((k as f64) * 0.01).sin();
+            let f_des = 1e4 * libm::sin((k as f64) * 0.01);
             let i = pi.step(&mut s, f_des, 0.0, 0.1, 1e-4);
             assert!((0.0..=1.5).contains(&i));
             assert!(s >= 0.0);

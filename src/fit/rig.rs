@@ -124,7 +124,7 @@ impl RigTestConfig {
 
 /// Crank-slider kinematics at crank angle θ and speed ω: (x, v, a).
 pub fn crank_slider(r: f64, l: f64, theta: f64, omega: f64) -> (f64, f64, f64) {
-    let (s, c) = theta.sin_cos();
+    let (s, c) = libm::sincos(theta);
     let d = (l * l - r * r * s * s).sqrt();
     let x = r * c + d - (l * l - r * r).sqrt();
     let dx = -r * s - r * r * s * c / d;

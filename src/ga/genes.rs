@@ -108,7 +108,7 @@ impl Gene {
                 }
                 match scale {
                     Scale::Linear => (x - lo) / (hi - lo),
-                    Scale::Log => (x.ln() - lo.ln()) / (hi.ln() - lo.ln()),
+                    Scale::Log => (libm::log(x) - libm::log(lo)) / (libm::log(hi) - libm::log(lo)),
                 }
             }
             GeneKind::Integer { lo, hi } => (x - lo as f64 + 0.5) / ((hi - lo + 1) as f64),
@@ -128,7 +128,7 @@ impl Gene {
             GeneKind::Real { lo, hi, scale } => {
                 let x = match scale {
                     Scale::Linear => lo + u * (hi - lo),
-                    Scale::Log => (lo.ln() + u * (hi.ln() - lo.ln())).exp(),
+                    Scale::Log => libm::exp(libm::log(lo) + u * (libm::log(hi) - libm::log(lo))),
                 };
                 x.clamp(lo, hi)
             }

@@ -116,11 +116,11 @@ impl Crossover {
                     }
                     // bounded SBX (Deb & Agrawal) on [0, 1]
                     let child = |beta_bound: f64| {
-                        let alpha = 2.0 - beta_bound.powf(-(eta + 1.0));
+                        let alpha = 2.0 - libm::pow(beta_bound, -(eta + 1.0));
                         if r <= 1.0 / alpha {
-                            (r * alpha).powf(1.0 / (eta + 1.0))
+                            libm::pow(r * alpha, 1.0 / (eta + 1.0))
                         } else {
-                            (1.0 / (2.0 - r * alpha)).powf(1.0 / (eta + 1.0))
+                            libm::pow(1.0 / (2.0 - r * alpha), 1.0 / (eta + 1.0))
                         }
                     };
                     let d = x2 - x1;
@@ -191,12 +191,12 @@ impl Mutation {
                     let m = 1.0 / (eta + 1.0);
                     let dq = if r < 0.5 {
                         let xy = 1.0 - x;
-                        let val = 2.0 * r + (1.0 - 2.0 * r) * xy.powf(eta + 1.0);
-                        val.powf(m) - 1.0
+                        let val = 2.0 * r + (1.0 - 2.0 * r) * libm::pow(xy, eta + 1.0);
+                        libm::pow(val, m) - 1.0
                     } else {
                         let xy = x;
-                        let val = 2.0 * (1.0 - r) + 2.0 * (r - 0.5) * xy.powf(eta + 1.0);
-                        1.0 - val.powf(m)
+                        let val = 2.0 * (1.0 - r) + 2.0 * (r - 0.5) * libm::pow(xy, eta + 1.0);
+                        1.0 - libm::pow(val, m)
                     };
                     u[i] = (x + dq).clamp(0.0, 1.0);
                     touched[i] = true;

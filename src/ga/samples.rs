@@ -69,7 +69,7 @@ impl TestProblem {
             Function::Rastrigin => (
                 10.0 * n
                     + x.iter()
-                        .map(|v| v * v - 10.0 * (2.0 * std::f64::consts::PI * v).cos())
+                        .map(|v| v * v - 10.0 * libm::cos(2.0 * std::f64::consts::PI * v))
                         .sum::<f64>(),
                 0.0,
             ),
@@ -77,11 +77,13 @@ impl TestProblem {
                 let s1 = x.iter().map(|v| v * v).sum::<f64>() / n;
                 let s2 = x
                     .iter()
-                    .map(|v| (2.0 * std::f64::consts::PI * v).cos())
+                    .map(|v| libm::cos(2.0 * std::f64::consts::PI * v))
                     .sum::<f64>()
                     / n;
                 (
-                    -20.0 * (-0.2 * s1.sqrt()).exp() - s2.exp() + 20.0 + std::f64::consts::E,
+                    -20.0 * libm::exp(-0.2 * s1.sqrt()) - libm::exp(s2)
+                        + 20.0
+                        + std::f64::consts::E,
                     0.0,
                 )
             }

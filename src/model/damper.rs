@@ -366,7 +366,8 @@ impl DamperModel {
             let zd = if b.n == 2.0 {
                 -b.gamma * r.abs() * z * az - b.beta * r * z * z + b.a * r
             } else {
-                -b.gamma * r.abs() * z * az.powf(b.n - 1.0) - b.beta * r * az.powf(b.n) + b.a * r
+                -b.gamma * r.abs() * z * libm::pow(az, b.n - 1.0) - b.beta * r * libm::pow(az, b.n)
+                    + b.a * r
             };
             d[0] = yd;
             d[1] = zd;

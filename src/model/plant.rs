@@ -240,7 +240,7 @@ impl Excitation {
     /// `F_v = M_u e (ω² sin θ_u − ω̇ cos θ_u)`, `F_h = M_u e (ω² cos θ_u + ω̇ sin θ_u)`.
     pub fn force(&self, t: f64) -> (f64, f64) {
         let (th, w, wd) = self.kinematics(t);
-        let (s, c) = th.sin_cos();
+        let (s, c) = libm::sincos(th);
         (
             self.unbalance_moment * (w * w * s - wd * c),
             self.unbalance_moment * (w * w * c + wd * s),

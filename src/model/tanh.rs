@@ -108,6 +108,8 @@ pub fn tanh(x: f64) -> f64 {
 }
 
 #[cfg(test)]
+// the platform tanh is the reference
+#[allow(clippy::disallowed_methods)]
 mod tests {
     use super::*;
 

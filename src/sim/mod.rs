@@ -726,7 +726,7 @@ impl Simulator {
         let has_lag = self.coil_rate > 0.0;
         let ex = sc.excitation;
         let constant = ex.is_constant();
-        let (sh, ch) = (0.5 * ex.omega0 * dt).sin_cos();
+        let (sh, ch) = libm::sincos(0.5 * ex.omega0 * dt);
         let amp = ex.unbalance_moment * ex.omega0 * ex.omega0;
         let (mut s0, mut c0) = (0.0_f64, 1.0_f64);
 
@@ -785,7 +785,7 @@ impl Simulator {
             let bank_ref = if use_bank { Some(&bank) } else { None };
             // 5. RK4 with the excitation at t, t+dt/2 and t+dt
             let gens = if constant {
-                let (s1, c1) = (ex.omega0 * (t + dt)).sin_cos();
+                let (s1, c1) = libm::sincos(ex.omega0 * (t + dt));
                 let sm = s0 * ch + c0 * sh;
                 let cm = c0 * ch - s0 * sh;
                 let g = [
@@ -1000,7 +1000,7 @@ mod tests {
                     let a = 2.0 * std::f64::consts::PI * i as f64 / mounts as f64 + 0.3;
                     MountConfig {
                         name: format!("m{i}"),
-                        position_m: [0.12 * a.cos(), 0.09 * a.sin()],
+                        position_m: [0.12 * libm::cos(a), 0.09 * libm::sin(a)],
                         ..template.clone()
                     }
                 })

@@ -100,6 +100,8 @@ pub fn step_with(
 }
 
 #[cfg(test)]
+// the exact solution uses std as an independent reference
+#[allow(clippy::disallowed_methods)]
 mod tests {
     use super::*;
 

@@ -38,11 +38,11 @@ pub fn track(
     window: [f64; 2],
 ) -> TrackingResult {
     let w = 2.0 * std::f64::consts::PI * freq_hz;
-    let vel = |t: f64| v_amp * (w * t).sin();
-    let accel = |t: f64| v_amp * w * (w * t).cos();
-    let disp = |t: f64| v_amp / w * (1.0 - (w * t).cos());
+    let vel = |t: f64| v_amp * libm::sin(w * t);
+    let accel = |t: f64| v_amp * w * libm::cos(w * t);
+    let disp = |t: f64| v_amp / w * (1.0 - libm::cos(w * t));
     let desired = |t: f64| {
-        let s = (w * t).sin();
+        let s = libm::sin(w * t);
         match waveform {
             Waveform::Sine => f_amp * s,
             Waveform::Square => f_amp * s.signum(),

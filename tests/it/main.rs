@@ -1,5 +1,7 @@
 //! Integration tests, one binary (links once).
 #![allow(clippy::needless_range_loop, clippy::field_reassign_with_default)]
+// References (closed forms, test signals) may use std's math; mrtune itself uses libm.
+#![allow(clippy::disallowed_methods)]
 
 mod alloc;
 mod cli;
