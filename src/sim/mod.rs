@@ -607,8 +607,8 @@ impl Simulator {
     ) -> Result<Metrics, Diverged> {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: `run_avx2` is only unsafe to call on a CPU without the features it is
-            // compiled with, and both were detected just above.
+            // SAFETY: `run_avx2` is only unsafe to call on a CPU without AVX2, the one feature
+            // it is compiled with, and AVX2 was detected just above.
             #[allow(unsafe_code)]
             return unsafe { self.run_avx2(sc, ws, sink) };
         }
