@@ -120,10 +120,11 @@ pub struct HardPoint {
     pub velocities: Vec<f64>,
     /// Ascending currents [A].
     pub currents: Vec<f64>,
-    /// Positive-branch forces, row per current [N].
-    pub pos: Vec<Vec<f64>>,
-    /// Negative-branch forces, row per current [N].
-    pub neg: Vec<Vec<f64>>,
+    /// Positive-branch forces [N], one row per current, rows stored one after another
+    /// (row r, velocity j at `r * velocities.len() + j`).
+    pub pos: Vec<f64>,
+    /// Negative-branch forces [N], laid out as `pos`.
+    pub neg: Vec<f64>,
     /// c_post(I) for the linear tail beyond the grid [N·s/m].
     pub c_post: [f64; 2],
 }
@@ -236,11 +237,14 @@ impl HardPoint {
         };
         let (j, fv) = locate(vs, edge);
         let two_rows = self.currents.len() >= 2;
-        let interp = |rows: &[Vec<f64>]| {
-            let at = |row: &[f64]| row[j] + fv * (row[j + 1] - row[j]);
-            let lo = at(&rows[h.row]);
+        let interp = |table: &[f64]| {
+            let at = |r: usize| {
+                let (a, b) = (table[r * n + j], table[r * n + j + 1]);
+                a + fv * (b - a)
+            };
+            let lo = at(h.row);
             if two_rows {
-                lo + h.frac * (at(&rows[h.row + 1]) - lo)
+                lo + h.frac * (at(h.row + 1) - lo)
             } else {
                 lo
             }
@@ -440,8 +444,8 @@ impl HardPoint {
         HardPoint {
             velocities: c.velocities_m_s.clone(),
             currents: c.currents_a.clone(),
-            pos: c.pos_forces_n.clone(),
-            neg,
+            pos: c.pos_forces_n.concat(),
+            neg: neg.concat(),
             c_post: c.c_post,
         }
     }
