@@ -1,6 +1,9 @@
-//! Median time per 3 s `pid` scenario for each damper model, with a checksum of the metric
-//! bits (to compare builds). Run: `cargo run --release --example prof_models [runs]`
+//! Median time per 3 s `pid` scenario for each damper model, with a digest of the metric bits
+//! (to compare builds). Run: `cargo run --release --example prof_models [runs]`
+mod common;
+
 use mrtune::config::{DamperModelConfig, RigConfig};
+
 fn main() {
     let runs: usize = std::env::args()
         .nth(1)
@@ -16,23 +19,10 @@ fn main() {
         let s = mrtune::sim::Simulator::new(&cfg);
         let sc = s.scenario(10.0);
         let mut ws = s.workspace();
-        let m = s.run(&sc, &mut ws).unwrap();
-        let mut sum = 0u64;
-        for x in m.rms.iter().chain(&m.peak) {
-            sum = sum.rotate_left(7) ^ x.to_bits();
-        }
-        sum ^= m.force_tracking_rms_n.to_bits() ^ m.mean_current_a.to_bits().rotate_left(3);
-        let mut t = Vec::with_capacity(runs);
-        for _ in 0..runs {
-            let t0 = std::time::Instant::now();
+        let bits = common::digest(&s.run(&sc, &mut ws).unwrap());
+        let (median, fastest) = common::time_ms(runs, || {
             std::hint::black_box(s.run(std::hint::black_box(&sc), &mut ws).unwrap());
-            t.push(t0.elapsed().as_secs_f64() * 1e3);
-        }
-        t.sort_by(f64::total_cmp);
-        println!(
-            "{name:>11}: median {:.2} ms, min {:.2} ms, bits {sum:016x}",
-            t[runs / 2],
-            t[0]
-        );
+        });
+        println!("{name:>11}: median {median:.2} ms, min {fastest:.2} ms, bits {bits:016x}");
     }
 }
