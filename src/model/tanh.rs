@@ -1,10 +1,11 @@
-//! The hyperbolic tangent of the `tanh` branch weight, as an inlinable, branch-free kernel.
+//! The hyperbolic tangent of the `tanh` branch weight, as an inlinable kernel.
 //!
 //! The step loop takes four tanh per step (one per damper) on the path from the end-of-step
 //! acceleration to the next step's current. A libm call is opaque: it cannot be inlined, makes
 //! the caller spill its vector registers, and runs the four dampers one after another. This
-//! kernel is plain IEEE-754 arithmetic with selects instead of branches, so the four damper
-//! lanes evaluate together, and its bits depend on nothing but the input (no platform libm,
+//! kernel is plain IEEE-754 arithmetic written with selects rather than branches, so the
+//! compiler can interleave the four dampers (it may still emit a branch for the one select
+//! between the two forms), and its bits depend on nothing but the input (no platform libm,
 //! no build flags: Rust never fuses `a * b + c`).
 //!
 //! Method, on |x| with the sign restored at the end: below 0.625 Cephes' rational form
