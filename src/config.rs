@@ -27,11 +27,11 @@ pub enum ConfigError {
 }
 
 impl ConfigError {
-    pub(crate) fn range(key: impl Into<String>, value: impl ToString, constraint: &str) -> Self {
+    pub(crate) fn range(key: impl Into<String>, value: impl ToString, constraint: impl AsRef<str>) -> Self {
         ConfigError::OutOfRange {
             key: key.into(),
             value: value.to_string(),
-            constraint: constraint.to_string(),
+            constraint: constraint.as_ref().to_string(),
         }
     }
 }

@@ -8,14 +8,18 @@
 //! "failure", "error": null}` per request, flushed at once; a bad request gets
 //! `{"id", "line", "error": "..."}` and the evaluator keeps serving. Exit 0 at end of input.
 
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use serde_json::{json, Value};
 
+use super::external::read_line_capped;
 use super::tune::{resolve, Job};
+
+/// Longest request line `eval` reads; a longer one is answered with an error and skipped.
+const MAX_REQUEST_BYTES: usize = 64 << 20;
 use super::{input, io, CliResult};
 use mrtune::ga::{Evaluation, GeneKind, GeneSet, Scale};
 
@@ -147,15 +151,13 @@ pub fn answer(id: &Value, e: &Evaluation) -> Value {
 }
 
 pub fn run(a: Args) -> CliResult {
-    let threads = a
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads = super::tune::check_threads(a.threads)?;
     let resolved = resolve(&a.config)?;
     resolved
         .validate_pub()
         .with_context(|| format!("invalid run config {}", a.config.display()))
         .map_err(input)?;
-    let job = resolved.into_job(threads)?;
+    let job = resolved.into_job(threads, Default::default())?;
     let problem = job.problem();
     let genes = problem.genes().clone();
     let base = base_genome(&job);
@@ -175,14 +177,30 @@ pub fn run(a: Args) -> CliResult {
         .build()
         .map_err(|e| input(anyhow::anyhow!("--threads: {e}")))?;
     let stdin = std::io::stdin();
-    for (k, line) in stdin.lock().lines().enumerate() {
-        let line_no = k + 1;
-        let line = line.map_err(io)?;
-        if line.trim().is_empty() {
-            continue;
-        }
+    let mut input_lines = stdin.lock();
+    let mut buf = Vec::new();
+    let mut line_no = 0;
+    loop {
+        let read = read_line_capped(&mut input_lines, MAX_REQUEST_BYTES, true, &mut buf)
+            .context("reading standard input")
+            .map_err(io)?;
+        let Some(fits) = read else { break };
+        line_no += 1;
         let bad = |id: &Value, msg: String| json!({"id": id, "line": line_no, "error": msg});
-        let reply = match serde_json::from_str::<Value>(&line) {
+        let text = std::str::from_utf8(&buf);
+        let reply = if !fits {
+            bad(
+                &Value::Null,
+                format!("line longer than {MAX_REQUEST_BYTES} bytes"),
+            )
+        } else if let Err(e) = text {
+            bad(&Value::Null, format!("line is not valid UTF-8: {e}"))
+        } else {
+            let line = text.unwrap_or_default();
+            if line.trim().is_empty() {
+                continue;
+            }
+            match serde_json::from_str::<Value>(line) {
             Err(e) => bad(&Value::Null, format!("not JSON: {e}")),
             Ok(Value::Array(reqs)) => {
                 let parsed: Vec<(Value, Result<Vec<f64>, String>)> = reqs
@@ -224,6 +242,7 @@ pub fn run(a: Args) -> CliResult {
                 &Value::Null,
                 format!("expected an object or an array, got {other}"),
             ),
+            }
         };
         writeln!(out, "{reply}").map_err(io)?;
         out.flush().map_err(io)?;

@@ -1,56 +1,227 @@
 //! External objective: worker processes of a user's command speaking the `mrtune eval`
-//! JSON-lines protocol. A worker that crashes or exceeds the timeout is killed and restarted;
-//! its candidate is retried up to `retries` times, then marked infeasible with the reason.
-//! Results do not depend on which worker answers, so determinism holds as long as the worker
-//! is deterministic.
+//! JSON-lines protocol. A worker that crashes, exceeds the request deadline or writes an
+//! over-long line is killed and restarted; its candidate is retried up to `retries` times, then
+//! marked infeasible with the reason. Results do not depend on which worker answers, so
+//! determinism holds as long as the worker is deterministic.
+//!
+//! Limits that keep a misbehaving worker from taking the run down with it:
+//! - an answer line longer than `max_answer_bytes` is a broken worker (memory stays bounded);
+//! - the deadline belongs to the request: lines with other ids do not extend it;
+//! - a worker that has never given one valid answer when a candidate's retries are spent aborts
+//!   the run (exit 2, with the command and the tail of the worker's stderr);
+//! - workers die with `tune`, even when `tune` is killed with SIGKILL (Linux: parent-death
+//!   signal, set from one long-lived spawner thread, because the signal follows the thread
+//!   that forked);
+//! - a cancel (SIGINT/SIGTERM) interrupts every wait within 50 ms.
 
+use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
-use std::sync::Mutex;
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
 
 use mrtune::ga::{Evaluation, GeneSet, Problem, Report};
 use mrtune::objective::run::CommandObjective;
 
+/// Lines of a worker's stderr kept for an error message.
+const STDERR_TAIL_LINES: usize = 20;
+/// Longest stderr line kept (bytes); longer lines are cut.
+const STDERR_LINE_CAP: usize = 4096;
+/// How often a wait looks at the cancel flag.
+const CANCEL_POLL: Duration = Duration::from_millis(50);
+
+/// What the stdout reader thread hands over.
+enum Line {
+    Text(String),
+    /// The worker wrote more than the cap without a newline; reading stopped.
+    TooLong,
+}
+
 struct Worker {
     child: Child,
     stdin: ChildStdin,
-    lines: Receiver<String>,
+    lines: Receiver<Line>,
+    stderr_tail: Arc<Mutex<VecDeque<String>>>,
     next_id: u64,
 }
 
-/// Starts one worker process with a reader thread feeding its stdout lines into a channel.
-fn spawn(cmd: &[String], cwd: &PathBuf) -> std::io::Result<Worker> {
-    let mut child = Command::new(&cmd[0])
-        .args(&cmd[1..])
+/// Reads one line of at most `cap` bytes into `buf` (without the newline).
+/// `Ok(None)`: end of input with nothing read; `Ok(Some(false))`: the line exceeded `cap`.
+/// Then `buf` is empty, and with `skip_rest` the rest of that line is read and dropped (memory
+/// stays bounded either way); without it the caller is expected to stop reading.
+pub fn read_line_capped<R: BufRead>(
+    r: &mut R,
+    cap: usize,
+    skip_rest: bool,
+    buf: &mut Vec<u8>,
+) -> std::io::Result<Option<bool>> {
+    buf.clear();
+    let mut overflow = false;
+    loop {
+        let avail = match r.fill_buf() {
+            Ok(a) => a,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        };
+        if avail.is_empty() {
+            return Ok(match (overflow, buf.is_empty()) {
+                (true, _) => Some(false),
+                (false, true) => None,
+                (false, false) => Some(true),
+            });
+        }
+        match avail.iter().position(|&b| b == b'\n') {
+            Some(i) => {
+                let fits = !overflow && buf.len() + i <= cap;
+                if fits {
+                    buf.extend_from_slice(&avail[..i]);
+                } else {
+                    buf.clear();
+                }
+                r.consume(i + 1);
+                return Ok(Some(fits));
+            }
+            None => {
+                let n = avail.len();
+                if overflow || buf.len() + n > cap {
+                    r.consume(n);
+                    buf.clear();
+                    if !skip_rest {
+                        return Ok(Some(false));
+                    }
+                    overflow = true;
+                } else {
+                    buf.extend_from_slice(avail);
+                    r.consume(n);
+                }
+            }
+        }
+    }
+}
+
+type SpawnRequest = (Command, Sender<std::io::Result<Child>>);
+
+/// Every worker is forked from this one thread, which lives as long as the process: on Linux
+/// the parent-death signal fires when the *thread* that forked exits, so forking from the
+/// evaluation threads (which end with each generation) would kill healthy workers.
+fn spawner() -> &'static Mutex<Sender<SpawnRequest>> {
+    static SPAWNER: OnceLock<Mutex<Sender<SpawnRequest>>> = OnceLock::new();
+    SPAWNER.get_or_init(|| {
+        let (tx, rx) = mpsc::channel::<SpawnRequest>();
+        std::thread::Builder::new()
+            .name("mrtune-spawner".into())
+            .spawn(move || {
+                for (mut cmd, reply) in rx {
+                    die_with_parent(&mut cmd);
+                    let _ = reply.send(cmd.spawn());
+                }
+            })
+            .expect("cannot start the worker spawner thread");
+        Mutex::new(tx)
+    })
+}
+
+#[cfg(target_os = "linux")]
+#[allow(unsafe_code)]
+fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    let parent = std::process::id() as libc::pid_t;
+    // SAFETY: the closure runs in the forked child before exec and calls only the
+    // async-signal-safe functions prctl, getppid and _exit; it allocates nothing.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL as libc::c_ulong) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // the parent died between fork and prctl: nobody would kill us later
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn die_with_parent(_cmd: &mut Command) {}
+
+/// Starts one worker process with reader threads for its stdout (capped lines into a channel)
+/// and its stderr (forwarded to ours, the last lines kept).
+fn spawn(cmd: &[String], cwd: &PathBuf, cap: usize) -> std::io::Result<Worker> {
+    let mut c = Command::new(&cmd[0]);
+    c.args(&cmd[1..])
         .current_dir(cwd)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()?;
+        .stderr(Stdio::piped());
+    let (reply_tx, reply_rx) = mpsc::channel();
+    spawner()
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .send((c, reply_tx))
+        .map_err(|_| std::io::Error::other("worker spawner thread is gone"))?;
+    let mut child = reply_rx
+        .recv()
+        .map_err(|_| std::io::Error::other("worker spawner thread is gone"))??;
     let stdin = child.stdin.take().expect("piped stdin");
     let stdout = child.stdout.take().expect("piped stdout");
+    let stderr = child.stderr.take().expect("piped stderr");
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines() {
-            match line {
-                Ok(l) => {
-                    if tx.send(l).is_err() {
+        let mut r = BufReader::new(stdout);
+        let mut buf = Vec::new();
+        loop {
+            match read_line_capped(&mut r, cap, false, &mut buf) {
+                Ok(Some(true)) => {
+                    let text = String::from_utf8_lossy(&buf).into_owned();
+                    if tx.send(Line::Text(text)).is_err() {
                         break;
                     }
                 }
-                Err(_) => break,
+                Ok(Some(false)) => {
+                    let _ = tx.send(Line::TooLong);
+                    break;
+                }
+                Ok(None) | Err(_) => break,
             }
+        }
+    });
+    let tail = Arc::new(Mutex::new(VecDeque::new()));
+    let tail2 = Arc::clone(&tail);
+    std::thread::spawn(move || {
+        let mut r = BufReader::new(stderr);
+        let mut buf = Vec::new();
+        loop {
+            let line = match read_line_capped(&mut r, STDERR_LINE_CAP, true, &mut buf) {
+                Ok(Some(true)) => String::from_utf8_lossy(&buf).into_owned(),
+                Ok(Some(false)) => format!("<line longer than {STDERR_LINE_CAP} bytes>"),
+                Ok(None) | Err(_) => break,
+            };
+            eprintln!("[worker] {line}");
+            let mut t = tail2.lock().unwrap_or_else(|p| p.into_inner());
+            if t.len() == STDERR_TAIL_LINES {
+                t.pop_front();
+            }
+            t.push_back(line);
         }
     });
     Ok(Worker {
         child,
         stdin,
         lines: rx,
+        stderr_tail: tail,
         next_id: 0,
     })
+}
+
+impl Worker {
+    fn stderr_tail(&self) -> String {
+        let t = self.stderr_tail.lock().unwrap_or_else(|p| p.into_inner());
+        t.iter().cloned().collect::<Vec<_>>().join("\n")
+    }
 }
 
 impl Drop for Worker {
@@ -60,11 +231,13 @@ impl Drop for Worker {
     }
 }
 
-/// Why one attempt failed.
+/// How one attempt ended.
 enum Attempt {
     Answer(serde_json::Value),
-    /// The worker is dead or hung and must be replaced.
+    /// The worker is dead, hung or misbehaving and must be replaced.
     Broken(String),
+    /// The run is being cancelled; the answer no longer matters.
+    Cancelled,
 }
 
 /// The problem: genes from the run config, cost from the workers.
@@ -75,21 +248,28 @@ pub struct CommandProblem {
     cmd: Vec<String>,
     cwd: PathBuf,
     workers: Vec<Mutex<Option<Worker>>>,
+    cancel: Arc<AtomicBool>,
+    /// Some worker has given at least one valid answer.
+    answered: AtomicBool,
+    /// Why the run must stop (the command never answered).
+    fatal: Mutex<Option<String>>,
 }
 
 impl CommandProblem {
-    /// Starts `workers` processes; fails if the program cannot be started.
+    /// Starts `workers` processes; fails if the program cannot be started. `cancel` is the
+    /// run's cancel flag: waits watch it, and a fatal worker failure sets it.
     pub fn new(
         genes: GeneSet,
         cfg: &CommandObjective,
-        cmd: Vec<String>,
         cwd: PathBuf,
         workers: usize,
+        cancel: Arc<AtomicBool>,
     ) -> std::io::Result<Self> {
         let names = genes.genes.iter().map(|g| g.name.clone()).collect();
+        let cmd = cfg.command.clone();
         let mut ws = Vec::new();
         for _ in 0..workers.max(1) {
-            ws.push(Mutex::new(Some(spawn(&cmd, &cwd)?)));
+            ws.push(Mutex::new(Some(spawn(&cmd, &cwd, cfg.max_answer_bytes)?)));
         }
         Ok(CommandProblem {
             genes,
@@ -98,12 +278,20 @@ impl CommandProblem {
             cmd,
             cwd,
             workers: ws,
+            cancel,
+            answered: AtomicBool::new(false),
+            fatal: Mutex::new(None),
         })
+    }
+
+    /// Set when the run was aborted because the command never gave a valid answer.
+    pub fn fatal(&self) -> Option<String> {
+        self.fatal.lock().unwrap_or_else(|p| p.into_inner()).clone()
     }
 
     fn attempt(&self, slot: &mut Option<Worker>, genome: &[f64]) -> Attempt {
         if slot.is_none() {
-            match spawn(&self.cmd, &self.cwd) {
+            match spawn(&self.cmd, &self.cwd, self.cfg.max_answer_bytes) {
                 Ok(w) => *slot = Some(w),
                 Err(e) => return Attempt::Broken(format!("cannot restart worker: {e}")),
             }
@@ -124,24 +312,37 @@ impl CommandProblem {
         {
             return Attempt::Broken("worker closed its input (crashed?)".into());
         }
-        let deadline = Duration::from_secs_f64(self.cfg.timeout_s);
+        // the deadline belongs to the request: other lines do not extend it
+        let deadline = Instant::now() + Duration::from_secs_f64(self.cfg.timeout_s);
         loop {
-            match w.lines.recv_timeout(deadline) {
-                Ok(line) => {
+            if self.cancel.load(Ordering::SeqCst) {
+                return Attempt::Cancelled;
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Attempt::Broken(format!(
+                    "no answer within {} s (killed)",
+                    self.cfg.timeout_s
+                ));
+            }
+            match w.lines.recv_timeout(left.min(CANCEL_POLL)) {
+                Ok(Line::Text(line)) => {
                     let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else {
-                        return Attempt::Broken(format!("unparsable answer {line:?}"));
+                        let shown: String = line.chars().take(200).collect();
+                        return Attempt::Broken(format!("unparsable answer {shown:?}"));
                     };
                     // answers to earlier (timed-out) requests are skipped
                     if v["id"].as_u64() == Some(id) {
                         return Attempt::Answer(v);
                     }
                 }
-                Err(RecvTimeoutError::Timeout) => {
+                Ok(Line::TooLong) => {
                     return Attempt::Broken(format!(
-                        "no answer within {} s (killed)",
-                        self.cfg.timeout_s
+                        "answer line longer than {} bytes (objective.max_answer_bytes; killed)",
+                        self.cfg.max_answer_bytes
                     ))
                 }
+                Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => {
                     let status = w.child.wait().map(|s| s.to_string()).unwrap_or_default();
                     return Attempt::Broken(format!("worker exited ({status})"));
@@ -153,21 +354,44 @@ impl CommandProblem {
     fn eval_on(&self, k: usize, genome: &[f64]) -> Evaluation {
         let mut slot = self.workers[k].lock().unwrap_or_else(|p| p.into_inner());
         let mut last = String::new();
+        let mut tail = String::new();
         for _ in 0..=self.cfg.retries {
             match self.attempt(&mut slot, genome) {
-                Attempt::Answer(v) => return to_evaluation(&v),
+                Attempt::Answer(v) => {
+                    self.answered.store(true, Ordering::SeqCst);
+                    return to_evaluation(&v);
+                }
+                Attempt::Cancelled => return Evaluation::failed(1.0, "cancelled"),
                 Attempt::Broken(why) => {
+                    if let Some(w) = slot.as_ref() {
+                        // give the stderr reader a moment to catch the last words
+                        std::thread::sleep(Duration::from_millis(20));
+                        tail = w.stderr_tail();
+                    }
                     // kill and forget: the next attempt starts a fresh worker
                     *slot = None;
                     last = why;
                 }
             }
         }
+        if !self.answered.load(Ordering::SeqCst) {
+            let mut f = self.fatal.lock().unwrap_or_else(|p| p.into_inner());
+            if f.is_none() {
+                *f = Some(format!(
+                    "the external objective `{}` never gave a valid answer ({} attempt(s); last: {last}); its stderr ended with:\n{}",
+                    self.cmd.join(" "),
+                    self.cfg.retries + 1,
+                    if tail.is_empty() { "(nothing)".into() } else { tail }
+                ));
+            }
+            self.cancel.store(true, Ordering::SeqCst);
+        }
         Evaluation::failed(1.0, format!("external worker: {last}"))
     }
 }
 
-/// Maps a worker's answer to an evaluation; a worker-reported error is an infeasible candidate.
+/// Maps a worker's answer to an evaluation; a worker-reported error, a missing cost or a
+/// negative violation is an infeasible candidate.
 pub fn to_evaluation(v: &serde_json::Value) -> Evaluation {
     if let Some(e) = v.get("error").filter(|e| !e.is_null()) {
         return Evaluation::failed(
@@ -181,7 +405,18 @@ pub fn to_evaluation(v: &serde_json::Value) -> Evaluation {
     let Some(cost) = v["cost"].as_f64() else {
         return Evaluation::failed(1.0, "worker answer has no numeric `cost`");
     };
-    let mut violation = v["violation"].as_f64().unwrap_or(0.0).max(0.0);
+    let mut violation = match v.get("violation").filter(|x| !x.is_null()) {
+        None => 0.0,
+        Some(x) => match x.as_f64() {
+            Some(x) if x >= 0.0 => x,
+            _ => {
+                return Evaluation::failed(
+                    1.0,
+                    format!("worker answer has violation = {x}: it must be a number >= 0"),
+                )
+            }
+        },
+    };
     if v["feasible"].as_bool() == Some(false) && violation == 0.0 {
         violation = 1.0;
     }
@@ -235,5 +470,61 @@ impl Problem for CommandProblem {
         out.into_iter()
             .map(|e| e.unwrap_or_else(|| Evaluation::failed(1.0, "external worker thread failed")))
             .collect()
+    }
+
+    /// A batch during which the run was cancelled is cut short and discarded, so that the
+    /// checkpoint holds the generation still to be evaluated.
+    fn evaluate_batch_cancellable(
+        &self,
+        genomes: &[Vec<f64>],
+        cancel: &AtomicBool,
+    ) -> Option<Vec<Evaluation>> {
+        let out = self.evaluate_batch(genomes);
+        (!cancel.load(Ordering::SeqCst) && !self.cancel.load(Ordering::SeqCst)).then_some(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Read;
+
+    #[test]
+    fn capped_lines_stop_at_the_cap_and_keep_short_lines() {
+        let data = b"short\nxxxxxxxxxxxxxxxxxxxx\nok\nxxxxxxxxxxxx\nlast";
+        let lines = |skip: bool| {
+            let mut r = BufReader::with_capacity(4, &data[..]);
+            let mut buf = Vec::new();
+            let mut out = Vec::new();
+            while let Some(fits) = read_line_capped(&mut r, 8, skip, &mut buf).unwrap() {
+                out.push(if fits {
+                    String::from_utf8_lossy(&buf).into_owned()
+                } else {
+                    "<long>".into()
+                });
+            }
+            out
+        };
+        // skipping: one marker per over-long line, the others intact
+        assert_eq!(lines(true), ["short", "<long>", "ok", "<long>", "last"]);
+        // not skipping: the rest of a long line comes back as more lines (the caller stops)
+        assert_eq!(lines(false)[..2], ["short", "<long>"]);
+        // an endless line is never held in memory
+        let endless = std::io::repeat(b'x').take(10 << 20);
+        let mut r = BufReader::new(endless);
+        let mut buf = Vec::new();
+        assert_eq!(read_line_capped(&mut r, 1024, true, &mut buf).unwrap(), Some(false));
+        assert!(buf.capacity() < 1 << 20);
+    }
+
+    #[test]
+    fn negative_violation_is_not_feasible() {
+        let e = to_evaluation(&serde_json::json!({"id": 1, "cost": -1e308, "violation": -5}));
+        assert!(!e.is_feasible());
+        assert!(e.failure.unwrap().contains("violation"));
+        let e = to_evaluation(&serde_json::json!({"id": 1, "cost": 2.0, "violation": 0.5}));
+        assert_eq!(e.violation, 0.5);
+        let e = to_evaluation(&serde_json::json!({"id": 1, "cost": 2.0}));
+        assert!(e.is_feasible());
     }
 }

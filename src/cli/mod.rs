@@ -10,6 +10,7 @@
 mod eval;
 mod export;
 mod external;
+mod folder;
 mod fit;
 mod plots;
 mod report;

@@ -13,6 +13,7 @@ use anyhow::{anyhow, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::external::CommandProblem;
+use super::folder::{self, FolderLock};
 use super::util::{load_damper, load_rig, read_text, write_atomic};
 use super::{input, io, CliResult, Failure};
 use mrtune::config::RigConfig;
@@ -187,7 +188,7 @@ impl Resolved {
 
     /// Builds the problem (passive baselines, or the worker processes); `threads` sizes the
     /// default worker count.
-    pub fn into_job(self, threads: usize) -> Result<Job, Failure> {
+    pub fn into_job(self, threads: usize, cancel: Arc<AtomicBool>) -> Result<Job, Failure> {
         match self {
             Resolved::Model(run) => {
                 let problem = run
@@ -200,13 +201,7 @@ impl Resolved {
                 let genes = ext.genes().map_err(input)?;
                 let cwd = PathBuf::from(ext.external.cwd.clone().unwrap_or_else(|| ".".into()));
                 let workers = ext.external.workers.unwrap_or(threads.max(1));
-                let problem = CommandProblem::new(
-                    genes,
-                    &ext.external,
-                    ext.external.command.clone(),
-                    cwd,
-                    workers,
-                )
+                let problem = CommandProblem::new(genes, &ext.external, cwd, workers, cancel)
                 .with_context(|| {
                     format!(
                         "cannot start the external objective `{}`",
@@ -303,6 +298,24 @@ pub fn resolve(path: &Path) -> Result<Resolved, Failure> {
         objective,
         rig,
     }))
+}
+
+/// A fresh engine for `job` (generation 0); refuses a genome with nothing to tune.
+fn new_engine(job: &Job, source: &Path) -> Result<Engine, Failure> {
+    if job.problem().genes().free().is_empty() {
+        return Err(input(anyhow!(
+            "invalid run config {}: `genome` has no free gene to tune (give at least one gene bounds)",
+            source.display()
+        )));
+    }
+    Engine::new(
+        job.ga().clone(),
+        job.problem().genes().clone(),
+        job.seed(),
+        &job.warm_start_genomes(),
+    )
+    .with_context(|| format!("invalid GA settings in {}", source.display()))
+    .map_err(input)
 }
 
 /// Reads a results folder's `config.resolved.toml`.
@@ -521,34 +534,101 @@ impl Observer for RunObserver<'_> {
     }
 }
 
+/// Largest `--threads` accepted: more threads than this only cost start-up time.
+pub const MAX_THREADS: usize = 256;
+
+/// Checks `--threads`; `None` means all cores.
+pub fn check_threads(t: Option<usize>) -> Result<usize, Failure> {
+    match t {
+        Some(n) if n == 0 || n > MAX_THREADS => Err(input(anyhow!(
+            "--threads {n}: must be between 1 and {MAX_THREADS}"
+        ))),
+        Some(n) => Ok(n),
+        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),
+    }
+}
+
+/// Why a checkpoint does not belong to the run beside it, as precisely as the file allows.
+fn mismatch_reason(bytes: &[u8], job: &Job) -> String {
+    match checkpoint::saved_settings(bytes) {
+        Some((seed, _)) if seed != job.seed() => format!(
+            "it was saved with seed {seed}, and {RESOLVED} now says seed {}",
+            job.seed()
+        ),
+        Some((_, mut ga)) => {
+            ga.termination.max_time_s = job.ga().termination.max_time_s;
+            if &ga != job.ga() {
+                format!("the GA settings in {RESOLVED} differ from the ones it was saved with")
+            } else {
+                format!("the genes or the objective in {RESOLVED} differ from the ones it was saved with")
+            }
+        }
+        None => "it cannot be decoded".into(),
+    }
+}
+
 pub fn run(a: Args) -> CliResult {
     let max_time = a.max_time.as_deref().map(parse_budget).transpose()?;
     let resuming = a.resume.is_some();
-    let threads = a
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let (job, dir, mut engine) = if let Some(dir) = &a.resume {
+    let threads = check_threads(a.threads)?;
+    // set by SIGINT/SIGTERM, and by an external objective that can never answer
+    let cancel = Arc::new(AtomicBool::new(false));
+    let (job, dir, mut engine, _lock, created) = if let Some(dir) = &a.resume {
+        if !dir.is_dir() {
+            return Err(input(anyhow!(
+                "--resume {}: not a results folder",
+                dir.display()
+            )));
+        }
+        let lock = FolderLock::acquire(dir)?;
         let rp = dir.join(RESOLVED);
         let mut resolved = read_resolved(&rp)?;
         if max_time.is_some() {
             resolved.set_max_time(max_time);
         }
-        let job = resolved.into_job(threads)?;
+        let job = resolved.into_job(threads, Arc::clone(&cancel))?;
         let cp = dir.join(CHECKPOINT);
-        let bytes = fs::read(&cp)
-            .with_context(|| format!("cannot read {}", cp.display()))
-            .map_err(input)?;
-        let mut engine = checkpoint::from_bytes(&bytes, &job.fingerprint())
-            .with_context(|| format!("cannot resume from {}", cp.display()))
-            .map_err(input)?;
-        engine.config.termination.max_time_s = job.ga().termination.max_time_s;
-        // a run stopped by its wall-clock budget continues when given a new budget
-        if max_time.is_some()
-            && engine.state.finished == Some(mrtune::ga::TerminationReason::TimeBudget)
-        {
-            engine.state.finished = None;
-        }
-        (job, dir.clone(), engine)
+        let engine = if cp.exists() {
+            let bytes = fs::read(&cp)
+                .with_context(|| format!("cannot read {}", cp.display()))
+                .map_err(input)?;
+            let mut engine = match checkpoint::from_bytes(&bytes, &job.fingerprint()) {
+                Ok(e) => e,
+                Err(checkpoint::CheckpointError::ProblemMismatch) => {
+                    return Err(input(anyhow!(
+                        "cannot resume from {}: {}",
+                        cp.display(),
+                        mismatch_reason(&bytes, &job)
+                    )))
+                }
+                Err(e) => {
+                    return Err(input(
+                        anyhow::Error::new(e).context(format!("cannot resume from {}", cp.display())),
+                    ))
+                }
+            };
+            engine.config.termination.max_time_s = job.ga().termination.max_time_s;
+            // a run stopped by its wall-clock budget continues when given a new budget
+            if engine.state.finished == Some(mrtune::ga::TerminationReason::TimeBudget) {
+                if max_time.is_some() {
+                    engine.state.finished = None;
+                } else {
+                    eprintln!(
+                        "note: this run was stopped by its wall-clock budget; pass --max-time to continue it"
+                    );
+                }
+            }
+            engine
+        } else {
+            // killed before its first checkpoint: config.resolved.toml is all it takes to start
+            // again from generation 0, which is exactly where the run began
+            eprintln!(
+                "note: {} has no checkpoint yet; starting the run again from generation 0",
+                dir.display()
+            );
+            new_engine(&job, &rp)?
+        };
+        (job, dir.clone(), engine, lock, false)
     } else {
         let path = a
             .config
@@ -571,30 +651,45 @@ pub fn run(a: Args) -> CliResult {
                 .map_or("run".into(), |s| s.to_string_lossy().into_owned());
             PathBuf::from("results").join(format!("{stem}-s{}-{}", resolved.seed(), utc_stamp()))
         });
-        if dir.exists() && fs::read_dir(&dir).map_or(true, |mut d| d.next().is_some()) && !a.force {
+        if dir.exists() && !dir.is_dir() {
             return Err(input(anyhow!(
-                "{} exists and is not empty; refusing to overwrite a previous run (pass --force, or --resume it)",
+                "{} is a file, not a results folder",
                 dir.display()
             )));
         }
-        let job = resolved.into_job(threads).map_err(|f| match f {
-            Failure::Input(e) => input(e.context(format!("run config {}", path.display()))),
-            other => other,
-        })?;
-        let engine = Engine::new(
-            job.ga().clone(),
-            job.problem().genes().clone(),
-            job.seed(),
-            &job.warm_start_genomes(),
-        )
-        .with_context(|| format!("invalid GA settings in {}", path.display()))
-        .map_err(input)?;
+        let job = resolved
+            .into_job(threads, Arc::clone(&cancel))
+            .map_err(|f| match f {
+                Failure::Input(e) => input(e.context(format!("run config {}", path.display()))),
+                other => other,
+            })?;
+        let engine = new_engine(&job, path)?;
+        let created = !dir.exists();
         fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create {}", dir.display()))
             .map_err(io)?;
+        let lock = FolderLock::acquire(&dir)?;
+        let old = folder::entries(&dir)?;
+        if !old.is_empty() {
+            if !a.force {
+                let why = if dir.join(RESOLVED).exists() && !dir.join(CHECKPOINT).exists() {
+                    format!(
+                        "holds a run that stopped before its first checkpoint; continue it with `mrtune tune --resume {}`, or pass --force to start over",
+                        dir.display()
+                    )
+                } else {
+                    "is not empty; refusing to overwrite a previous run (pass --force, or --resume it)".into()
+                };
+                return Err(input(anyhow!("{} {why}", dir.display())));
+            }
+            let n = folder::clear_run_files(&dir)?;
+            eprintln!(
+                "--force: removed {n} file(s) of the previous run in {}",
+                dir.display()
+            );
+        }
         write_atomic(&dir.join(RESOLVED), job.to_toml().as_bytes())?;
-        let _ = fs::remove_file(dir.join(EVALUATIONS));
-        (job, dir, engine)
+        (job, dir, engine, lock, created)
     };
     let problem = job.problem();
 
@@ -610,7 +705,6 @@ pub fn run(a: Args) -> CliResult {
         .with_context(|| format!("cannot open {}", dir.join(EVALUATIONS).display()))
         .map_err(io)?;
 
-    let cancel = Arc::new(AtomicBool::new(false));
     let term = Arc::new(AtomicBool::new(false));
     for (sig, code) in [
         (signal_hook::consts::SIGINT, 130),
@@ -671,7 +765,7 @@ pub fn run(a: Args) -> CliResult {
         error: None,
     };
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(a.threads.unwrap_or(0))
+        .num_threads(threads)
         .build()
         .map_err(|e| input(anyhow!("--threads: {e}")))?;
     let result = pool.install(|| engine.run(problem, &mut obs, Some(&cancel)));
@@ -680,6 +774,18 @@ pub fn run(a: Args) -> CliResult {
     }
     if let Some(e) = obs.error.take() {
         return Err(e);
+    }
+    if let Job::External { problem, .. } = &job {
+        if let Some(why) = problem.fatal() {
+            // nothing worth keeping was computed: leave the folder as it was before this run
+            drop(obs);
+            if created {
+                let _ = folder::clear_run_files(&dir);
+                let _ = fs::remove_file(dir.join(folder::LOCK));
+                let _ = fs::remove_dir(&dir);
+            }
+            return Err(input(anyhow!("{why}")));
+        }
     }
     obs.save(&engine)?;
     let interrupted = result.reason == mrtune::ga::TerminationReason::Cancelled;

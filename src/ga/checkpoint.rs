@@ -69,6 +69,16 @@ pub fn to_bytes(engine: &Engine, fingerprint: &str) -> Vec<u8> {
     out
 }
 
+/// The seed and GA settings a valid checkpoint was saved with (for saying why a checkpoint
+/// does not match its run); `None` if the file cannot be read as a checkpoint.
+pub fn saved_settings(bytes: &[u8]) -> Option<(u64, GaConfig)> {
+    if bytes.len() < HEADER || &bytes[..12] != MAGIC {
+        return None;
+    }
+    let p: Payload = ciborium::from_reader(&bytes[HEADER..]).ok()?;
+    Some((p.state.seed, p.config))
+}
+
 /// Restores an engine; `fingerprint` must match the one it was saved with.
 pub fn from_bytes(bytes: &[u8], fingerprint: &str) -> Result<Engine, CheckpointError> {
     if bytes.len() < 12 || &bytes[..12] != MAGIC {

@@ -83,11 +83,26 @@ pub trait Problem: Sync {
         use rayon::prelude::*;
         genomes.par_iter().map(|g| self.evaluate(g)).collect()
     }
+    /// Like [`Problem::evaluate_batch`], for a run that can be cancelled. `None` means the batch
+    /// was cut short by `cancel` and its results must be thrown away (the engine then keeps
+    /// the generation unevaluated, so a resume evaluates it again). The default finishes the
+    /// batch: a simulation is short, and its results stay valid.
+    fn evaluate_batch_cancellable(
+        &self,
+        genomes: &[Vec<f64>],
+        cancel: &AtomicBool,
+    ) -> Option<Vec<Evaluation>> {
+        let _ = cancel;
+        Some(self.evaluate_batch(genomes))
+    }
     /// Identifies the problem, so a checkpoint is never resumed against another one.
     fn fingerprint(&self) -> String {
         serde_json::to_string(self.genes()).unwrap_or_default()
     }
 }
+
+/// Largest population a run may ask for (a bound against typos such as `1e11`).
+pub const MAX_POPULATION: usize = 1_000_000;
 
 /// How the first population is drawn (seed genomes, if any, come first).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -242,6 +257,12 @@ impl GaConfig {
         };
         if self.population < 2 {
             return bad("population", format!("{} must be >= 2", self.population));
+        }
+        if self.population > MAX_POPULATION {
+            return bad(
+                "population",
+                format!("{} must be <= {MAX_POPULATION}", self.population),
+            );
         }
         if self.elitism >= self.population {
             return bad(
@@ -970,6 +991,12 @@ impl Engine {
                 let asked = self.ask();
                 let evals = if asked.is_empty() {
                     Vec::new()
+                } else if let Some(c) = cancel {
+                    match problem.evaluate_batch_cancellable(&asked, c) {
+                        Some(e) => e,
+                        // nothing told: the checkpoint holds this generation unevaluated
+                        None => return self.result(TerminationReason::Cancelled),
+                    }
                 } else {
                     problem.evaluate_batch(&asked)
                 };
@@ -1014,8 +1041,10 @@ impl Engine {
             }
             self.breed();
         };
-        if !matches!(reason, TerminationReason::ObserverStop) {
-            self.polish(problem, observer);
+        if !matches!(reason, TerminationReason::ObserverStop) && !self.polish(problem, observer, cancel)
+        {
+            // cancelled during the polish: the state is as before it, and a resume redoes it
+            return self.result(TerminationReason::Cancelled);
         }
         self.state.finished = Some(reason);
         let r = self.result(reason);
@@ -1050,20 +1079,34 @@ impl Engine {
     }
 
     /// Bounded Nelder–Mead from the best in unit coordinates; keeps the result only if better.
-    fn polish<P: Problem + ?Sized>(&mut self, problem: &P, observer: &mut dyn Observer) {
+    /// Returns false if `cancel` stopped it; every counter and the cache are then rolled back,
+    /// so a resumed run polishes exactly as an uninterrupted one.
+    fn polish<P: Problem + ?Sized>(
+        &mut self,
+        problem: &P,
+        observer: &mut dyn Observer,
+        cancel: Option<&AtomicBool>,
+    ) -> bool {
         let Some(Polish::NelderMead {
             max_evaluations,
             step,
         }) = self.config.polish
         else {
-            return;
+            return true;
         };
         if self.state.polished || self.free.is_empty() {
-            return;
+            return true;
         }
         let Some(best) = self.state.best.clone() else {
-            return;
+            return true;
         };
+        let cancelled = || cancel.is_some_and(|c| c.load(Ordering::SeqCst));
+        let saved = (
+            self.state.evaluations,
+            self.state.cache_hits,
+            self.cache.clone(),
+            self.order.clone(),
+        );
         let budget_left = self
             .config
             .termination
@@ -1086,7 +1129,7 @@ impl Engine {
             } else {
                 u[j] - step
             };
-            if self.state.evaluations - start >= budget {
+            if self.state.evaluations - start >= budget || cancelled() {
                 break;
             }
             let g = to_genome(self, &u);
@@ -1102,7 +1145,7 @@ impl Engine {
                 std::cmp::Ordering::Equal
             }
         };
-        while simplex.len() == nf + 1 && self.state.evaluations - start < budget {
+        while simplex.len() == nf + 1 && self.state.evaluations - start < budget && !cancelled() {
             simplex.sort_by(cmp);
             let worst = simplex[nf].clone();
             let mut centroid = vec![0.0; nf];
@@ -1169,6 +1212,15 @@ impl Engine {
                 break;
             }
         }
+        if cancelled() {
+            (
+                self.state.evaluations,
+                self.state.cache_hits,
+                self.cache,
+                self.order,
+            ) = saved;
+            return false;
+        }
         simplex.sort_by(cmp);
         if let Some((u, e)) = simplex.into_iter().next() {
             if better(&c, &e, &best.eval) {
@@ -1183,6 +1235,7 @@ impl Engine {
             }
         }
         self.state.polished = true;
+        true
     }
 }
 

@@ -112,6 +112,12 @@ fn default_timeout() -> f64 {
 fn one_u32() -> u32 {
     1
 }
+fn default_answer_cap() -> usize {
+    1 << 20
+}
+
+/// Most worker processes one run may start.
+pub const MAX_WORKERS: usize = 1024;
 
 /// An external objective: `workers` processes of `command`, each reading one JSON request per
 /// line on stdin (`{"id", "genes", "params"}`) and answering one JSON line
@@ -134,6 +140,9 @@ pub struct CommandObjective {
     /// Working directory of the workers (default: the run config's folder).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cwd: Option<String>,
+    /// Longest answer line a worker may write [bytes]; a longer one counts as a broken worker.
+    #[serde(default = "default_answer_cap")]
+    pub max_answer_bytes: usize,
 }
 
 impl CommandObjective {
@@ -155,6 +164,20 @@ impl CommandObjective {
         }
         if self.workers == Some(0) {
             return Err(ConfigError::range("objective.workers", 0, "must be >= 1"));
+        }
+        if let Some(w) = self.workers.filter(|&w| w > MAX_WORKERS) {
+            return Err(ConfigError::range(
+                "objective.workers",
+                w,
+                format!("must be <= {MAX_WORKERS}"),
+            ));
+        }
+        if !(64..=1 << 30).contains(&self.max_answer_bytes) {
+            return Err(ConfigError::range(
+                "objective.max_answer_bytes",
+                self.max_answer_bytes,
+                "must be in [64, 2^30]",
+            ));
         }
         Ok(())
     }

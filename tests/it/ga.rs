@@ -402,3 +402,70 @@ proptest! {
         }
     }
 }
+
+/// Sets the cancel flag at its n-th evaluation (counted across the whole run).
+struct CancelAt<'a> {
+    inner: TestProblem,
+    calls: std::sync::atomic::AtomicU64,
+    at: u64,
+    cancel: &'a std::sync::atomic::AtomicBool,
+}
+
+impl Problem for CancelAt<'_> {
+    fn genes(&self) -> &GeneSet {
+        self.inner.genes()
+    }
+    fn evaluate(&self, x: &[f64]) -> Evaluation {
+        use std::sync::atomic::Ordering;
+        if self.calls.fetch_add(1, Ordering::SeqCst) + 1 == self.at {
+            self.cancel.store(true, Ordering::SeqCst);
+        }
+        self.inner.evaluate(x)
+    }
+}
+
+/// Regression (hardening issue, item 10): a signal during the final polish was ignored. Now
+/// the polish stops, the run reports `Cancelled`, and a resume from the checkpoint redoes the
+/// polish and ends exactly where an uninterrupted run ends.
+#[test]
+fn cancel_during_the_polish_is_honoured_and_resumes_exactly() {
+    use std::sync::atomic::{AtomicBool, AtomicU64};
+    let mut cfg = config(20);
+    cfg.polish = Some(Polish::NelderMead {
+        max_evaluations: 300,
+        step: 0.05,
+    });
+    let p = TestProblem::new(Function::Rosenbrock, 4);
+    let mut e = Engine::new(cfg.clone(), p.genes().clone(), 5, &[]).unwrap();
+    let full = e.run(&p, &mut Quiet, None);
+    let mut plain = Engine::new(config(20), p.genes().clone(), 5, &[]).unwrap();
+    let before_polish = plain.run(&p, &mut Quiet, None).evaluations;
+    assert!(
+        full.evaluations > before_polish + 150,
+        "the polish ran long enough to be cut: {} after {before_polish}",
+        full.evaluations
+    );
+    for at in [before_polish + 1, before_polish + 150] {
+        let cancel = AtomicBool::new(false);
+        let q = CancelAt {
+            inner: TestProblem::new(Function::Rosenbrock, 4),
+            calls: AtomicU64::new(0),
+            at,
+            cancel: &cancel,
+        };
+        // one thread, so that the call count is the polish's own order
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let mut e = Engine::new(cfg.clone(), p.genes().clone(), 5, &[]).unwrap();
+        let r = pool.install(|| e.run(&q, &mut Quiet, Some(&cancel)));
+        assert_eq!(r.reason, TerminationReason::Cancelled, "cancel at {at}");
+        let bytes = checkpoint::to_bytes(&e, "fp");
+        let mut resumed = checkpoint::from_bytes(&bytes, "fp").unwrap();
+        let r2 = resumed.run(&p, &mut Quiet, None);
+        assert_eq!(r2.reason, full.reason);
+        assert_eq!(r2.evaluations, full.evaluations, "cancel at {at}");
+        assert_eq!(r2.cache_hits, full.cache_hits);
+        let bits = |g: &[f64]| g.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&r2.best.genes), bits(&full.best.genes));
+        assert_eq!(r2.best.eval.cost.to_bits(), full.best.eval.cost.to_bits());
+    }
+}
