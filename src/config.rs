@@ -24,10 +24,17 @@ pub enum ConfigError {
         value: String,
         constraint: String,
     },
+    /// A setting that is wrong for a reason other than its range (the message says why).
+    #[error("`{key}`: {what}")]
+    Invalid { key: String, what: String },
 }
 
 impl ConfigError {
-    pub(crate) fn range(key: impl Into<String>, value: impl ToString, constraint: impl AsRef<str>) -> Self {
+    pub(crate) fn range(
+        key: impl Into<String>,
+        value: impl ToString,
+        constraint: impl AsRef<str>,
+    ) -> Self {
         ConfigError::OutOfRange {
             key: key.into(),
             value: value.to_string(),
@@ -38,6 +45,27 @@ impl ConfigError {
 
 /// Most mounts (and so dampers) a rig may have.
 pub const MAX_MOUNTS: usize = 16;
+
+/// Fewest integration steps per excitation period that a scenario may have.
+pub const MIN_STEPS_PER_PERIOD: f64 = 10.0;
+
+/// Refuses an excitation frequency that the step cannot resolve: at or above the Nyquist
+/// limit the sampled excitation aliases (at exactly 1/(2 dt) it is zero at every step), and
+/// below 10 steps per period RK4's error is large (spec §6.1).
+pub fn check_sampling(key: &str, f_hz: f64, dt_s: f64) -> Result<(), ConfigError> {
+    if f_hz * dt_s * MIN_STEPS_PER_PERIOD > 1.0 {
+        return Err(ConfigError::range(
+            key,
+            f_hz,
+            format!(
+                "must be <= {} Hz at dt_s = {dt_s}: at least {MIN_STEPS_PER_PERIOD} steps per period (Nyquist: {} Hz)",
+                1.0 / (MIN_STEPS_PER_PERIOD * dt_s),
+                0.5 / dt_s
+            ),
+        ));
+    }
+    Ok(())
+}
 
 /// Parses TOML text into `T`, mapping errors to [`ConfigError::Parse`].
 pub fn parse_toml<T: for<'de> Deserialize<'de>>(text: &str) -> Result<T, ConfigError> {
@@ -108,6 +136,23 @@ impl RigConfig {
         self.controller.validate("controller")?;
         self.simulation.validate()?;
         self.excitation.validate()?;
+        for (i, f) in self.excitation.frequencies().iter().enumerate() {
+            check_sampling(
+                &format!("excitation.frequencies_hz[{i}]"),
+                *f,
+                self.simulation.dt_s,
+            )?;
+        }
+        let names: Vec<&str> = self.plant.mounts.iter().map(|m| m.name.as_str()).collect();
+        for (i, n) in names.iter().enumerate() {
+            if names[..i].contains(n) {
+                return Err(ConfigError::range(
+                    format!("plant.mounts[{i}].name"),
+                    n,
+                    "is used by another mount; mount names must be unique (they name trace columns and reports)",
+                ));
+            }
+        }
         if let Placement::Single { position_m, .. } = self.placement {
             finite("placement.position_m[0]", position_m[0])?;
             finite("placement.position_m[1]", position_m[1])?;
@@ -166,7 +211,7 @@ impl PlantConfig {
             return Err(ConfigError::range(
                 "plant.mounts",
                 format!("{} mounts", self.mounts.len()),
-                &format!("at most {MAX_MOUNTS} mounts are supported"),
+                format!("at most {MAX_MOUNTS} mounts are supported"),
             ));
         }
         for (i, m) in self.mounts.iter().enumerate() {
@@ -366,7 +411,7 @@ impl PolynomialConfig {
                     return Err(ConfigError::range(
                         format!("{key}.{name}"),
                         format!("{l} coefficients"),
-                        &format!("must have as many coefficients as pos_b ({n})"),
+                        format!("must have as many coefficients as pos_b ({n})"),
                     ));
                 }
             }
@@ -461,7 +506,7 @@ impl HardPointConfig {
                 return Err(ConfigError::range(
                     format!("{key}.{name}"),
                     format!("{} values", v.len()),
-                    &format!("needs at least {min} values"),
+                    format!("needs at least {min} values"),
                 ));
             }
             for (i, w) in v.windows(2).enumerate() {
@@ -987,7 +1032,7 @@ impl SimulationConfig {
             return Err(ConfigError::range(
                 "simulation.window_s",
                 format!("[{t0}, {t1}]"),
-                &format!(
+                format!(
                     "window must satisfy 0 <= t0 < t1 <= duration_s ({})",
                     self.duration_s
                 ),
@@ -1002,9 +1047,12 @@ impl SimulationConfig {
         }
         if self.duration_s / self.dt_s > 1e9 {
             return Err(ConfigError::range(
-                "simulation.duration_s",
-                self.duration_s,
-                "more than 1e9 steps",
+                "simulation.dt_s",
+                self.dt_s,
+                format!(
+                    "gives more than 1e9 steps over duration_s = {} s",
+                    self.duration_s
+                ),
             ));
         }
         positive("simulation.max_displacement_m", self.max_displacement_m)?;

@@ -201,47 +201,47 @@ pub fn run(a: Args) -> CliResult {
                 continue;
             }
             match serde_json::from_str::<Value>(line) {
-            Err(e) => bad(&Value::Null, format!("not JSON: {e}")),
-            Ok(Value::Array(reqs)) => {
-                let parsed: Vec<(Value, Result<Vec<f64>, String>)> = reqs
-                    .iter()
-                    .map(|r| {
-                        (
-                            r.get("id").cloned().unwrap_or(Value::Null),
-                            genome_of(r, &genes, &base),
-                        )
-                    })
-                    .collect();
-                let ok: Vec<Vec<f64>> = parsed
-                    .iter()
-                    .filter_map(|(_, g)| g.as_ref().ok().cloned())
-                    .collect();
-                let evals = pool.install(|| problem.evaluate_batch(&ok));
-                let mut it = evals.into_iter();
-                Value::Array(
-                    parsed
+                Err(e) => bad(&Value::Null, format!("not JSON: {e}")),
+                Ok(Value::Array(reqs)) => {
+                    let parsed: Vec<(Value, Result<Vec<f64>, String>)> = reqs
                         .iter()
-                        .map(|(id, g)| match g {
-                            Ok(_) => it.next().map_or_else(
-                                || bad(id, "internal: missing evaluation".into()),
-                                |e| answer(id, &e),
-                            ),
-                            Err(msg) => bad(id, msg.clone()),
+                        .map(|r| {
+                            (
+                                r.get("id").cloned().unwrap_or(Value::Null),
+                                genome_of(r, &genes, &base),
+                            )
                         })
-                        .collect(),
-                )
-            }
-            Ok(req @ Value::Object(_)) => {
-                let id = req.get("id").cloned().unwrap_or(Value::Null);
-                match genome_of(&req, &genes, &base) {
-                    Ok(g) => answer(&id, &pool.install(|| problem.evaluate(&g))),
-                    Err(msg) => bad(&id, msg),
+                        .collect();
+                    let ok: Vec<Vec<f64>> = parsed
+                        .iter()
+                        .filter_map(|(_, g)| g.as_ref().ok().cloned())
+                        .collect();
+                    let evals = pool.install(|| problem.evaluate_batch(&ok));
+                    let mut it = evals.into_iter();
+                    Value::Array(
+                        parsed
+                            .iter()
+                            .map(|(id, g)| match g {
+                                Ok(_) => it.next().map_or_else(
+                                    || bad(id, "internal: missing evaluation".into()),
+                                    |e| answer(id, &e),
+                                ),
+                                Err(msg) => bad(id, msg.clone()),
+                            })
+                            .collect(),
+                    )
                 }
-            }
-            Ok(other) => bad(
-                &Value::Null,
-                format!("expected an object or an array, got {other}"),
-            ),
+                Ok(req @ Value::Object(_)) => {
+                    let id = req.get("id").cloned().unwrap_or(Value::Null);
+                    match genome_of(&req, &genes, &base) {
+                        Ok(g) => answer(&id, &pool.install(|| problem.evaluate(&g))),
+                        Err(msg) => bad(&id, msg),
+                    }
+                }
+                Ok(other) => bad(
+                    &Value::Null,
+                    format!("expected an object or an array, got {other}"),
+                ),
             }
         };
         writeln!(out, "{reply}").map_err(io)?;

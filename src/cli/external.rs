@@ -513,7 +513,10 @@ mod tests {
         let endless = std::io::repeat(b'x').take(10 << 20);
         let mut r = BufReader::new(endless);
         let mut buf = Vec::new();
-        assert_eq!(read_line_capped(&mut r, 1024, true, &mut buf).unwrap(), Some(false));
+        assert_eq!(
+            read_line_capped(&mut r, 1024, true, &mut buf).unwrap(),
+            Some(false)
+        );
         assert!(buf.capacity() < 1 << 20);
     }
 

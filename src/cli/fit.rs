@@ -131,7 +131,7 @@ pub struct FitArgs {
 struct Progress;
 impl Observer for Progress {
     fn on_generation(&mut self, s: &GenerationStats, _: &Engine, t: &Timing) -> Control {
-        if s.generation % 20 == 0 {
+        if s.generation.is_multiple_of(20) {
             eprintln!(
                 "  gen {} evals {} best RMS {:.4} N ({:.0}/s)",
                 s.generation, s.evaluations, s.best_cost, t.evals_per_s
@@ -159,6 +159,18 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
             )))
         }
         _ => {}
+    }
+    if !(a.cutoff_hz.is_finite() && a.cutoff_hz > 0.0) {
+        return Err(input(anyhow!("--cutoff-hz {}: must be > 0", a.cutoff_hz)));
+    }
+    if a.population < 2 {
+        return Err(input(anyhow!(
+            "--population {}: must be >= 2",
+            a.population
+        )));
+    }
+    if a.generations == 0 {
+        return Err(input(anyhow!("--generations 0: must be >= 1")));
     }
     let text = read_text(&a.data)?;
     let ds = parse_csv(&text, a.cutoff_hz)
@@ -209,9 +221,6 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
             None,
         ),
         (Model::BoucWen, _) => {
-            if a.population < 2 {
-                return Err(input(anyhow!("--population must be >= 2")));
-            }
             let f = fit_bouc_wen_ga(s, a.seed, a.population, a.generations, &mut Progress);
             (f.model, "bouc-wen", Some(f.seed), Some(f.evaluations))
         }
@@ -234,6 +243,15 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         if method == Method::Ls { "ls" } else { "ga" },
     )
     .ok_or_else(|| input(anyhow!("the fitted model diverges on the data")))?;
+    if !(rep.rms_error_n.is_finite() && rep.max_error_n.is_finite() && rep.r2.is_finite()) {
+        return Err(input(anyhow!(
+            "{}: the fit has RMS error {} N and R² {}: the forces are out of the range a damper model can represent (largest |force| {:e} N); nothing written",
+            a.data.display(),
+            rep.rms_error_n,
+            rep.r2,
+            s.iter().map(|x| x.force.abs()).fold(0.0, f64::max)
+        )));
+    }
     rep.derived_kinematics = ds.derived;
     rep.seed = seed;
     rep.evaluations = evals;
@@ -274,8 +292,8 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
     Ok(ExitCode::SUCCESS)
 }
 
-fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
-    anyhow!("{e}")
+fn err_at<E: std::fmt::Display>(path: &Path, e: E) -> anyhow::Error {
+    anyhow!("cannot write {}: {e}", path.display())
 }
 
 /// Force–velocity and force–displacement loops (measured thin, fitted thick, one colour per
@@ -307,7 +325,7 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
         let xm = s.iter().map(|x| xs(x).abs()).fold(0.0, f64::max) * 1.05;
         let path = dir.join(file);
         let root = BitMapBackend::new(&path, (1000, 700)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
+        root.fill(&WHITE).map_err(|e| err_at(&path, e))?;
         let mut chart = ChartBuilder::on(&root)
             .caption(
                 format!("{title}: measured (thin) vs fitted (thick)"),
@@ -317,14 +335,14 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
             .x_label_area_size(40)
             .y_label_area_size(60)
             .build_cartesian_2d(-xm..xm, -fmax..fmax)
-            .map_err(err)?;
+            .map_err(|e| err_at(&path, e))?;
         chart
             .configure_mesh()
             .x_desc(xname)
             .y_desc("force [N]")
             .label_style(("sans-serif", 14))
             .draw()
-            .map_err(err)?;
+            .map_err(|e| err_at(&path, e))?;
         for (k, &l) in levels.iter().enumerate() {
             let col = Palette99::pick(k).to_rgba();
             let idx: Vec<usize> = (0..s.len())
@@ -335,13 +353,13 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
                     idx.iter().map(|&j| (xs(&s[j]), s[j].force)),
                     col.mix(0.5),
                 ))
-                .map_err(err)?;
+                .map_err(|e| err_at(&path, e))?;
             chart
                 .draw_series(LineSeries::new(
                     idx.iter().map(|&j| (xs(&s[j]), pred[j])),
                     col.stroke_width(2),
                 ))
-                .map_err(err)?
+                .map_err(|e| err_at(&path, e))?
                 .label(format!("{l} A"))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
@@ -354,12 +372,12 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
             .background_style(WHITE.mix(0.8))
             .label_font(("sans-serif", 13))
             .draw()
-            .map_err(err)?;
-        root.present().map_err(err)?;
+            .map_err(|e| err_at(&path, e))?;
+        root.present().map_err(|e| err_at(&path, e))?;
     }
     let path = dir.join("force_current.png");
     let root = BitMapBackend::new(&path, (800, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(|e| err_at(&path, e))?;
     let imax = levels.last().copied().unwrap_or(1.0).max(1e-3) * 1.05;
     let peaks: Vec<(f64, f64, f64)> = levels
         .iter()
@@ -377,24 +395,24 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
         .x_label_area_size(40)
         .y_label_area_size(60)
         .build_cartesian_2d(0.0..imax, 0.0..fmax)
-        .map_err(err)?;
+        .map_err(|e| err_at(&path, e))?;
     chart
         .configure_mesh()
         .x_desc("current [A]")
         .y_desc("peak |force| [N]")
         .label_style(("sans-serif", 14))
         .draw()
-        .map_err(err)?;
+        .map_err(|e| err_at(&path, e))?;
     chart
         .draw_series(LineSeries::new(peaks.iter().map(|p| (p.0, p.1)), BLACK).point_size(4))
-        .map_err(err)?
+        .map_err(|e| err_at(&path, e))?
         .label("measured")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
     chart
         .draw_series(
             LineSeries::new(peaks.iter().map(|p| (p.0, p.2)), BLUE.stroke_width(2)).point_size(3),
         )
-        .map_err(err)?
+        .map_err(|e| err_at(&path, e))?
         .label("fitted")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
     chart
@@ -402,7 +420,7 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
         .border_style(BLACK)
         .label_font(("sans-serif", 13))
         .draw()
-        .map_err(err)?;
-    root.present().map_err(err)?;
+        .map_err(|e| err_at(&path, e))?;
+    root.present().map_err(|e| err_at(&path, e))?;
     Ok(())
 }

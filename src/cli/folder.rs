@@ -47,8 +47,9 @@ impl FolderLock {
                 )));
             }
             Err(fs::TryLockError::Error(e)) => {
-                return Err(io(anyhow::Error::new(e)
-                    .context(format!("cannot lock {}", path.display()))))
+                return Err(io(
+                    anyhow::Error::new(e).context(format!("cannot lock {}", path.display()))
+                ))
             }
         }
         let mut write = || -> std::io::Result<()> {
@@ -142,7 +143,13 @@ mod tests {
         ] {
             assert!(is_run_file(f), "{f}");
         }
-        for f in ["notes.txt", "best.json.bak", ".best.json.tmp", "my.png", ".x.tmp12"] {
+        for f in [
+            "notes.txt",
+            "best.json.bak",
+            ".best.json.tmp",
+            "my.png",
+            ".x.tmp12",
+        ] {
             assert!(!is_run_file(f), "{f}");
         }
     }

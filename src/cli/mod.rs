@@ -10,8 +10,8 @@
 mod eval;
 mod export;
 mod external;
-mod folder;
 mod fit;
+mod folder;
 mod plots;
 mod report;
 mod simulate;
@@ -71,20 +71,28 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Simulate the rig (passive baseline and one controller) at each excitation frequency.
+    #[command(allow_negative_numbers = true)]
     Simulate(simulate::Args),
     /// Tune a controller with the GA; writes a results folder.
+    #[command(allow_negative_numbers = true)]
     Tune(tune::Args),
     /// Re-simulate gain sets and compare every metric (exit 1 on a regression).
+    #[command(allow_negative_numbers = true)]
     Verify(verify::Args),
     /// Export a gain set for MATLAB, C or other tools.
+    #[command(allow_negative_numbers = true)]
     Export(export::Args),
     /// The thesis comparison table: baselines, untuned and GA-tuned controllers vs passive.
+    #[command(allow_negative_numbers = true)]
     Study(study::Args),
     /// Run the virtual damper test rig and write a dataset (CSV + metadata).
+    #[command(allow_negative_numbers = true)]
     Characterize(fit::CharacterizeArgs),
     /// Fit a damper model (polynomial, hard-point, Bouc–Wen) to test data.
+    #[command(allow_negative_numbers = true)]
     Fit(fit::FitArgs),
     /// Evaluate a run config's objective over JSON lines on stdin (for external optimisers).
+    #[command(allow_negative_numbers = true)]
     Eval(eval::Args),
 }
 

@@ -130,7 +130,7 @@ fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
         cfg.simulation.dt_s = dt;
     }
     cfg.validate()
-        .context("invalid settings after command-line overrides")
+        .context("invalid settings after command-line overrides (--freq sets excitation.frequencies_hz, --duration simulation.duration_s and the window's end, --dt simulation.dt_s, --current controller.current_a)")
         .map_err(input)?;
     Ok(cfg)
 }

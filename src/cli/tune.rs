@@ -44,7 +44,7 @@ pub struct Args {
     #[arg(long, conflicts_with_all = ["config", "seed", "out", "force"])]
     resume: Option<PathBuf>,
     /// Wall-clock budget, e.g. `90s`, `20min`, `8h`.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     max_time: Option<String>,
     /// Write into an existing non-empty results folder.
     #[arg(long)]
@@ -202,13 +202,13 @@ impl Resolved {
                 let cwd = PathBuf::from(ext.external.cwd.clone().unwrap_or_else(|| ".".into()));
                 let workers = ext.external.workers.unwrap_or(threads.max(1));
                 let problem = CommandProblem::new(genes, &ext.external, cwd, workers, cancel)
-                .with_context(|| {
-                    format!(
-                        "cannot start the external objective `{}`",
-                        ext.external.command.join(" ")
-                    )
-                })
-                .map_err(input)?;
+                    .with_context(|| {
+                        format!(
+                            "cannot start the external objective `{}`",
+                            ext.external.command.join(" ")
+                        )
+                    })
+                    .map_err(input)?;
                 Ok(Job::External { ext, problem })
             }
         }
@@ -503,7 +503,7 @@ impl Observer for RunObserver<'_> {
             ));
             return Control::Stop;
         }
-        if (g + 1) % self.every.max(1) == 0 {
+        if (g + 1).is_multiple_of(self.every.max(1)) {
             if let Err(e) = self.save(engine) {
                 self.error = Some(e);
                 return Control::Stop;
@@ -603,7 +603,8 @@ pub fn run(a: Args) -> CliResult {
                 }
                 Err(e) => {
                     return Err(input(
-                        anyhow::Error::new(e).context(format!("cannot resume from {}", cp.display())),
+                        anyhow::Error::new(e)
+                            .context(format!("cannot resume from {}", cp.display())),
                     ))
                 }
             };
@@ -790,6 +791,18 @@ pub fn run(a: Args) -> CliResult {
     obs.save(&engine)?;
     let interrupted = result.reason == mrtune::ga::TerminationReason::Cancelled;
     let plots = !interrupted && job.output().plots;
+    if engine.best().is_none() {
+        // stopped before one generation was complete: there is no result to report yet
+        eprintln!(
+            "interrupted before generation 0 was evaluated: checkpoint saved; continue with `mrtune tune --resume {}`",
+            dir.display()
+        );
+        return Ok(ExitCode::from(if term.load(Ordering::SeqCst) {
+            143
+        } else {
+            130
+        }));
+    }
     match &job {
         Job::Model { run, problem } => finish(
             &dir,

@@ -33,6 +33,8 @@ pub fn load(path: &std::path::Path) -> Result<GainSet, Failure> {
             g.format
         )));
     }
+    g.check_consistent()
+        .map_err(|e| input(anyhow!("{} is not a valid gain set: {e}", path.display())))?;
     g.rig
         .validate()
         .with_context(|| format!("{}: recorded rig", path.display()))
@@ -46,12 +48,17 @@ pub fn run(a: Args) -> CliResult {
     }
     let mut regressions = 0;
     let mut bad: Option<Failure> = None;
+    let mut errors = 0;
+    let single = a.gainsets.len() == 1;
     for path in &a.gainsets {
         let g = match load(path) {
             Ok(g) => g,
             Err(e) => {
                 let (Failure::Input(err) | Failure::Io(err)) = &e;
-                eprintln!("error: {err:#}");
+                if !single {
+                    eprintln!("error: {err:#}");
+                }
+                errors += 1;
                 bad.get_or_insert(e);
                 continue;
             }
@@ -59,7 +66,10 @@ pub fn run(a: Args) -> CliResult {
         let now = match g.rescore() {
             Ok(n) => n,
             Err(e) => {
-                eprintln!("error: {}: {e}", path.display());
+                if !single {
+                    eprintln!("error: {}: {e}", path.display());
+                }
+                errors += 1;
                 bad.get_or_insert(input(anyhow!("{}: {e}", path.display())));
                 continue;
             }
@@ -108,7 +118,15 @@ pub fn run(a: Args) -> CliResult {
         }
     }
     if let Some(e) = bad {
-        return Err(e);
+        if a.gainsets.len() == 1 {
+            return Err(e);
+        }
+        // each error was printed above; main prints only this summary line
+        return Err(input(anyhow!(
+            "{} of {} gain set(s) could not be checked",
+            errors,
+            a.gainsets.len()
+        )));
     }
     Ok(if regressions > 0 {
         ExitCode::from(1)

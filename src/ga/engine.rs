@@ -1041,7 +1041,8 @@ impl Engine {
             }
             self.breed();
         };
-        if !matches!(reason, TerminationReason::ObserverStop) && !self.polish(problem, observer, cancel)
+        if !matches!(reason, TerminationReason::ObserverStop)
+            && !self.polish(problem, observer, cancel)
         {
             // cancelled during the polish: the state is as before it, and a resume redoes it
             return self.result(TerminationReason::Cancelled);

@@ -248,7 +248,9 @@ pub struct Codec {
     pub base_force: ForceTrackingConfig,
 }
 
-fn base_values(c: &ControllerConfig, ft: &ForceTrackingConfig, f: Family) -> Vec<f64> {
+/// The values of a family's parameters (in [`params`] order) held by a controller and force-loop
+/// config: the genome that decodes to them.
+pub fn base_values(c: &ControllerConfig, ft: &ForceTrackingConfig, f: Family) -> Vec<f64> {
     let mut v = match (f, c) {
         (Family::Pid, ControllerConfig::Pid(p)) => vec![p.kp, p.ki, p.kd],
         (Family::FuzzyPid, ControllerConfig::FuzzyPid(z)) => {
@@ -299,7 +301,7 @@ impl Codec {
                 return Err(ConfigError::range(
                     format!("genome.{k}"),
                     k,
-                    &format!("unknown parameter; {family:?} has: {}", names.join(", ")),
+                    format!("unknown parameter; {family:?} has: {}", names.join(", ")),
                 ));
             }
         }
@@ -353,7 +355,7 @@ impl Codec {
         };
         let set = GeneSet { genes, ordered };
         set.validate()
-            .map_err(|e| ConfigError::range("genome", "ordered group", &e.to_string()))?;
+            .map_err(|e| ConfigError::range("genome", "ordered group", e.to_string()))?;
         Ok(Codec {
             family,
             genes: set,

@@ -278,6 +278,11 @@ impl Evaluator {
             let passive = sim.passive();
             for (k, &f0) in objective.frequencies_hz.iter().enumerate() {
                 let f = f0 * v.speed_scale;
+                crate::config::check_sampling(
+                    &format!("frequencies_hz[{k}] (variant {})", v.name),
+                    f,
+                    r.simulation.dt_s,
+                )?;
                 let label = if nominal_only {
                     format!("{}Hz", fmt_num(f))
                 } else {

@@ -40,6 +40,20 @@ fn yes() -> bool {
     true
 }
 
+impl OutputConfig {
+    /// Checks the settings; errors name the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.checkpoint_every == 0 {
+            return Err(ConfigError::range(
+                "output.checkpoint_every",
+                0,
+                "must be >= 1 (generations between checkpoints)",
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for OutputConfig {
     fn default() -> Self {
         OutputConfig {
@@ -226,15 +240,17 @@ impl ResolvedExternal {
             ordered: vec![],
         };
         set.validate()
-            .map_err(|e| ConfigError::range("genome", "", &e.to_string()))?;
+            .map_err(|e| ConfigError::range("genome", "", e.to_string()))?;
         Ok(set)
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.external.validate()?;
-        self.ga
-            .validate()
-            .map_err(|e| ConfigError::range("ga", "", &e.to_string()))?;
+        self.output.validate()?;
+        self.ga.validate().map_err(|e| ConfigError::Invalid {
+            key: "ga".into(),
+            what: e.to_string(),
+        })?;
         self.genes().map(|_| ())
     }
 
@@ -273,9 +289,11 @@ impl ResolvedRun {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.rig.validate()?;
         self.objective.validate()?;
-        self.ga
-            .validate()
-            .map_err(|e| ConfigError::range("ga", "", &e.to_string()))?;
+        self.output.validate()?;
+        self.ga.validate().map_err(|e| ConfigError::Invalid {
+            key: "ga".into(),
+            what: e.to_string(),
+        })?;
         Codec::new(
             self.controller,
             &self.genome,
@@ -431,6 +449,48 @@ impl GainSet {
             rig: run.rig.clone(),
             objective_config: run.objective.clone(),
         }
+    }
+
+    /// Checks that the two copies of the gains agree bit for bit: `parameters[]` (what `export`
+    /// writes) and `controller_config` with `force_tracking` (what `verify` simulates). The
+    /// error names both values.
+    pub fn check_consistent(&self) -> Result<(), String> {
+        let defs = super::codec::params(self.controller);
+        let fam_ok = matches!(
+            (self.controller, &self.controller_config),
+            (Family::Pid, ControllerConfig::Pid(_))
+                | (Family::FuzzyPid, ControllerConfig::FuzzyPid(_))
+        );
+        if !fam_ok {
+            return Err(format!(
+                "`controller` is {:?} but `controller_config` is another controller",
+                self.controller
+            ));
+        }
+        let values = super::codec::base_values(
+            &self.controller_config,
+            &self.force_tracking,
+            self.controller,
+        );
+        let names: Vec<&str> = self.parameters.iter().map(|p| p.name.as_str()).collect();
+        let expected: Vec<&str> = defs.iter().map(|d| d.name).collect();
+        if names != expected {
+            return Err(format!(
+                "`parameters` lists {} but a {:?} gain set has {}",
+                names.join(", "),
+                self.controller,
+                expected.join(", ")
+            ));
+        }
+        for (i, (p, v)) in self.parameters.iter().zip(values).enumerate() {
+            if p.value.to_bits() != v.to_bits() {
+                return Err(format!(
+                    "`parameters[{i}]` says {} = {} but `controller_config`/`force_tracking` say {} = {v}; the two copies must agree",
+                    p.name, p.value, p.name
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Re-simulates the gain set with its recorded rig and objective.

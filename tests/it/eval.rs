@@ -211,7 +211,9 @@ fn external_command_objective_solves_rosenbrock() {
 fn hanging_and_crashing_workers_are_handled() {
     let tmp = tempfile::tempdir().unwrap();
     for (mode, reason) in [("hang", "no answer within"), ("crash", "worker")] {
-        let cfg = external_config(tmp.path(), mode, 4, 0.5);
+        // 2 s, not less: the first request's deadline includes the worker's start-up, which
+        // on a loaded machine can take a second (a 0.5 s timeout failed under load)
+        let cfg = external_config(tmp.path(), mode, 3, 2.0);
         let out = tmp.path().join(mode);
         let o = run(&[
             "tune",

@@ -36,7 +36,7 @@ fn least_squares_recovers_known_polynomial() {
     let s = characterize(&cfg);
     assert!(velocity_range(&s) < 0.15);
     let fit = fit_polynomial_ls(&s);
-    let sign = |i: usize| if i % 2 == 0 { -1.0 } else { 1.0 };
+    let sign = |i: usize| if i.is_multiple_of(2) { -1.0 } else { 1.0 };
     for i in 0..7 {
         let pairs = [
             (fit.pos_b[i], truth.pos_b[i]),

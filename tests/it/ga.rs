@@ -454,7 +454,10 @@ fn cancel_during_the_polish_is_honoured_and_resumes_exactly() {
             cancel: &cancel,
         };
         // one thread, so that the call count is the polish's own order
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
         let mut e = Engine::new(cfg.clone(), p.genes().clone(), 5, &[]).unwrap();
         let r = pool.install(|| e.run(&q, &mut Quiet, Some(&cancel)));
         assert_eq!(r.reason, TerminationReason::Cancelled, "cancel at {at}");

@@ -8,5 +8,6 @@ mod cli;
 mod eval;
 mod fit;
 mod ga;
+mod hardening;
 mod physics;
 mod tune;

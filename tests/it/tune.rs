@@ -117,7 +117,9 @@ fn quick_run_writes_a_complete_results_folder_and_threads_do_not_matter() {
     );
     let mut g: serde_json::Value = best.clone();
     let kp = g["controller_config"]["kp"].as_f64().unwrap();
+    // both copies of kp move together (a gain set whose copies disagree is invalid, exit 2)
     g["controller_config"]["kp"] = serde_json::json!(kp * 1.01);
+    g["parameters"][0]["value"] = serde_json::json!(kp * 1.01);
     let bad = tmp.path().join("perturbed.json");
     std::fs::write(&bad, serde_json::to_string(&g).unwrap()).unwrap();
     let v = run(&["verify", bad.to_str().unwrap()]);
