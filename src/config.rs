@@ -720,6 +720,10 @@ pub enum ControllerConfig {
     FuzzyPid(FuzzyPidConfig),
     /// Skyhook: continuous (desired force c_sky·v) or on-off (I_max when v_abs·v_rel > 0).
     Skyhook(SkyhookConfig),
+    /// Balance logic (spec §4.6): the damper works only while z·ż < 0.
+    Balance(BalanceConfig),
+    /// Current or skyhook gain scheduled on a first-order envelope of a mount signal.
+    Scheduled(ScheduledConfig),
 }
 
 impl ControllerConfig {
@@ -733,6 +737,8 @@ impl ControllerConfig {
             ControllerConfig::Pid(_) => "pid",
             ControllerConfig::FuzzyPid(_) => "fuzzy-pid",
             ControllerConfig::Skyhook(_) => "skyhook",
+            ControllerConfig::Balance(_) => "balance",
+            ControllerConfig::Scheduled(_) => "scheduled",
         }
     }
 
@@ -746,6 +752,18 @@ impl ControllerConfig {
             ControllerConfig::Skyhook(s) => {
                 non_negative(&format!("{key}.c_sky_n_s_per_m"), s.c_sky_n_s_per_m)
             }
+            ControllerConfig::Balance(b) => {
+                non_negative(&format!("{key}.gain"), b.gain)?;
+                if b.gain > 1.0 {
+                    return Err(ConfigError::range(
+                        format!("{key}.gain"),
+                        b.gain,
+                        "must be in [0, 1] (the fraction of the spring force cancelled)",
+                    ));
+                }
+                Ok(())
+            }
+            ControllerConfig::Scheduled(c) => c.validate(key),
             _ => Ok(()),
         }
     }
@@ -964,6 +982,135 @@ impl Default for SkyhookConfig {
             c_sky_n_s_per_m: 2000.0,
             mode: SkyhookMode::Continuous,
         }
+    }
+}
+
+/// Most breakpoints of a scheduled controller (`control::scheduled::MAX_BREAKPOINTS`).
+pub const MAX_SCHEDULE_BREAKPOINTS: usize = 8;
+
+/// Balance-logic form.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BalanceMode {
+    /// I_max while z·ż < 0, else 0.
+    #[default]
+    OnOff,
+    /// F_mr,d = −g·k·z while z·ż < 0, tracked by the force PI.
+    Continuous,
+}
+
+fn unit_gain() -> f64 {
+    1.0
+}
+
+/// Balance logic settings (spec §4.6).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BalanceConfig {
+    #[serde(default)]
+    pub mode: BalanceMode,
+    /// Fraction g of the spring force cancelled in the continuous form [-], in [0, 1].
+    #[serde(default = "unit_gain")]
+    pub gain: f64,
+}
+
+impl Default for BalanceConfig {
+    fn default() -> Self {
+        BalanceConfig {
+            mode: BalanceMode::OnOff,
+            gain: 1.0,
+        }
+    }
+}
+
+/// The mount signal a scheduled controller's envelope follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvelopeSignal {
+    /// |z̈_i| [m/s²].
+    #[default]
+    Accel,
+    /// |ż_i| [m/s].
+    Velocity,
+    /// |z_i| [m].
+    Displacement,
+}
+
+/// What a schedule's values mean.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScheduleKind {
+    /// Coil current [A].
+    #[default]
+    Current,
+    /// Skyhook coefficient [N·s/m] (F_mr,d = value·ż, tracked by the force PI).
+    Skyhook,
+}
+
+/// Envelope-scheduled controller (spec §4.6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduledConfig {
+    /// Signal whose first-order envelope schedules the output.
+    #[serde(default)]
+    pub input: EnvelopeSignal,
+    /// What the values are (current or skyhook gain).
+    #[serde(default)]
+    pub output: ScheduleKind,
+    /// Envelope time constant τ [s], > 0.
+    pub envelope_tau_s: f64,
+    /// Breakpoints of the envelope, non-decreasing, in the input's unit (1 to 8).
+    pub breakpoints: Vec<f64>,
+    /// Schedule value at each breakpoint (A or N·s/m); linear in between, held beyond.
+    pub values: Vec<f64>,
+}
+
+impl Default for ScheduledConfig {
+    /// The causal scheduler of spec §4.6: I_max while the |z̈| envelope (τ = 0.05 s) is below
+    /// 1 m/s², else 0, as four breakpoints so that the tuner has room to shape it.
+    fn default() -> Self {
+        ScheduledConfig {
+            input: EnvelopeSignal::Accel,
+            output: ScheduleKind::Current,
+            envelope_tau_s: 0.05,
+            breakpoints: vec![0.5, 1.0, 1.0, 2.0],
+            values: vec![1.5, 1.5, 0.0, 0.0],
+        }
+    }
+}
+
+impl ScheduledConfig {
+    fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        positive(&format!("{key}.envelope_tau_s"), self.envelope_tau_s)?;
+        let n = self.breakpoints.len();
+        if !(1..=MAX_SCHEDULE_BREAKPOINTS).contains(&n) {
+            return Err(ConfigError::range(
+                format!("{key}.breakpoints"),
+                format!("{n} values"),
+                format!("needs 1 to {} breakpoints", MAX_SCHEDULE_BREAKPOINTS),
+            ));
+        }
+        if self.values.len() != n {
+            return Err(ConfigError::range(
+                format!("{key}.values"),
+                format!("{} values", self.values.len()),
+                format!("needs one value per breakpoint ({n})"),
+            ));
+        }
+        for (i, b) in self.breakpoints.iter().enumerate() {
+            non_negative(&format!("{key}.breakpoints[{i}]"), *b)?;
+            if i > 0 && *b < self.breakpoints[i - 1] {
+                return Err(ConfigError::range(
+                    format!("{key}.breakpoints[{i}]"),
+                    b,
+                    "breakpoints must not decrease",
+                ));
+            }
+        }
+        for (i, v) in self.values.iter().enumerate() {
+            non_negative(&format!("{key}.values[{i}]"), *v)?;
+        }
+        Ok(())
     }
 }
 

@@ -153,6 +153,8 @@ impl<W: Write> TraceSink for CsvTrace<W> {
         f: &[f64],
         i: &[f64],
         _f_des: &[f64],
+        ft: &[f64],
+        ft_total: f64,
     ) {
         if self.err.is_some() {
             return;
@@ -168,6 +170,10 @@ impl<W: Write> TraceSink for CsvTrace<W> {
             self.row.push(format!("{:e}", f[d]));
             self.row.push(format!("{:e}", i[d]));
         }
+        for val in ft {
+            self.row.push(format!("{val:e}"));
+        }
+        self.row.push(format!("{ft_total:e}"));
         if let Err(e) = self.w.write_record(&self.row) {
             self.err = Some(e);
         }
@@ -209,6 +215,10 @@ pub fn run(a: Args) -> CliResult {
             header.push(format!("f_{n}_n"));
             header.push(format!("i_{n}_a"));
         }
+        for m in &sim.plant.mounts {
+            header.push(format!("ft_{}_n", m.name));
+        }
+        header.push("ft_total_n".into());
         let mut sink = CsvTrace {
             w: csv::Writer::from_writer(std::io::BufWriter::new(file)),
             freq: 0.0,

@@ -4,8 +4,9 @@
 //! makes Ki a skyhook coefficient, and the derivative is filtered with τ_d. The force asked
 //! of the damper is `F_mr,d = −F_d` (the damper resists; the body feels −F_mr).
 
-use crate::config::{ControllerConfig, SkyhookMode};
-use crate::control::FuzzyScheduler;
+use crate::config::{BalanceMode, ControllerConfig, EnvelopeSignal, ScheduleKind, SkyhookMode};
+use crate::control::scheduled::{EnvelopeInput, ScheduleOutput, MAX_BREAKPOINTS};
+use crate::control::{Balance, FuzzyScheduler, Scheduled, Signals};
 
 /// What the outer loop asks of one damper for the next control period.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,6 +42,8 @@ pub enum Outer {
         on_off: bool,
         i_max: f64,
     },
+    Balance(Balance),
+    Scheduled(Scheduled),
 }
 
 /// Per-damper state of the outer loop.
@@ -52,6 +55,8 @@ pub struct OuterState {
     pub deriv: f64,
     /// Previous error [m/s²].
     pub e_prev: f64,
+    /// Envelope of the scheduled controller's input.
+    pub env: f64,
 }
 
 impl Outer {
@@ -79,6 +84,32 @@ impl Outer {
                 on_off: s.mode == SkyhookMode::OnOff,
                 i_max,
             },
+            ControllerConfig::Balance(b) => Outer::Balance(Balance {
+                gain: b.gain,
+                on_off: b.mode == BalanceMode::OnOff,
+                i_max,
+            }),
+            ControllerConfig::Scheduled(c) => {
+                let n = c.breakpoints.len().min(MAX_BREAKPOINTS);
+                let mut s = Scheduled {
+                    input: match c.input {
+                        EnvelopeSignal::Accel => EnvelopeInput::Accel,
+                        EnvelopeSignal::Velocity => EnvelopeInput::Velocity,
+                        EnvelopeSignal::Displacement => EnvelopeInput::Displacement,
+                    },
+                    output: match c.output {
+                        ScheduleKind::Current => ScheduleOutput::Current,
+                        ScheduleKind::Skyhook => ScheduleOutput::Skyhook,
+                    },
+                    tau: c.envelope_tau_s,
+                    n,
+                    breakpoints: [0.0; MAX_BREAKPOINTS],
+                    values: [0.0; MAX_BREAKPOINTS],
+                };
+                s.breakpoints[..n].copy_from_slice(&c.breakpoints[..n]);
+                s.values[..n].copy_from_slice(&c.values[..n.min(c.values.len())]);
+                Outer::Scheduled(s)
+            }
         }
     }
 
@@ -87,9 +118,10 @@ impl Outer {
         matches!(self, Outer::Passive)
     }
 
-    /// One control period from the held mount acceleration `acc` and velocity `vel`.
+    /// One control period from the mount's signals (acceleration held from the previous step).
     #[inline(always)]
-    pub fn step(&self, st: &mut OuterState, acc: f64, vel: f64, dt: f64) -> Command {
+    pub fn step(&self, st: &mut OuterState, s: &Signals, dt: f64) -> Command {
+        let (acc, vel) = (s.acc, s.vel);
         match self {
             Outer::Passive => Command::Current(0.0),
             Outer::Current(i) => Command::Current(*i),
@@ -122,6 +154,8 @@ impl Outer {
                     Command::Force(c_sky * vel)
                 }
             }
+            Outer::Balance(b) => b.step(s),
+            Outer::Scheduled(c) => c.step(&mut st.env, s, dt),
         }
     }
 
@@ -140,6 +174,11 @@ mod tests {
     use crate::config::PidConfig;
 
     #[test]
+    fn config_and_runtime_agree_on_the_breakpoint_limit() {
+        assert_eq!(crate::config::MAX_SCHEDULE_BREAKPOINTS, MAX_BREAKPOINTS);
+    }
+
+    #[test]
     fn pid_integral_is_minus_velocity_so_ki_is_skyhook() {
         // constant acceleration a from rest: ∫e dt = −a t = −v
         let c = Outer::from_config(
@@ -155,7 +194,13 @@ mod tests {
         let mut st = OuterState::default();
         let mut cmd = Command::Current(0.0);
         for _ in 0..1000 {
-            cmd = c.step(&mut st, 2.0, 0.0, 1e-3);
+            let s = Signals {
+                acc: 2.0,
+                vel: 0.0,
+                disp: 0.0,
+                stiffness: 0.0,
+            };
+            cmd = c.step(&mut st, &s, 1e-3);
         }
         // v = 2 m/s after 1 s; F_mr,d = −F_d = −Ki·∫e = Ki·v = 200 N
         match cmd {

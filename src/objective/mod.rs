@@ -7,7 +7,8 @@
 //! ```text
 //! J_s = Σ_d w_rms,d · RMS_d/RMS_d,passive + Σ_d w_pk,d · Peak_d/Peak_d,passive
 //!       + w_I · mean(I)/I_max + w_v · (fraction of time with |v| > v_lim)
-//! J   = Σ_s w_s J_s  (weighted-sum)   or   max_s J_s  (worst-case)
+//!       + w_FT · RMS(F_T)/RMS(F_T)_passive + w_FT,pk · Peak(F_T)/Peak(F_T)_passive
+//! J   = Σ_s w_s J_s (weighted-sum),  max_s J_s (worst-case),  Σ_s w_s J_s / Σ_s w_s (mean)
 //! ```
 //! Hard requirements are constraints (Deb's rules in the GA), not terms of J: a metric worse
 //! than passive (`no_worse_than_passive`), a force-tracking RMS error above a bound, and a
@@ -31,9 +32,13 @@ pub use codec::{Codec, Family, GeneSpec};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Aggregate {
+    /// Σ_s w_s J_s.
     #[default]
     WeightedSum,
+    /// max_s J_s.
     WorstCase,
+    /// Σ_s w_s J_s / Σ_s w_s (the band objective's 1/|F| Σ_f).
+    Mean,
 }
 
 /// A plant variant for robust objectives: scale factors on the nominal rig.
@@ -78,6 +83,17 @@ pub struct Weights {
     /// Fraction of time with |v| beyond the damper model's validity.
     #[serde(default)]
     pub over_v_lim: f64,
+    /// RMS ratio of the total force transmitted to the base (spec §4.6).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub transmitted_rms: f64,
+    /// Peak ratio of the total transmitted force.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub transmitted_peak: f64,
+}
+
+// absent keys stay absent in resolved configs, so the hashes of older runs do not change
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// Hard requirements.
@@ -112,6 +128,10 @@ pub struct ObjectiveConfig {
     /// Plant variants (default: the nominal rig only).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub variants: Vec<Variant>,
+    /// Run every scenario as an engine run-up: the speed ramps linearly from `from_hz` to the
+    /// scenario's frequency over `ramp_s`, then holds (overrides the rig's `excitation.run_up`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_up: Option<crate::config::RunUpConfig>,
     pub weights: Weights,
     #[serde(default)]
     pub constraints: HardConstraints,
@@ -184,6 +204,18 @@ impl ObjectiveConfig {
         }
         nonneg("weights.current".into(), self.weights.current)?;
         nonneg("weights.over_v_lim".into(), self.weights.over_v_lim)?;
+        nonneg(
+            "weights.transmitted_rms".into(),
+            self.weights.transmitted_rms,
+        )?;
+        nonneg(
+            "weights.transmitted_peak".into(),
+            self.weights.transmitted_peak,
+        )?;
+        if let Some(r) = &self.run_up {
+            nonneg("run_up.from_hz".into(), r.from_hz)?;
+            nonneg("run_up.ramp_s".into(), r.ramp_s)?;
+        }
         if let Some(b) = self.constraints.max_force_tracking_rms_n {
             pos("constraints.max_force_tracking_rms_n".into(), b)?;
         }
@@ -272,7 +304,10 @@ impl Evaluator {
         let variants = objective.variants_or_nominal();
         let nominal_only = objective.variants.is_empty();
         for v in &variants {
-            let r = variant_rig(rig, v, objective.simulation.as_ref());
+            let mut r = variant_rig(rig, v, objective.simulation.as_ref());
+            if let Some(ru) = objective.run_up {
+                r.excitation.run_up = Some(ru);
+            }
             r.validate()?;
             let sim = Simulator::new(&r);
             let passive = sim.passive();
@@ -331,7 +366,13 @@ impl Evaluator {
             };
             let mut ws = sim.workspace();
             let out = sim.run(&p.scenario, &mut ws);
-            let mut r = ScenarioReport::new(p.frequency_hz, controller.name(), &out, &p.passive);
+            let mut r = ScenarioReport::new(
+                p.frequency_hz,
+                controller.name(),
+                &out,
+                &p.passive,
+                &p.sim.mount_names(),
+            );
             r.label = p.label.clone();
             match &out {
                 Ok(m) => {
@@ -345,6 +386,14 @@ impl Evaluator {
                         }
                     }
                     j += w.current * m.mean_current_a / self.i_max;
+                    if w.transmitted_rms != 0.0 {
+                        j += w.transmitted_rms
+                            * ratio(m.transmitted_rms_n, p.passive.transmitted_rms_n);
+                    }
+                    if w.transmitted_peak != 0.0 {
+                        j += w.transmitted_peak
+                            * ratio(m.transmitted_peak_n, p.passive.transmitted_peak_n);
+                    }
                     j += w.over_v_lim * m.over_v_lim_fraction;
                     if let Some(b) = hc.max_force_tracking_rms_n {
                         violation += ((m.force_tracking_rms_n - b) / b).max(0.0);
@@ -370,6 +419,14 @@ impl Evaluator {
                     .map(|(c, p)| c * p.weight)
                     .sum(),
                 Aggregate::WorstCase => costs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                Aggregate::Mean => {
+                    let (mut num, mut den) = (0.0, 0.0);
+                    for (c, p) in costs.iter().zip(&self.prepared) {
+                        num += c * p.weight;
+                        den += p.weight;
+                    }
+                    num / den
+                }
             }
         };
         Score {

@@ -583,6 +583,39 @@ pub fn compare(g: &GainSet, now: &(ObjectiveValue, Vec<ScenarioReport>)) -> Vec<
             a.force_tracking_rms_n,
             b.force_tracking_rms_n,
         );
+        // recorded by gain sets since the transmitted force exists (NaN in older ones)
+        if !a.transmitted_force_rms_n.is_nan() || !a.passive_transmitted_force_rms_n.is_nan() {
+            for (name, x, y) in [
+                (
+                    "transmitted_force_rms_n",
+                    a.transmitted_force_rms_n,
+                    b.transmitted_force_rms_n,
+                ),
+                (
+                    "transmitted_force_peak_n",
+                    a.transmitted_force_peak_n,
+                    b.transmitted_force_peak_n,
+                ),
+                (
+                    "passive_transmitted_force_rms_n",
+                    a.passive_transmitted_force_rms_n,
+                    b.passive_transmitted_force_rms_n,
+                ),
+            ] {
+                push(format!("{l}.{name}"), x, y);
+            }
+            for (m, n) in a
+                .transmitted_force_per_mount
+                .iter()
+                .zip(&b.transmitted_force_per_mount)
+            {
+                push(
+                    format!("{l}.transmitted_force_rms_n.{}", m.mount),
+                    m.rms_n,
+                    n.rms_n,
+                );
+            }
+        }
     }
     out
 }

@@ -24,7 +24,7 @@ use std::fmt;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ControllerConfig, Feedback, Placement, RigConfig, SimulationConfig};
-use crate::control::{Command, ForcePi, Outer, OuterState};
+use crate::control::{Command, ForcePi, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
 use crate::model::{BranchMode, DamperModel, Excitation, Held, Plant};
 pub use rk4::Rk4;
@@ -37,6 +37,9 @@ pub struct Site {
     pub y: f64,
     /// Feed the controller the body's vertical signals instead of the local ones.
     pub body_feedback: bool,
+    /// Stiffness the damper works against [N/m]: its mount's, or all mounts' for a single
+    /// damper (balance logic needs it).
+    pub stiffness: f64,
 }
 
 /// One excitation case.
@@ -102,13 +105,26 @@ pub struct Metrics {
     pub over_v_lim_fraction: f64,
     /// Number of samples in the window.
     pub samples: usize,
+    /// RMS of the total force transmitted to the base, F_T = Σ_i F_T,i (spec §4.6) [N].
+    pub transmitted_rms_n: f64,
+    /// Peak |F_T| [N].
+    pub transmitted_peak_n: f64,
+    /// RMS of each mount's transmitted force F_T,i = k z_i + c ż_i + F_mr,i [N] (first
+    /// `mounts` entries).
+    pub mount_transmitted_rms_n: [f64; MAX_DAMPERS],
+    /// Peak |F_T,i| per mount [N].
+    pub mount_transmitted_peak_n: [f64; MAX_DAMPERS],
+    /// Number of mounts.
+    pub mounts: usize,
 }
 
 /// Receives every step's signals (for `--trace`, energy checks and plots).
 pub trait TraceSink {
     /// Called once per step at time `t` (end of the step) with the body state
     /// [z, θ, φ, ż, θ̇, φ̇], body accelerations, and per damper: velocity [m/s], force F_mr [N],
-    /// current [A] and demanded force F_mr,d [N] (NaN when the command was a current).
+    /// current [A] and demanded force F_mr,d [N] (NaN when the command was a current), and per
+    /// mount the force transmitted to the base F_T,i [N] and their total F_T (spec §4.6; a
+    /// single damper away from the mounts counts in the total only).
     #[allow(clippy::too_many_arguments)]
     fn record(
         &mut self,
@@ -119,7 +135,12 @@ pub trait TraceSink {
         f: &[f64],
         i: &[f64],
         f_des: &[f64],
+        ft: &[f64],
+        ft_total: f64,
     );
+    /// False for a sink that ignores everything, so that the loop computes the transmitted
+    /// force only where the metrics need it.
+    const RECORDS: bool = true;
 }
 
 /// A sink that records nothing (compiled away).
@@ -135,8 +156,11 @@ impl TraceSink for NoTrace {
         _: &[f64],
         _: &[f64],
         _: &[f64],
+        _: &[f64],
+        _: f64,
     ) {
     }
+    const RECORDS: bool = false;
 }
 
 /// A sink that keeps everything in memory (tests, plots).
@@ -149,6 +173,10 @@ pub struct MemoryTrace {
     pub f: Vec<Vec<f64>>,
     pub i: Vec<Vec<f64>>,
     pub f_des: Vec<Vec<f64>>,
+    /// Per mount transmitted force F_T,i [N].
+    pub ft: Vec<Vec<f64>>,
+    /// Total transmitted force F_T [N].
+    pub ft_total: Vec<f64>,
 }
 
 impl TraceSink for MemoryTrace {
@@ -161,7 +189,11 @@ impl TraceSink for MemoryTrace {
         f: &[f64],
         i: &[f64],
         fd: &[f64],
+        ft: &[f64],
+        ft_total: f64,
     ) {
+        self.ft.push(ft.to_vec());
+        self.ft_total.push(ft_total);
         self.t.push(t);
         self.x.push([x[0], x[1], x[2], x[3], x[4], x[5]]);
         self.acc.push(*acc);
@@ -215,6 +247,22 @@ pub struct Simulator {
     site_y: Lanes,
     bank_eligible: bool,
     bank_lines: BankLines,
+    /// Mount positions, stiffnesses and rubber damping, for the transmitted force.
+    mount_lines: MountLines,
+    /// Damper d sits at mount d (per-mount placement), so its force is that mount's.
+    per_mount_dampers: bool,
+    /// The rubber damping is removed when dampers are fitted.
+    replace_passive_damping: bool,
+}
+
+/// The mounts as plain arrays for the transmitted force of spec §4.6.
+#[derive(Debug, Clone, Copy, Default)]
+struct MountLines {
+    n: usize,
+    x: [f64; MAX_DAMPERS],
+    y: [f64; MAX_DAMPERS],
+    k: [f64; MAX_DAMPERS],
+    c: [f64; MAX_DAMPERS],
 }
 
 /// The simulator's right-hand side at one RK4 stage, with everything held over the step.
@@ -362,6 +410,7 @@ impl Simulator {
                     x: m.x,
                     y: m.y,
                     body_feedback: false,
+                    stiffness: m.k,
                 })
                 .collect(),
             Placement::Single {
@@ -371,8 +420,20 @@ impl Simulator {
                 x: position_m[0],
                 y: position_m[1],
                 body_feedback: feedback == Feedback::Body,
+                stiffness: plant.mounts.iter().map(|m| m.k).sum(),
             }],
         };
+        let per_mount_dampers = matches!(cfg.placement, Placement::PerMount);
+        let mut mount_lines = MountLines {
+            n: plant.mounts.len().min(MAX_DAMPERS),
+            ..MountLines::default()
+        };
+        for (j, m) in plant.mounts.iter().take(MAX_DAMPERS).enumerate() {
+            mount_lines.x[j] = m.x;
+            mount_lines.y[j] = m.y;
+            mount_lines.k[j] = m.k;
+            mount_lines.c[j] = m.c;
+        }
         let v_lim = match &damper {
             DamperModel::Polynomial(p) => p.v_lim,
             DamperModel::HardPoint(h) => h
@@ -401,6 +462,9 @@ impl Simulator {
             }
         }
         Simulator {
+            mount_lines,
+            per_mount_dampers,
+            replace_passive_damping: cfg.plant.replace_passive_damping,
             site_x,
             site_y,
             bank_eligible,
@@ -452,6 +516,11 @@ impl Simulator {
     /// The configured scenarios, in order.
     pub fn scenarios(&self) -> Vec<Scenario> {
         self.frequencies.iter().map(|&f| self.scenario(f)).collect()
+    }
+
+    /// The mount names, in order.
+    pub fn mount_names(&self) -> Vec<String> {
+        self.plant.mounts.iter().map(|m| m.name.clone()).collect()
     }
 
     /// Number of active dampers (0 for the passive rig).
@@ -701,9 +770,19 @@ impl Simulator {
         let mut px = [0.0_f64; MAX_DAMPERS];
         let mut py = [0.0_f64; MAX_DAMPERS];
         let mut body_fb = [false; MAX_DAMPERS];
+        let mut stiff = [0.0_f64; MAX_DAMPERS];
         for (d, s) in self.sites.iter().take(nd).enumerate() {
-            (px[d], py[d], body_fb[d]) = (s.x, s.y, s.body_feedback);
+            (px[d], py[d], body_fb[d], stiff[d]) = (s.x, s.y, s.body_feedback, s.stiffness);
         }
+        // transmitted force (spec §4.6): the rubber damping that acts in this run
+        let ml = self.mount_lines;
+        let nm = ml.n.min(MAX_DAMPERS);
+        let mut mc = ml.c;
+        if nd > 0 && self.replace_passive_damping {
+            mc = [0.0; MAX_DAMPERS];
+        }
+        let dampers_at_mounts = self.per_mount_dampers;
+        let mut ft = [0.0_f64; MAX_DAMPERS];
         let mut held = [Held::default(); MAX_DAMPERS];
         let mut current = [0.0_f64; MAX_DAMPERS];
         let mut i_cmd = [0.0_f64; MAX_DAMPERS];
@@ -750,12 +829,22 @@ impl Simulator {
             if k == next_control {
                 next_control += every;
                 for d in 0..nd {
-                    let (a_in, v_in) = if body_fb[d] {
-                        (acc_body[0], x[3])
+                    let sig = if body_fb[d] {
+                        Signals {
+                            acc: acc_body[0],
+                            vel: x[3],
+                            disp: x[0],
+                            stiffness: stiff[d],
+                        }
                     } else {
-                        (acc[d], v[d])
+                        Signals {
+                            acc: acc[d],
+                            vel: v[d],
+                            disp: x[0] + px[d] * x[1] + py[d] * x[2],
+                            stiffness: stiff[d],
+                        }
                     };
-                    match self.outer.step(&mut outer[d], a_in, v_in, dt_c) {
+                    match self.outer.step(&mut outer[d], &sig, dt_c) {
                         Command::Current(c) => {
                             f_des[d] = f64::NAN;
                             i_cmd[d] = c.clamp(0.0, self.i_max);
@@ -873,7 +962,32 @@ impl Simulator {
             }
             // 8. samples
             let kk = k + 1;
-            if kk > n0 && kk <= n1 {
+            let in_window = kk > n0 && kk <= n1;
+            let mut ft_total = 0.0;
+            if in_window || T::RECORDS {
+                // F_T,i = k z_i + c ż_i + F_mr,i at x_new, with F_mr,i = F_meas,i of step 7
+                for j in 0..nm {
+                    let z = x[0] + ml.x[j] * x[1] + ml.y[j] * x[2];
+                    let zd = x[3] + ml.x[j] * x[4] + ml.y[j] * x[5];
+                    ft[j] = ml.k[j] * z + mc[j] * zd;
+                }
+                if dampers_at_mounts {
+                    for d in 0..nd.min(nm) {
+                        ft[d] += f_meas[d];
+                    }
+                    for j in 0..nm {
+                        ft_total += ft[j];
+                    }
+                } else {
+                    for j in 0..nm {
+                        ft_total += ft[j];
+                    }
+                    for d in 0..nd {
+                        ft_total += f_meas[d];
+                    }
+                }
+            }
+            if in_window {
                 m.add(
                     &acc_body,
                     &current[..nd],
@@ -882,6 +996,7 @@ impl Simulator {
                     &f_des[..nd],
                     self.v_lim,
                 );
+                m.add_transmitted(ft_total, &ft[..nm]);
             }
             sink.record(
                 t1,
@@ -891,14 +1006,20 @@ impl Simulator {
                 &f_meas[..nd],
                 &current[..nd],
                 &f_des[..nd],
+                &ft[..nm],
+                ft_total,
             );
         }
-        Ok(m.finish(nd))
+        Ok(m.finish(nd, nm))
     }
 }
 
 #[derive(Default)]
 struct Accum {
+    ft_sq: f64,
+    ft_peak: f64,
+    ftm_sq: [f64; MAX_DAMPERS],
+    ftm_peak: [f64; MAX_DAMPERS],
     sq: [f64; 3],
     peak: [f64; 3],
     n: usize,
@@ -934,9 +1055,28 @@ impl Accum {
         }
     }
 
-    fn finish(&self, nd: usize) -> Metrics {
+    #[inline(always)]
+    fn add_transmitted(&mut self, total: f64, per_mount: &[f64]) {
+        self.ft_sq += total * total;
+        self.ft_peak = self.ft_peak.max(total.abs());
+        for (j, f) in per_mount.iter().enumerate().take(MAX_DAMPERS) {
+            self.ftm_sq[j] += f * f;
+            self.ftm_peak[j] = self.ftm_peak[j].max(f.abs());
+        }
+    }
+
+    fn finish(&self, nd: usize, nm: usize) -> Metrics {
         let n = self.n.max(1) as f64;
+        let mut mount_rms = [0.0; MAX_DAMPERS];
+        for j in 0..nm.min(MAX_DAMPERS) {
+            mount_rms[j] = (self.ftm_sq[j] / n).sqrt();
+        }
         Metrics {
+            transmitted_rms_n: (self.ft_sq / n).sqrt(),
+            transmitted_peak_n: self.ft_peak,
+            mount_transmitted_rms_n: mount_rms,
+            mount_transmitted_peak_n: self.ftm_peak,
+            mounts: nm,
             rms: [
                 (self.sq[0] / n).sqrt(),
                 (self.sq[1] / n).sqrt(),

@@ -23,6 +23,26 @@ pub mod nan_as_null {
     }
 }
 
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// The force one mount transmits to the base (spec §4.6), against the passive mount.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MountForce {
+    pub mount: String,
+    #[serde(with = "nan_as_null")]
+    pub rms_n: f64,
+    #[serde(with = "nan_as_null")]
+    pub peak_n: f64,
+    #[serde(with = "nan_as_null")]
+    pub passive_rms_n: f64,
+    #[serde(with = "nan_as_null")]
+    pub passive_peak_n: f64,
+    #[serde(with = "nan_as_null")]
+    pub rms_reduction_pct: f64,
+}
+
 /// Bounce, pitch and roll values of one quantity.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Dof {
@@ -83,6 +103,34 @@ pub struct ScenarioReport {
     pub force_tracking_rms_n: f64,
     #[serde(with = "nan_as_null")]
     pub over_v_lim_fraction: f64,
+    /// RMS of the total force into the base F_T (spec §4.6) [N]. Gain sets written before
+    /// mrtune recorded it read back NaN, and `verify` then skips it.
+    #[serde(default = "nan", with = "nan_as_null")]
+    pub transmitted_force_rms_n: f64,
+    #[serde(default = "nan", with = "nan_as_null")]
+    pub transmitted_force_peak_n: f64,
+    #[serde(default = "nan", with = "nan_as_null")]
+    pub passive_transmitted_force_rms_n: f64,
+    #[serde(default = "nan", with = "nan_as_null")]
+    pub passive_transmitted_force_peak_n: f64,
+    /// 100·(passive − controlled)/passive; negative when the damper transmits more.
+    #[serde(default = "nan", with = "nan_as_null")]
+    pub transmitted_force_rms_reduction_pct: f64,
+    #[serde(default = "nan", with = "nan_as_null")]
+    pub transmitted_force_peak_reduction_pct: f64,
+    /// The same per mount (with its damper, in per-mount placement).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub transmitted_force_per_mount: Vec<MountForce>,
+}
+
+fn pct(passive: f64, x: f64) -> f64 {
+    if passive > 0.0 {
+        100.0 * (passive - x) / passive
+    } else if passive == 0.0 {
+        0.0
+    } else {
+        f64::NAN
+    }
 }
 
 impl ScenarioReport {
@@ -92,9 +140,43 @@ impl ScenarioReport {
         controller: &str,
         outcome: &Result<Metrics, super::Diverged>,
         passive: &Metrics,
+        mounts: &[String],
     ) -> Self {
+        let per_mount = |m: Option<&Metrics>| -> Vec<MountForce> {
+            mounts
+                .iter()
+                .enumerate()
+                .take(passive.mounts.min(super::MAX_DAMPERS))
+                .map(|(j, name)| {
+                    let (r, p) = m.map_or((f64::NAN, f64::NAN), |m| {
+                        (m.mount_transmitted_rms_n[j], m.mount_transmitted_peak_n[j])
+                    });
+                    MountForce {
+                        mount: name.clone(),
+                        rms_n: r,
+                        peak_n: p,
+                        passive_rms_n: passive.mount_transmitted_rms_n[j],
+                        passive_peak_n: passive.mount_transmitted_peak_n[j],
+                        rms_reduction_pct: pct(passive.mount_transmitted_rms_n[j], r),
+                    }
+                })
+                .collect()
+        };
         match outcome {
             Ok(m) => ScenarioReport {
+                transmitted_force_rms_n: m.transmitted_rms_n,
+                transmitted_force_peak_n: m.transmitted_peak_n,
+                passive_transmitted_force_rms_n: passive.transmitted_rms_n,
+                passive_transmitted_force_peak_n: passive.transmitted_peak_n,
+                transmitted_force_rms_reduction_pct: pct(
+                    passive.transmitted_rms_n,
+                    m.transmitted_rms_n,
+                ),
+                transmitted_force_peak_reduction_pct: pct(
+                    passive.transmitted_peak_n,
+                    m.transmitted_peak_n,
+                ),
+                transmitted_force_per_mount: per_mount(Some(m)),
                 label: String::new(),
                 frequency_hz,
                 controller: controller.to_string(),
@@ -112,6 +194,13 @@ impl ScenarioReport {
                 over_v_lim_fraction: m.over_v_lim_fraction,
             },
             Err(d) => ScenarioReport {
+                transmitted_force_rms_n: f64::NAN,
+                transmitted_force_peak_n: f64::NAN,
+                passive_transmitted_force_rms_n: passive.transmitted_rms_n,
+                passive_transmitted_force_peak_n: passive.transmitted_peak_n,
+                transmitted_force_rms_reduction_pct: f64::NAN,
+                transmitted_force_peak_reduction_pct: f64::NAN,
+                transmitted_force_per_mount: per_mount(None),
                 label: String::new(),
                 frequency_hz,
                 controller: controller.to_string(),
@@ -142,8 +231,19 @@ pub fn compare(sim: &Simulator, controller: &str, sc: &Scenario) -> ScenarioRepo
         .unwrap_or(Metrics {
             rms: [f64::NAN; 3],
             peak: [f64::NAN; 3],
+            transmitted_rms_n: f64::NAN,
+            transmitted_peak_n: f64::NAN,
+            mount_transmitted_rms_n: [f64::NAN; super::MAX_DAMPERS],
+            mount_transmitted_peak_n: [f64::NAN; super::MAX_DAMPERS],
+            mounts: sim.plant.mounts.len(),
             ..Metrics::default()
         });
     let mut ws: Workspace = sim.workspace();
-    ScenarioReport::new(sc.frequency_hz, controller, &sim.run(sc, &mut ws), &p)
+    ScenarioReport::new(
+        sc.frequency_hz,
+        controller,
+        &sim.run(sc, &mut ws),
+        &p,
+        &sim.mount_names(),
+    )
 }

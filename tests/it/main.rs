@@ -9,5 +9,6 @@ mod eval;
 mod fit;
 mod ga;
 mod hardening;
+mod isolation;
 mod physics;
 mod tune;
