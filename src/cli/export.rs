@@ -50,10 +50,7 @@ fn ident(name: &str) -> String {
 
 /// Renders the gain set in `format`.
 pub fn render(g: &GainSet, format: Format) -> String {
-    let kind = match g.controller {
-        mrtune::objective::Family::Pid => "pid",
-        mrtune::objective::Family::FuzzyPid => "fuzzy-pid",
-    };
+    let kind = g.controller.name();
     let prov = format!(
         "mrtune {} gain set, controller {kind}, objective {} (J = {}), seed {}, config {}",
         g.mrtune_version,

@@ -16,9 +16,11 @@ mod plots;
 mod report;
 mod simulate;
 mod study;
+mod sweep;
 mod tune;
 mod util;
 mod verify;
+mod zn;
 
 use std::process::ExitCode;
 
@@ -91,13 +93,38 @@ enum Command {
     /// Fit a damper model (polynomial, hard-point, Bouc–Wen) to test data.
     #[command(allow_negative_numbers = true)]
     Fit(fit::FitArgs),
+    /// Frequency sweep: acceleration and transmitted-force ratios to passive, with a plot.
+    #[command(allow_negative_numbers = true)]
+    Sweep(sweep::Args),
+    /// Ziegler–Nichols second method on the ideal-actuator model, with the spec's caveat.
+    #[command(allow_negative_numbers = true)]
+    Zn(zn::Args),
     /// Evaluate a run config's objective over JSON lines on stdin (for external optimisers).
     #[command(allow_negative_numbers = true)]
     Eval(eval::Args),
 }
 
+/// Lets a closed standard output end the process quietly, as it does for `head`'s other
+/// inputs, instead of a panic. Rust ignores SIGPIPE by default, so `println!` panics on EPIPE.
+/// `tune` keeps ignoring it: a vanished terminal must not cost a run its checkpoint.
+#[cfg(unix)]
+#[allow(unsafe_code)]
+fn default_sigpipe() {
+    // SAFETY: called once at start-up, before any thread exists; restoring a signal's default
+    // disposition has no other effect on the process.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+#[cfg(not(unix))]
+fn default_sigpipe() {}
+
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
+    if std::env::args().nth(1).is_none_or(|a| a != "tune") {
+        default_sigpipe();
+    }
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -115,6 +142,8 @@ pub fn main() -> ExitCode {
         Command::Characterize(a) => fit::characterize_cmd(a),
         Command::Fit(a) => fit::fit_cmd(a),
         Command::Eval(a) => eval::run(a),
+        Command::Zn(a) => zn::run(a),
+        Command::Sweep(a) => sweep::run(a),
     };
     match result {
         Ok(code) => code,

@@ -17,8 +17,9 @@ fn pct(x: f64) -> String {
 pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "# mrtune tuning summary: {:?} on `{}`\n\n",
-        best.controller, best.objective.name
+        "# mrtune tuning summary: {} on `{}`\n\n",
+        best.controller.label(),
+        best.objective.name
     ));
     s.push_str(&format!(
         "- seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n",
@@ -54,15 +55,15 @@ pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path
     }
     s.push_str("\n## Reductions against the passive mount (%)\n\n");
     s.push_str(
-        "| scenario | gains | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ | mean I [A] |\n",
+        "| scenario | gains | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ | RMS F_T | mean I [A] |\n",
     );
-    s.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    s.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for (t, u) in best.scenarios.iter().zip(&base.scenarios) {
         for (name, x) in [("untuned", u), ("tuned", t)] {
             let a = x.rms_reduction_pct.to_array();
             let p = x.peak_reduction_pct.to_array();
             s.push_str(&format!(
-                "| {} | {name} | {} | {} | {} | {} | {} | {} | {:.3} |\n",
+                "| {} | {name} | {} | {} | {} | {} | {} | {} | {} | {:.3} |\n",
                 t.label,
                 pct(a[0]),
                 pct(a[1]),
@@ -70,6 +71,7 @@ pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path
                 pct(p[0]),
                 pct(p[1]),
                 pct(p[2]),
+                pct(x.transmitted_force_rms_reduction_pct),
                 x.mean_current_a
             ));
         }
@@ -91,13 +93,16 @@ pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path
             f(tp, up, 2)
         ));
     }
-    s.push_str("\n## Passive reference (RMS, m/s² and rad/s²)\n\n| scenario | z̈ | θ̈ | φ̈ |\n|---|---:|---:|---:|\n");
+    s.push_str("\n## Passive reference (RMS, m/s² and rad/s²; transmitted force F_T in N)\n\n| scenario | z̈ | θ̈ | φ̈ | F_T | tuned F_T |\n|---|---:|---:|---:|---:|---:|\n");
     for t in &best.scenarios {
         let p = t.passive_rms.to_array();
         s.push_str(&format!(
-            "| {} | {:.4} | {:.4} | {:.4} |\n",
-            t.label, p[0], p[1], p[2]
+            "| {} | {:.4} | {:.4} | {:.4} | {:.2} | {:.2} |\n",
+            t.label, p[0], p[1], p[2], t.passive_transmitted_force_rms_n, t.transmitted_force_rms_n
         ));
     }
+    s.push_str(
+        "\nRMS F_T is the force the mounts pass to the base (spec §4.6), as % reduction against the passive mount; negative means more force reaches the chassis.\n",
+    );
     s
 }

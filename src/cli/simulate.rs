@@ -21,6 +21,10 @@ pub enum ControllerKind {
     Pid,
     FuzzyPid,
     Skyhook,
+    /// Balance logic (on-off unless the config's controller says otherwise).
+    Balance,
+    /// The envelope-scheduled controller (default: the causal scheduler of spec §4.6).
+    Scheduled,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -95,6 +99,12 @@ fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
             ControllerKind::FuzzyPid => ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
             ControllerKind::Skyhook if same(&cfg.controller, "skyhook") => cfg.controller.clone(),
             ControllerKind::Skyhook => ControllerConfig::Skyhook(SkyhookConfig::default()),
+            ControllerKind::Balance if same(&cfg.controller, "balance") => cfg.controller.clone(),
+            ControllerKind::Balance => ControllerConfig::Balance(Default::default()),
+            ControllerKind::Scheduled if same(&cfg.controller, "scheduled") => {
+                cfg.controller.clone()
+            }
+            ControllerKind::Scheduled => ControllerConfig::Scheduled(Default::default()),
         };
     }
     if let Some(i) = a.current {
@@ -254,15 +264,20 @@ pub fn run(a: Args) -> CliResult {
 
 fn print_table(reports: &[ScenarioReport]) {
     println!(
-        "{:>7}  {:<11}  {:>26}  {:>26}  {:>8}",
-        "f [Hz]", "controller", "RMS reduction % (z/θ/φ)", "peak reduction % (z/θ/φ)", "mean I"
+        "{:>7}  {:<11}  {:>26}  {:>26}  {:>8}  {:>16}",
+        "f [Hz]",
+        "controller",
+        "RMS reduction % (z/θ/φ)",
+        "peak reduction % (z/θ/φ)",
+        "mean I",
+        "F_T RMS [N] (↓%)"
     );
     for r in reports {
         if r.feasible {
             let a = r.rms_reduction_pct;
             let p = r.peak_reduction_pct;
             println!(
-                "{:>7.2}  {:<11}  {:>8.1} {:>8.1} {:>8.1}  {:>8.1} {:>8.1} {:>8.1}  {:>6.3} A",
+                "{:>7.2}  {:<11}  {:>8.1} {:>8.1} {:>8.1}  {:>8.1} {:>8.1} {:>8.1}  {:>6.3} A  {:>8.2} ({:>5.1})",
                 r.frequency_hz,
                 r.controller,
                 a.bounce,
@@ -271,7 +286,9 @@ fn print_table(reports: &[ScenarioReport]) {
                 p.bounce,
                 p.pitch,
                 p.roll,
-                r.mean_current_a
+                r.mean_current_a,
+                r.transmitted_force_rms_n,
+                r.transmitted_force_rms_reduction_pct
             );
         } else {
             println!(
@@ -284,19 +301,20 @@ fn print_table(reports: &[ScenarioReport]) {
     }
     println!();
     println!(
-        "{:>7}  {:<29}  {:<29}",
-        "f [Hz]", "passive RMS z̈, θ̈, φ̈", "controlled RMS z̈, θ̈, φ̈"
+        "{:>7}  {:<29}  {:<29}  {:>12}",
+        "f [Hz]", "passive RMS z̈, θ̈, φ̈", "controlled RMS z̈, θ̈, φ̈", "passive F_T"
     );
     for r in reports {
         println!(
-            "{:>7.2}  {:>9.4} {:>9.4} {:>9.4}  {:>9.4} {:>9.4} {:>9.4}",
+            "{:>7.2}  {:>9.4} {:>9.4} {:>9.4}  {:>9.4} {:>9.4} {:>9.4}  {:>10.2} N",
             r.frequency_hz,
             r.passive_rms.bounce,
             r.passive_rms.pitch,
             r.passive_rms.roll,
             r.rms.bounce,
             r.rms.pitch,
-            r.rms.roll
+            r.rms.roll,
+            r.passive_transmitted_force_rms_n
         );
     }
 }

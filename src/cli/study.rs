@@ -1,6 +1,8 @@
-//! `mrtune study`: the thesis comparison table (spec §4.5, thesis Tables 5.2/5.3 in spirit):
-//! passive-on, skyhook, PID and fuzzy PID with untuned defaults, and GA-tuned gain sets, as RMS
-//! and peak reductions against the passive mount per scenario.
+//! `mrtune study`: the comparison table (spec §4.5, thesis Tables 5.2/5.3 in spirit, and the
+//! band objective of spec §4.6): the best constant current (a 1-D search), passive-off and -on,
+//! skyhook, balance logic, the causal scheduler, PID and fuzzy PID with untuned defaults, a
+//! Ziegler–Nichols PID where one exists, and GA-tuned gain sets, as RMS, peak and
+//! transmitted-force reductions against the passive mount per scenario.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,8 +11,14 @@ use anyhow::Context;
 
 use super::util::{load_rig, read_text};
 use super::{input, CliResult};
-use mrtune::config::{ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, SkyhookConfig};
-use mrtune::objective::{Evaluator, ObjectiveConfig, Score};
+use mrtune::config::{
+    BalanceConfig, ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, ScheduledConfig,
+    SkyhookConfig,
+};
+use mrtune::objective::{
+    best_constant_current, oracle_schedule, Evaluator, ObjectiveConfig, Score,
+};
+use rayon::prelude::*;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -56,46 +64,85 @@ pub fn run(a: Args) -> CliResult {
     };
     let ev = Evaluator::new(&rig, &objective).map_err(input)?;
     let ft = rig.force_tracking;
-    let mut rows: Vec<(String, Score)> = Vec::new();
-    for (name, c) in [
-        ("passive-on (I_max)", ControllerConfig::PassiveOn),
+    let i_max = rig.damper.i_max_a;
+    let mut named: Vec<(String, ControllerConfig)> = vec![
+        ("passive-off (0 A)".into(), ControllerConfig::PassiveOff),
+        ("passive-on (I_max)".into(), ControllerConfig::PassiveOn),
         (
-            "skyhook (c_sky 2000)",
+            "skyhook (c_sky 2000)".into(),
             ControllerConfig::Skyhook(SkyhookConfig::default()),
         ),
         (
-            "PID (untuned defaults)",
+            "balance logic (on-off)".into(),
+            ControllerConfig::Balance(BalanceConfig::default()),
+        ),
+        (
+            "scheduled (spec §4.6 causal scheduler)".into(),
+            ControllerConfig::Scheduled(ScheduledConfig {
+                breakpoints: vec![1.0, 1.0],
+                values: vec![i_max, 0.0],
+                ..ScheduledConfig::default()
+            }),
+        ),
+        (
+            "PID (untuned defaults)".into(),
             ControllerConfig::Pid(PidConfig::default()),
         ),
         (
-            "fuzzy-PID (untuned defaults)",
+            "fuzzy-PID (untuned defaults)".into(),
             ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
         ),
-    ] {
-        rows.push((name.to_string(), ev.score(&c, &ft)));
+    ];
+    if let Some(zn) = super::zn::baseline_pid(&rig) {
+        named.push((zn.0, ControllerConfig::Pid(zn.1)));
     }
+    let mut rows: Vec<(String, Score)> = named
+        .par_iter()
+        .map(|(name, c)| (name.clone(), ev.score(c, &ft)))
+        .collect();
+    let (best_i, best_c) = best_constant_current(&ev, &ft);
+    rows.insert(
+        0,
+        (
+            format!("best constant current ({best_i:.4} A)"),
+            best_c.clone(),
+        ),
+    );
+    let oracle = oracle_schedule(&ev, &ft);
     let mut notes = Vec::new();
+    let mut tuned = Vec::new();
     for (p, g) in &sets {
-        let kind = match g.controller {
-            mrtune::objective::Family::Pid => "PID",
-            mrtune::objective::Family::FuzzyPid => "fuzzy-PID",
-        };
+        let kind = g.controller.label();
+        let score = ev.score(&g.controller_config, &g.force_tracking);
+        let same = g.rig == rig && g.objective_config == objective;
+        tuned.push((kind, g.seed, score.cost, same, g.objective.name.clone()));
         rows.push((
-            format!("{kind} (GA-tuned, seed {})", g.seed),
-            ev.score(&g.controller_config, &g.force_tracking),
+            format!(
+                "{kind} (GA-tuned on `{}`, seed {})",
+                g.objective.name, g.seed
+            ),
+            score,
         ));
+        let genes: Vec<String> = g
+            .parameters
+            .iter()
+            .filter(|p| p.tuned)
+            .map(|p| format!("{} = {:.6} {}", p.name, p.value, p.unit))
+            .collect();
         notes.push(format!(
-            "- {kind} (GA-tuned): `{}`, seed {}, {} generations, {} evaluations, J = {:.6}{}",
+            "- {kind} (GA-tuned): `{}`, seed {}, {} generations, {} evaluations, J = {:.6} on `{}`{}\n  tuned: {}",
             p.display(),
             g.seed,
             g.generations,
             g.evaluations,
             g.objective.cost,
-            if g.rig != rig || g.objective_config != objective {
-                " (tuned on a different rig or objective than this table)"
-            } else {
+            g.objective.name,
+            if same {
                 ""
-            }
+            } else {
+                " (tuned on a different rig or objective than this table)"
+            },
+            genes.join(", ")
         ));
     }
     println!("Passive mount (the baseline, RMS / peak in m/s² and rad/s²):\n");
@@ -114,14 +161,14 @@ pub fn run(a: Args) -> CliResult {
         );
     }
     println!("\nReduction against passive, % (RMS z̈/θ̈/φ̈ | peak z̈/θ̈/φ̈), mean coil current:\n");
-    println!("| controller | scenario | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ | mean I [A] | J |");
-    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("| controller | scenario | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ | RMS F_T | mean I [A] | J |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for (name, s) in &rows {
         for (k, r) in s.reports.iter().enumerate() {
             let a = r.rms_reduction_pct.to_array();
             let p = r.peak_reduction_pct.to_array();
             println!(
-                "| {name} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {} |",
+                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {} |",
                 r.label,
                 cell(a[0]),
                 cell(a[1]),
@@ -129,6 +176,7 @@ pub fn run(a: Args) -> CliResult {
                 cell(p[0]),
                 cell(p[1]),
                 cell(p[2]),
+                cell(r.transmitted_force_rms_reduction_pct),
                 r.mean_current_a,
                 if k == 0 {
                     format!("{:.4}", s.cost)
@@ -137,6 +185,19 @@ pub fn run(a: Args) -> CliResult {
                 }
             );
         }
+    }
+    println!(
+        "\nOn `{}`: the best constant current is {best_i:.4} A with J = {:.4}; the oracle schedule (per scenario the better of 0 A and I_max, chosen with hindsight; spec §4.6) gives J = {oracle:.4}.",
+        objective.name, best_c.cost
+    );
+    for (kind, seed, j, same, on) in &tuned {
+        let vs = 100.0 * (best_c.cost - j) / best_c.cost;
+        println!(
+            "- {kind} (seed {seed}, tuned on `{on}`{}): J = {j:.4}, {} than the best constant current by {:.1} %",
+            if *same { "" } else { ", another objective" },
+            if vs >= 0.0 { "better" } else { "worse" },
+            vs.abs()
+        );
     }
     if !notes.is_empty() {
         println!("\n{}", notes.join("\n"));

@@ -274,7 +274,7 @@ pub fn resolve(path: &Path) -> Result<Resolved, Failure> {
     };
     let controller = rc.controller.ok_or_else(|| {
         input(anyhow!(
-            "invalid run config {}: `controller = \"pid\"` or `\"fuzzy-pid\"` is needed with an objective file",
+            "invalid run config {}: `controller` (\"pid\", \"fuzzy-pid\", \"scheduled\" or \"balance\") is needed with an objective file",
             path.display()
         ))
     })?;
@@ -857,6 +857,17 @@ fn finish(
     if plots {
         pool.install(|| super::plots::run_plots(dir, problem, &best, &r.best.genes, history))
             .map_err(|e| io(e.context("rendering plots")))?;
+        let w = &run.objective.weights;
+        if w.transmitted_rms > 0.0 || w.transmitted_peak > 0.0 {
+            // an isolation objective: the transmissibility picture of the tuned controller
+            let tuned = (
+                format!("tuned {}", best.controller.name()),
+                best.controller_config.clone(),
+                best.force_tracking,
+            );
+            pool.install(|| super::sweep::for_run(dir, &run.rig, tuned))
+                .map_err(|e| io(e.context("rendering the sweep")))?;
+        }
     }
     Ok(())
 }

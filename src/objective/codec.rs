@@ -7,7 +7,8 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{
-    ConfigError, ControllerConfig, ForceTrackingConfig, FuzzyPidConfig, PidConfig,
+    BalanceConfig, BalanceMode, ConfigError, ControllerConfig, EnvelopeSignal, ForceTrackingConfig,
+    FuzzyPidConfig, PidConfig, ScheduleKind, ScheduledConfig,
 };
 use crate::ga::{Gene, GeneKind, GeneSet, Scale};
 
@@ -17,7 +18,47 @@ use crate::ga::{Gene, GeneKind, GeneSet, Scale};
 pub enum Family {
     Pid,
     FuzzyPid,
+    /// The envelope-scheduled controller with 4 breakpoints (spec §4.6).
+    Scheduled,
+    /// Balance logic (spec §4.6); its gain matters in the continuous form only.
+    Balance,
 }
+
+impl Family {
+    /// The family's name in configs and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Pid => "pid",
+            Family::FuzzyPid => "fuzzy-pid",
+            Family::Scheduled => "scheduled",
+            Family::Balance => "balance",
+        }
+    }
+
+    /// A name for tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Family::Pid => "PID",
+            Family::FuzzyPid => "fuzzy-PID",
+            Family::Scheduled => "scheduled",
+            Family::Balance => "balance logic",
+        }
+    }
+
+    /// Whether `c` is a controller of this family.
+    pub fn holds(self, c: &ControllerConfig) -> bool {
+        matches!(
+            (self, c),
+            (Family::Pid, ControllerConfig::Pid(_))
+                | (Family::FuzzyPid, ControllerConfig::FuzzyPid(_))
+                | (Family::Scheduled, ControllerConfig::Scheduled(_))
+                | (Family::Balance, ControllerConfig::Balance(_))
+        )
+    }
+}
+
+/// Breakpoints of a tuned scheduled controller.
+pub const SCHEDULE_GENES: usize = 4;
 
 /// How one parameter enters the genome: free within bounds, or frozen at a value.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -82,9 +123,58 @@ const COMMON: [ParamDef; 2] = [
     ),
 ];
 
-/// The parameters of a family, in genome order, with spec §4.5 default ranges.
-pub fn params(f: Family) -> Vec<ParamDef> {
+const BP: [&str; SCHEDULE_GENES] = ["bp1", "bp2", "bp3", "bp4"];
+const VALUE: [&str; SCHEDULE_GENES] = ["value1", "value2", "value3", "value4"];
+
+/// The parameters of a family, in genome order, with spec §4.5 default ranges. The
+/// scheduled controller's units and ranges follow its base's input and output.
+pub fn params(f: Family, base: &ControllerConfig) -> Vec<ParamDef> {
     let mut v = match f {
+        Family::Scheduled => {
+            let (input, output) = match base {
+                ControllerConfig::Scheduled(c) => (c.input, c.output),
+                _ => (EnvelopeSignal::Accel, ScheduleKind::Current),
+            };
+            let (bu, bhi) = match input {
+                EnvelopeSignal::Accel => ("m/s²", 20.0),
+                EnvelopeSignal::Velocity => ("m/s", 0.2),
+                EnvelopeSignal::Displacement => ("m", 0.005),
+            };
+            let (vu, vhi) = match output {
+                ScheduleKind::Current => ("A", 1.5),
+                ScheduleKind::Skyhook => ("N·s/m", 5000.0),
+            };
+            let mut v = vec![p(
+                "envelope_tau",
+                "s",
+                0.005,
+                0.5,
+                Scale::Log,
+                "time constant of the envelope",
+            )];
+            for name in BP {
+                v.push(p(name, bu, 0.0, bhi, Scale::Linear, "envelope breakpoint"));
+            }
+            for name in VALUE {
+                v.push(p(
+                    name,
+                    vu,
+                    0.0,
+                    vhi,
+                    Scale::Linear,
+                    "schedule value at the breakpoint",
+                ));
+            }
+            v
+        }
+        Family::Balance => vec![p(
+            "gain",
+            "-",
+            0.0,
+            1.0,
+            Scale::Linear,
+            "fraction of the spring force cancelled (continuous form)",
+        )],
         Family::Pid => vec![
             p(
                 "kp",
@@ -263,6 +353,13 @@ pub fn base_values(c: &ControllerConfig, ft: &ForceTrackingConfig, f: Family) ->
             v.push(z.kd);
             v
         }
+        (Family::Scheduled, ControllerConfig::Scheduled(c)) => {
+            let mut v = vec![c.envelope_tau_s];
+            v.extend(c.breakpoints.iter().take(SCHEDULE_GENES));
+            v.extend(c.values.iter().take(SCHEDULE_GENES));
+            v
+        }
+        (Family::Balance, ControllerConfig::Balance(b)) => vec![b.gain],
         _ => unreachable!("base controller family checked in Codec::new"),
     };
     v.push(ft.kp_a_per_n);
@@ -280,11 +377,24 @@ impl Codec {
         base_force: &ForceTrackingConfig,
     ) -> Result<Self, ConfigError> {
         let base = match (family, base) {
-            (Family::Pid, c @ ControllerConfig::Pid(_)) => c.clone(),
+            (f, c) if f.holds(c) => c.clone(),
             (Family::Pid, _) => ControllerConfig::Pid(PidConfig::default()),
-            (Family::FuzzyPid, c @ ControllerConfig::FuzzyPid(_)) => c.clone(),
             (Family::FuzzyPid, _) => ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
+            (Family::Scheduled, _) => ControllerConfig::Scheduled(ScheduledConfig::default()),
+            (Family::Balance, _) => ControllerConfig::Balance(BalanceConfig {
+                mode: BalanceMode::Continuous,
+                gain: 1.0,
+            }),
         };
+        if let ControllerConfig::Scheduled(c) = &base {
+            if c.breakpoints.len() != SCHEDULE_GENES {
+                return Err(ConfigError::range(
+                    "base.breakpoints",
+                    format!("{} breakpoints", c.breakpoints.len()),
+                    format!("tuning the scheduled controller needs {SCHEDULE_GENES} breakpoints"),
+                ));
+            }
+        }
         if let ControllerConfig::FuzzyPid(z) = &base {
             if z.accel_breakpoints.len() != 5 || z.vel_breakpoints.len() != 5 {
                 return Err(ConfigError::range(
@@ -294,7 +404,7 @@ impl Codec {
                 ));
             }
         }
-        let defs = params(family);
+        let defs = params(family, &base);
         for k in specs.keys() {
             if !defs.iter().any(|d| d.name == k) {
                 let names: Vec<&str> = defs.iter().map(|d| d.name).collect();
@@ -345,7 +455,8 @@ impl Codec {
             genes.push(g);
         }
         let ordered = match family {
-            Family::Pid => vec![],
+            Family::Pid | Family::Balance => vec![],
+            Family::Scheduled => vec![vec![1, 2, 3, 4]],
             Family::FuzzyPid => vec![
                 vec![0, 1, 2],
                 vec![3, 4, 5],
@@ -389,6 +500,16 @@ impl Codec {
                 z.kd = x[14];
                 ControllerConfig::FuzzyPid(z)
             }
+            ControllerConfig::Scheduled(c) => {
+                let mut c = c.clone();
+                c.envelope_tau_s = x[0];
+                c.breakpoints = x[1..1 + SCHEDULE_GENES].to_vec();
+                c.values = x[1 + SCHEDULE_GENES..1 + 2 * SCHEDULE_GENES].to_vec();
+                ControllerConfig::Scheduled(c)
+            }
+            ControllerConfig::Balance(b) => {
+                ControllerConfig::Balance(BalanceConfig { gain: x[0], ..*b })
+            }
             other => other.clone(),
         };
         (c, ft)
@@ -411,10 +532,20 @@ mod tests {
 
     #[test]
     fn decode_encode_round_trip_is_exact() {
-        for fam in [Family::Pid, Family::FuzzyPid] {
+        for fam in [
+            Family::Pid,
+            Family::FuzzyPid,
+            Family::Scheduled,
+            Family::Balance,
+        ] {
             let base = match fam {
                 Family::Pid => ControllerConfig::Pid(PidConfig::default()),
                 Family::FuzzyPid => ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
+                Family::Scheduled => ControllerConfig::Scheduled(ScheduledConfig::default()),
+                Family::Balance => ControllerConfig::Balance(BalanceConfig {
+                    mode: BalanceMode::Continuous,
+                    gain: 0.7,
+                }),
             };
             let c = Codec::new(
                 fam,

@@ -412,22 +412,7 @@ impl Evaluator {
         let cost = if failure.is_some() {
             f64::INFINITY
         } else {
-            match self.objective.aggregate {
-                Aggregate::WeightedSum => costs
-                    .iter()
-                    .zip(&self.prepared)
-                    .map(|(c, p)| c * p.weight)
-                    .sum(),
-                Aggregate::WorstCase => costs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-                Aggregate::Mean => {
-                    let (mut num, mut den) = (0.0, 0.0);
-                    for (c, p) in costs.iter().zip(&self.prepared) {
-                        num += c * p.weight;
-                        den += p.weight;
-                    }
-                    num / den
-                }
-            }
+            self.aggregate(&costs)
         };
         Score {
             cost,
@@ -438,10 +423,92 @@ impl Evaluator {
         }
     }
 
+    /// J from the per-scenario costs J_s, by the objective's aggregate (in scenario order).
+    pub fn aggregate(&self, costs: &[f64]) -> f64 {
+        match self.objective.aggregate {
+            Aggregate::WeightedSum => costs
+                .iter()
+                .zip(&self.prepared)
+                .map(|(c, p)| c * p.weight)
+                .sum(),
+            Aggregate::WorstCase => costs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            Aggregate::Mean => {
+                let (mut num, mut den) = (0.0, 0.0);
+                for (c, p) in costs.iter().zip(&self.prepared) {
+                    num += c * p.weight;
+                    den += p.weight;
+                }
+                num / den
+            }
+        }
+    }
+
     /// Labels of the scenarios, in order.
     pub fn labels(&self) -> Vec<String> {
         self.prepared.iter().map(|p| p.label.clone()).collect()
     }
+}
+
+/// The best constant coil current on this objective: a 17-point grid over [0, I_max], then a
+/// golden-section search between the best point's neighbours (J of a constant current is
+/// smooth in I). Deterministic; about 40 evaluations. Returns the current and its score.
+pub fn best_constant_current(ev: &Evaluator, ft: &ForceTrackingConfig) -> (f64, Score) {
+    let i_max = ev.i_max;
+    let score = |i: f64| ev.score(&ControllerConfig::Constant { current_a: i }, ft);
+    let better = |a: &Score, b: &Score| {
+        (a.violation, a.cost)
+            .partial_cmp(&(b.violation, b.cost))
+            .is_some_and(|o| o.is_lt())
+    };
+    let n = 16;
+    let grid: Vec<f64> = (0..=n).map(|k| i_max * k as f64 / n as f64).collect();
+    let mut best = (grid[0], score(grid[0]));
+    let mut bk = 0;
+    for (k, &i) in grid.iter().enumerate().skip(1) {
+        let s = score(i);
+        if better(&s, &best.1) {
+            best = (i, s);
+            bk = k;
+        }
+    }
+    let (mut lo, mut hi) = (grid[bk.saturating_sub(1)], grid[(bk + 1).min(n)]);
+    let g = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut a, mut b) = (hi - g * (hi - lo), lo + g * (hi - lo));
+    let (mut sa, mut sb) = (score(a), score(b));
+    for _ in 0..20 {
+        if better(&sa, &sb) {
+            hi = b;
+            (b, sb) = (a, sa);
+            a = hi - g * (hi - lo);
+            sa = score(a);
+        } else {
+            lo = a;
+            (a, sa) = (b, sb);
+            b = lo + g * (hi - lo);
+            sb = score(b);
+        }
+    }
+    for (i, s) in [(a, sa), (b, sb)] {
+        if better(&s, &best.1) {
+            best = (i, s);
+        }
+    }
+    best
+}
+
+/// The "oracle schedule" of spec §4.6: in each scenario the better of 0 A and I_max, chosen
+/// with hindsight, aggregated as the objective does. A causal controller can approach it
+/// but has to find out where it is in the band; it is a reference, not a hard bound.
+pub fn oracle_schedule(ev: &Evaluator, ft: &ForceTrackingConfig) -> f64 {
+    let off = ev.score(&ControllerConfig::PassiveOff, ft);
+    let on = ev.score(&ControllerConfig::PassiveOn, ft);
+    let best: Vec<f64> = off
+        .scenario_costs
+        .iter()
+        .zip(&on.scenario_costs)
+        .map(|(a, b)| a.min(*b))
+        .collect();
+    ev.aggregate(&best)
 }
 
 fn ratio(x: f64, passive: f64) -> f64 {

@@ -455,18 +455,22 @@ impl GainSet {
     /// writes) and `controller_config` with `force_tracking` (what `verify` simulates). The
     /// error names both values.
     pub fn check_consistent(&self) -> Result<(), String> {
-        let defs = super::codec::params(self.controller);
-        let fam_ok = matches!(
-            (self.controller, &self.controller_config),
-            (Family::Pid, ControllerConfig::Pid(_))
-                | (Family::FuzzyPid, ControllerConfig::FuzzyPid(_))
-        );
-        if !fam_ok {
+        if !self.controller.holds(&self.controller_config) {
             return Err(format!(
                 "`controller` is {:?} but `controller_config` is another controller",
                 self.controller
             ));
         }
+        if let ControllerConfig::Scheduled(c) = &self.controller_config {
+            if c.breakpoints.len() != super::codec::SCHEDULE_GENES {
+                return Err(format!(
+                    "`controller_config.breakpoints` has {} entries; a tuned scheduled controller has {}",
+                    c.breakpoints.len(),
+                    super::codec::SCHEDULE_GENES
+                ));
+            }
+        }
+        let defs = super::codec::params(self.controller, &self.controller_config);
         let values = super::codec::base_values(
             &self.controller_config,
             &self.force_tracking,

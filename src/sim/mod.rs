@@ -18,6 +18,7 @@
 pub mod report;
 pub mod rk4;
 pub mod tracking;
+pub mod zn;
 
 use std::fmt;
 
