@@ -834,6 +834,59 @@ impl Label {
     }
 }
 
+/// The consequent of one rule: a label of the output constants, or a number λ in [0, 1] that
+/// places the output between S and B (K = K_S + (K_B − K_S)·λ), which is what a tuned rule
+/// table holds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Rule {
+    Label(Label),
+    Value(f64),
+}
+
+impl Rule {
+    /// The output this rule gives with the constants [S, M, B].
+    pub fn output(self, out: &[f64; 3]) -> f64 {
+        match self {
+            Rule::Label(l) => out[l.index()],
+            Rule::Value(x) => out[0] + (out[2] - out[0]) * x,
+        }
+    }
+
+    /// λ of the rule: S = 0, M = 0.5, B = 1 for labels.
+    pub fn lambda(self) -> f64 {
+        match self {
+            Rule::Label(Label::S) => 0.0,
+            Rule::Label(Label::M) => 0.5,
+            Rule::Label(Label::B) => 1.0,
+            Rule::Value(x) => x,
+        }
+    }
+}
+
+/// What the fuzzy PID schedules on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FuzzyInputs {
+    /// The signed mount acceleration and velocity (spec §4.4).
+    #[default]
+    Signed,
+    /// First-order envelopes of |z̈_i| and |ż_i| (spec §4.6): where the engine is in its band.
+    Envelope,
+}
+
+fn is_default<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
+}
+
+fn default_envelope_tau() -> f64 {
+    0.05
+}
+
+fn is_default_envelope_tau(x: &f64) -> bool {
+    *x == default_envelope_tau()
+}
+
 /// Fuzzy gain-scheduled PID (spec §4.4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -857,15 +910,27 @@ pub struct FuzzyPidConfig {
     /// Derivative filter τ_d [s].
     #[serde(default = "default_tau_d")]
     pub derivative_filter_s: f64,
-    /// Kp rule table: row per acceleration set, column per velocity set.
-    pub kp_rules: Vec<Vec<Label>>,
+    /// Kp rule table: row per acceleration set, column per velocity set; each entry a label
+    /// (`"S"`, `"M"`, `"B"`) or a number λ in [0, 1].
+    pub kp_rules: Vec<Vec<Rule>>,
     /// Ki rule table.
-    pub ki_rules: Vec<Vec<Label>>,
+    pub ki_rules: Vec<Vec<Rule>>,
+    /// Signed inputs (default) or envelopes of |z̈| and |ż|.
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub inputs: FuzzyInputs,
+    /// Time constant of the input envelopes [s] (with `inputs = "envelope"`).
+    #[serde(
+        default = "default_envelope_tau",
+        skip_serializing_if = "is_default_envelope_tau"
+    )]
+    pub envelope_tau_s: f64,
 }
 
 impl Default for FuzzyPidConfig {
     fn default() -> Self {
-        use Label::{B, M, S};
+        const S: Rule = Rule::Label(Label::S);
+        const M: Rule = Rule::Label(Label::M);
+        const B: Rule = Rule::Label(Label::B);
         FuzzyPidConfig {
             accel_norm_m_s2: 5.0,
             vel_norm_m_s: 0.05,
@@ -889,6 +954,8 @@ impl Default for FuzzyPidConfig {
                 vec![B, M, S, M, B],
                 vec![B, M, S, M, B],
             ],
+            inputs: FuzzyInputs::Signed,
+            envelope_tau_s: default_envelope_tau(),
         }
     }
 }
@@ -952,7 +1019,21 @@ impl FuzzyPidConfig {
                     "needs one row per acceleration set and one column per velocity set",
                 ));
             }
+            for (j, row) in r.iter().enumerate() {
+                for (k, x) in row.iter().enumerate() {
+                    if let Rule::Value(v) = x {
+                        if !(0.0..=1.0).contains(v) {
+                            return Err(ConfigError::range(
+                                format!("{key}.{name}[{j}][{k}]"),
+                                v,
+                                "a numeric consequent must lie in [0, 1] (0 = S, 1 = B)",
+                            ));
+                        }
+                    }
+                }
+            }
         }
+        positive(&format!("{key}.envelope_tau_s"), self.envelope_tau_s)?;
         Ok(())
     }
 }

@@ -69,8 +69,8 @@ impl FuzzyScheduler {
         s.cv[..s.nv].copy_from_slice(&cfg.vel_breakpoints);
         for j in 0..s.na {
             for k in 0..s.nv {
-                s.kp[j][k] = cfg.kp_out[cfg.kp_rules[j][k].index()];
-                s.ki[j][k] = cfg.ki_out[cfg.ki_rules[j][k].index()];
+                s.kp[j][k] = cfg.kp_rules[j][k].output(&cfg.kp_out);
+                s.ki[j][k] = cfg.ki_rules[j][k].output(&cfg.ki_out);
             }
         }
         s

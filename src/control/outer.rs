@@ -4,7 +4,9 @@
 //! makes Ki a skyhook coefficient, and the derivative is filtered with τ_d. The force asked
 //! of the damper is `F_mr,d = −F_d` (the damper resists; the body feels −F_mr).
 
-use crate::config::{BalanceMode, ControllerConfig, EnvelopeSignal, ScheduleKind, SkyhookMode};
+use crate::config::{
+    BalanceMode, ControllerConfig, EnvelopeSignal, FuzzyInputs, ScheduleKind, SkyhookMode,
+};
 use crate::control::scheduled::{EnvelopeInput, ScheduleOutput, MAX_BREAKPOINTS};
 use crate::control::{Balance, FuzzyScheduler, Scheduled, Signals};
 
@@ -36,6 +38,9 @@ pub enum Outer {
         sched: FuzzyScheduler,
         kd: f64,
         tau_d: f64,
+        /// Schedule on envelopes of |z̈| and |ż| with this time constant [s] (0 = signed
+        /// inputs).
+        envelope_tau: f64,
     },
     Skyhook {
         c_sky: f64,
@@ -55,8 +60,10 @@ pub struct OuterState {
     pub deriv: f64,
     /// Previous error [m/s²].
     pub e_prev: f64,
-    /// Envelope of the scheduled controller's input.
+    /// Envelope of the scheduled controller's input, or of |z̈| for an envelope fuzzy PID.
     pub env: f64,
+    /// Envelope of |ż| for an envelope fuzzy PID.
+    pub env2: f64,
 }
 
 impl Outer {
@@ -78,6 +85,10 @@ impl Outer {
                 sched: FuzzyScheduler::new(f),
                 kd: f.kd,
                 tau_d: f.derivative_filter_s,
+                envelope_tau: match f.inputs {
+                    FuzzyInputs::Signed => 0.0,
+                    FuzzyInputs::Envelope => f.envelope_tau_s,
+                },
             },
             ControllerConfig::Skyhook(s) => Outer::Skyhook {
                 c_sky: s.c_sky_n_s_per_m,
@@ -136,10 +147,22 @@ impl Outer {
                 let d = Self::advance(st, e, dt, *tau_d, *leak);
                 Command::Force(-(kp * e + ki * st.integral + kd * d))
             }
-            Outer::FuzzyPid { sched, kd, tau_d } => {
+            Outer::FuzzyPid {
+                sched,
+                kd,
+                tau_d,
+                envelope_tau,
+            } => {
                 let e = -acc;
                 let d = Self::advance(st, e, dt, *tau_d, 0.0);
-                let (kp, ki) = sched.schedule(acc, vel);
+                let (kp, ki) = if *envelope_tau > 0.0 {
+                    let k = (dt / envelope_tau).min(1.0);
+                    st.env += k * (acc.abs() - st.env);
+                    st.env2 += k * (vel.abs() - st.env2);
+                    sched.schedule(st.env, st.env2)
+                } else {
+                    sched.schedule(acc, vel)
+                };
                 Command::Force(-(kp * e + ki * st.integral + kd * d))
             }
             Outer::Skyhook {

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{
     BalanceConfig, BalanceMode, ConfigError, ControllerConfig, EnvelopeSignal, ForceTrackingConfig,
-    FuzzyPidConfig, PidConfig, ScheduleKind, ScheduledConfig,
+    FuzzyPidConfig, PidConfig, Rule, ScheduleKind, ScheduledConfig,
 };
 use crate::ga::{Gene, GeneKind, GeneSet, Scale};
 
@@ -22,6 +22,8 @@ pub enum Family {
     Scheduled,
     /// Balance logic (spec §4.6); its gain matters in the continuous form only.
     Balance,
+    /// The fuzzy PID with its 5×5 rule consequents as genes too (λ in [0, 1] each).
+    FuzzyPidRules,
 }
 
 impl Family {
@@ -32,6 +34,7 @@ impl Family {
             Family::FuzzyPid => "fuzzy-pid",
             Family::Scheduled => "scheduled",
             Family::Balance => "balance",
+            Family::FuzzyPidRules => "fuzzy-pid-rules",
         }
     }
 
@@ -42,6 +45,7 @@ impl Family {
             Family::FuzzyPid => "fuzzy-PID",
             Family::Scheduled => "scheduled",
             Family::Balance => "balance logic",
+            Family::FuzzyPidRules => "fuzzy-PID (tuned rules)",
         }
     }
 
@@ -53,6 +57,7 @@ impl Family {
                 | (Family::FuzzyPid, ControllerConfig::FuzzyPid(_))
                 | (Family::Scheduled, ControllerConfig::Scheduled(_))
                 | (Family::Balance, ControllerConfig::Balance(_))
+                | (Family::FuzzyPidRules, ControllerConfig::FuzzyPid(_))
         )
     }
 }
@@ -123,12 +128,50 @@ const COMMON: [ParamDef; 2] = [
     ),
 ];
 
+/// Rule genes of the fuzzy-pid-rules family, row (acceleration set) then column.
+const KP_RULES: [&str; 25] = [
+    "kp_r11", "kp_r12", "kp_r13", "kp_r14", "kp_r15", "kp_r21", "kp_r22", "kp_r23", "kp_r24",
+    "kp_r25", "kp_r31", "kp_r32", "kp_r33", "kp_r34", "kp_r35", "kp_r41", "kp_r42", "kp_r43",
+    "kp_r44", "kp_r45", "kp_r51", "kp_r52", "kp_r53", "kp_r54", "kp_r55",
+];
+const KI_RULES: [&str; 25] = [
+    "ki_r11", "ki_r12", "ki_r13", "ki_r14", "ki_r15", "ki_r21", "ki_r22", "ki_r23", "ki_r24",
+    "ki_r25", "ki_r31", "ki_r32", "ki_r33", "ki_r34", "ki_r35", "ki_r41", "ki_r42", "ki_r43",
+    "ki_r44", "ki_r45", "ki_r51", "ki_r52", "ki_r53", "ki_r54", "ki_r55",
+];
+
 const BP: [&str; SCHEDULE_GENES] = ["bp1", "bp2", "bp3", "bp4"];
 const VALUE: [&str; SCHEDULE_GENES] = ["value1", "value2", "value3", "value4"];
 
 /// The parameters of a family, in genome order, with spec §4.5 default ranges. The
 /// scheduled controller's units and ranges follow its base's input and output.
 pub fn params(f: Family, base: &ControllerConfig) -> Vec<ParamDef> {
+    if f == Family::FuzzyPidRules {
+        let mut v = params(Family::FuzzyPid, base);
+        let common = v.split_off(v.len() - COMMON.len());
+        for n in KP_RULES {
+            v.push(p(
+                n,
+                "-",
+                0.0,
+                1.0,
+                Scale::Linear,
+                "Kp rule consequent λ (0 = S, 1 = B)",
+            ));
+        }
+        for n in KI_RULES {
+            v.push(p(
+                n,
+                "-",
+                0.0,
+                1.0,
+                Scale::Linear,
+                "Ki rule consequent λ (0 = S, 1 = B)",
+            ));
+        }
+        v.extend(common);
+        return v;
+    }
     let mut v = match f {
         Family::Scheduled => {
             let (input, output) = match base {
@@ -201,7 +244,7 @@ pub fn params(f: Family, base: &ControllerConfig) -> Vec<ParamDef> {
                 "filtered derivative gain",
             ),
         ],
-        Family::FuzzyPid => vec![
+        Family::FuzzyPid | Family::FuzzyPidRules => vec![
             p(
                 "kp_s",
                 "kg",
@@ -360,6 +403,16 @@ pub fn base_values(c: &ControllerConfig, ft: &ForceTrackingConfig, f: Family) ->
             v
         }
         (Family::Balance, ControllerConfig::Balance(b)) => vec![b.gain],
+        (Family::FuzzyPidRules, ControllerConfig::FuzzyPid(z)) => {
+            let mut v = base_values(c, ft, Family::FuzzyPid);
+            v.truncate(v.len() - 2);
+            for rules in [&z.kp_rules, &z.ki_rules] {
+                for row in rules.iter().take(5) {
+                    v.extend(row.iter().take(5).map(|r| r.lambda()));
+                }
+            }
+            v
+        }
         _ => unreachable!("base controller family checked in Codec::new"),
     };
     v.push(ft.kp_a_per_n);
@@ -385,6 +438,7 @@ impl Codec {
                 mode: BalanceMode::Continuous,
                 gain: 1.0,
             }),
+            (Family::FuzzyPidRules, _) => ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
         };
         if let ControllerConfig::Scheduled(c) = &base {
             if c.breakpoints.len() != SCHEDULE_GENES {
@@ -457,6 +511,12 @@ impl Codec {
         let ordered = match family {
             Family::Pid | Family::Balance => vec![],
             Family::Scheduled => vec![vec![1, 2, 3, 4]],
+            Family::FuzzyPidRules => vec![
+                vec![0, 1, 2],
+                vec![3, 4, 5],
+                vec![8, 9, 10],
+                vec![11, 12, 13],
+            ],
             Family::FuzzyPid => vec![
                 vec![0, 1, 2],
                 vec![3, 4, 5],
@@ -498,6 +558,14 @@ impl Codec {
                 z.accel_breakpoints[1..4].copy_from_slice(&x[8..11]);
                 z.vel_breakpoints[1..4].copy_from_slice(&x[11..14]);
                 z.kd = x[14];
+                if self.family == Family::FuzzyPidRules {
+                    for j in 0..5 {
+                        for k in 0..5 {
+                            z.kp_rules[j][k] = Rule::Value(x[15 + 5 * j + k]);
+                            z.ki_rules[j][k] = Rule::Value(x[40 + 5 * j + k]);
+                        }
+                    }
+                }
                 ControllerConfig::FuzzyPid(z)
             }
             ControllerConfig::Scheduled(c) => {
@@ -537,8 +605,20 @@ mod tests {
             Family::FuzzyPid,
             Family::Scheduled,
             Family::Balance,
+            Family::FuzzyPidRules,
         ] {
             let base = match fam {
+                Family::FuzzyPidRules => {
+                    let mut z = FuzzyPidConfig::default();
+                    for rules in [&mut z.kp_rules, &mut z.ki_rules] {
+                        for row in rules.iter_mut() {
+                            for r in row.iter_mut() {
+                                *r = Rule::Value(r.lambda());
+                            }
+                        }
+                    }
+                    ControllerConfig::FuzzyPid(z)
+                }
                 Family::Pid => ControllerConfig::Pid(PidConfig::default()),
                 Family::FuzzyPid => ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
                 Family::Scheduled => ControllerConfig::Scheduled(ScheduledConfig::default()),

@@ -178,6 +178,18 @@ fn bad_isolation_controller_settings_name_the_key() {
             "[controller]\nkind = \"balance\"\nmode = \"continuous\"\ngain = 1.5\n",
             "controller.gain",
         ),
+        (
+            "[controller]\nkind = \"fuzzy-pid\"\ninputs = \"envelope\"\nenvelope_tau_s = -1.0\naccel_norm_m_s2 = 5.0\nvel_norm_m_s = 0.05\naccel_breakpoints = [0.0, 1.0]\nvel_breakpoints = [0.0, 1.0]\nkp_out = [1.0, 2.0, 3.0]\nki_out = [1.0, 2.0, 3.0]\nkp_rules = [[\"S\", \"B\"], [0.5, 1.0]]\nki_rules = [[\"S\", \"B\"], [0.5, 1.0]]\n",
+            "controller.envelope_tau_s",
+        ),
+        (
+            "[controller]\nkind = \"fuzzy-pid\"\naccel_norm_m_s2 = 5.0\nvel_norm_m_s = 0.05\naccel_breakpoints = [0.0, 1.0]\nvel_breakpoints = [0.0, 1.0]\nkp_out = [1.0, 2.0, 3.0]\nki_out = [1.0, 2.0, 3.0]\nkp_rules = [[\"S\", \"B\"], [0.5, 1.5]]\nki_rules = [[\"S\", \"B\"], [0.5, 1.0]]\n",
+            "controller.kp_rules[1][1]",
+        ),
+        (
+            "[controller]\nkind = \"fuzzy-pid\"\naccel_norm_m_s2 = 5.0\nvel_norm_m_s = 0.05\naccel_breakpoints = [0.0, 1.0]\nvel_breakpoints = [0.0, 1.0]\nkp_out = [1.0, 2.0, 3.0]\nki_out = [1.0, 2.0, 3.0]\nkp_rules = [[\"S\", \"B\"]]\nki_rules = [[\"S\", \"B\"], [0.5, 1.0]]\n",
+            "controller.kp_rules",
+        ),
     ] {
         let p = tmp.path().join("rig.toml");
         std::fs::write(&p, format!("{}{table}{}", &rig[..start], &rig[end..])).unwrap();
@@ -213,30 +225,40 @@ fn balance_logic_switches_with_the_sign_of_z_times_zdot() {
 }
 
 /// The mission of spec §4.6, on the committed golden gain sets: on the band objective the
-/// GA-tuned scheduled controller beats the best constant current (a 1-D search over
-/// [0, I_max]) by at least 10 %, and comes within 1 % of the hindsight oracle schedule.
+/// GA-tuned scheduled controller and the fuzzy PID with envelope inputs and tuned rules beat
+/// the best constant current (a 1-D search over [0, I_max]) by at least 10 %, and the
+/// scheduler comes within 1 % of the hindsight oracle schedule.
 #[test]
-fn tuned_scheduler_beats_every_constant_current_on_the_band() {
+fn tuned_band_controllers_beat_every_constant_current() {
     use mrtune::objective::{best_constant_current, oracle_schedule};
-    let text =
-        std::fs::read_to_string(root().join("results/golden/isolation_scheduled.json")).unwrap();
-    let g: mrtune::objective::run::GainSet = serde_json::from_str(&text).unwrap();
     let ev = band();
     let ft = RigConfig::default().force_tracking;
     let (i_best, best) = best_constant_current(&ev, &ft);
-    let tuned = ev.score(&g.controller_config, &g.force_tracking).cost;
-    assert_eq!(tuned, g.objective.cost, "the golden set scores as recorded");
-    let gain = (best.cost - tuned) / best.cost;
-    assert!(
-        gain >= 0.10,
-        "tuned {tuned} vs best constant {} ({i_best} A): {:.1} %",
-        best.cost,
-        100.0 * gain
-    );
-    let oracle = oracle_schedule(&ev, &ft);
-    assert!(tuned < oracle * 1.01, "tuned {tuned}, oracle {oracle}");
     // the best constant current is the damper at 0 A (spec §4.6: J rises with current)
     assert!(i_best < 1e-6, "{i_best}");
+    let oracle = oracle_schedule(&ev, &ft);
+    for (file, near_oracle) in [
+        ("isolation_scheduled.json", true),
+        ("isolation_fuzzy_rules.json", false),
+    ] {
+        let text = std::fs::read_to_string(root().join("results/golden").join(file)).unwrap();
+        let g: mrtune::objective::run::GainSet = serde_json::from_str(&text).unwrap();
+        let tuned = ev.score(&g.controller_config, &g.force_tracking).cost;
+        assert_eq!(tuned, g.objective.cost, "{file} scores as recorded");
+        let gain = (best.cost - tuned) / best.cost;
+        assert!(
+            gain >= 0.10,
+            "{file}: tuned {tuned} vs best constant {} ({i_best} A): {:.1} %",
+            best.cost,
+            100.0 * gain
+        );
+        if near_oracle {
+            assert!(
+                tuned < oracle * 1.01,
+                "{file}: tuned {tuned}, oracle {oracle}"
+            );
+        }
+    }
 }
 
 /// `mrtune sweep`: JSON with the per-DOF and transmitted-force ratios, the crossover √2·f_n,
