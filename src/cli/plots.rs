@@ -329,3 +329,97 @@ pub fn run_plots(
         .collect::<Result<Vec<()>>>()?;
     Ok(())
 }
+
+/// Bounce acceleration, mean coil current and total transmitted force against time: the
+/// passive mount (grey) against a controller (blue), over the whole run, decimated to about
+/// two points per pixel. The picture of what a controller does through a run-up.
+pub fn signals(path: &Path, title: &str, passive: &MemoryTrace, ctrl: &MemoryTrace) -> Result<()> {
+    ensure_font();
+    let width = 1100u32;
+    let root = BitMapBackend::new(path, (width, 950)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let (top, rest) = root.split_vertically(40);
+    top.draw(&Text::new(title.to_string(), (12, 10), ("sans-serif", 22)))
+        .map_err(err)?;
+    let grey = RGBColor(120, 120, 120);
+    for (k, (name, col)) in [("passive mount", grey), ("controller", BLUE)]
+        .into_iter()
+        .enumerate()
+    {
+        let x = 760 + 160 * k as i32;
+        top.draw(&PathElement::new(
+            vec![(x, 22), (x + 30, 22)],
+            col.stroke_width(2),
+        ))
+        .map_err(err)?;
+        top.draw(&Text::new(name, (x + 36, 14), ("sans-serif", 15)))
+            .map_err(err)?;
+    }
+    let panels = rest.split_evenly((3, 1));
+    let step = (ctrl.t.len() / (2 * width as usize)).max(1);
+    let t_end = ctrl.t.last().copied().unwrap_or(1.0).max(1e-9);
+    let mean_i = |tr: &MemoryTrace, k: usize| -> f64 {
+        let i = &tr.i[k];
+        if i.is_empty() {
+            0.0
+        } else {
+            i.iter().sum::<f64>() / i.len() as f64
+        }
+    };
+    type Pick = fn(&MemoryTrace, usize) -> f64;
+    let rows: [(&str, Pick, bool); 3] = [
+        ("bounce acceleration z̈ [m/s²]", |tr, k| tr.acc[k][0], true),
+        ("mean coil current [A]", |_, _| 0.0, false),
+        ("transmitted force F_T [N]", |tr, k| tr.ft_total[k], true),
+    ];
+    for (p, (label, pick, with_passive)) in panels.iter().zip(rows) {
+        let series = |tr: &MemoryTrace, current: bool| -> Vec<(f64, f64)> {
+            (0..tr.t.len())
+                .step_by(step)
+                .map(|k| (tr.t[k], if current { mean_i(tr, k) } else { pick(tr, k) }))
+                .collect()
+        };
+        let current = !with_passive;
+        let c = series(ctrl, current);
+        let ps = if with_passive {
+            series(passive, false)
+        } else {
+            Vec::new()
+        };
+        let ymax = c
+            .iter()
+            .chain(&ps)
+            .map(|(_, y)| y.abs())
+            .filter(|y| y.is_finite())
+            .fold(0.0_f64, f64::max)
+            .max(1e-9)
+            * 1.05;
+        let ymin = if current { 0.0 } else { -ymax };
+        let mut chart = ChartBuilder::on(p)
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..t_end, ymin..ymax)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("time [s]")
+            .y_desc(label)
+            .y_label_formatter(&|y| {
+                let v = if y.abs() < 1e-12 { 0.0 } else { *y };
+                format!("{v:.2}")
+            })
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(err)?;
+        if !ps.is_empty() {
+            chart
+                .draw_series(LineSeries::new(ps, grey.stroke_width(1)))
+                .map_err(err)?;
+        }
+        chart
+            .draw_series(LineSeries::new(c, BLUE.stroke_width(1)))
+            .map_err(err)?;
+    }
+    root.present().map_err(err)
+}

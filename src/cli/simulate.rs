@@ -11,7 +11,7 @@ use super::util::{ensure_new, load_damper, load_rig};
 use super::{input, io, CliResult};
 use mrtune::config::{ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, SkyhookConfig};
 use mrtune::sim::report::{compare, ScenarioReport};
-use mrtune::sim::{Simulator, TraceSink};
+use mrtune::sim::{MemoryTrace, Simulator, TraceSink};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ControllerKind {
@@ -65,9 +65,24 @@ pub struct Args {
     /// Integrator step [s].
     #[arg(long)]
     dt: Option<f64>,
+    /// Simulate the gains of this gain set (best.json): its controller and force loop, on its
+    /// rig and with its objective's frequencies and simulation settings unless overridden.
+    #[arg(long, conflicts_with_all = ["controller", "current", "kp", "ki", "kd"])]
+    gains: Option<PathBuf>,
+    /// Engine run-up: the speed ramps linearly from this frequency [Hz] to each scenario's
+    /// over `--ramp` seconds (needs --ramp).
+    #[arg(long, requires = "ramp")]
+    run_up_from: Option<f64>,
+    /// Duration of the run-up ramp [s].
+    #[arg(long, requires = "run_up_from")]
+    ramp: Option<f64>,
     /// Write the time series of every scenario to this CSV file.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Plot bounce acceleration, coil current and transmitted force against time (passive
+    /// against the controller), one PNG per scenario: FILE.png, or FILE_<f>Hz.png for several.
+    #[arg(long)]
+    plot: Option<PathBuf>,
     /// Overwrite an existing trace file.
     #[arg(long)]
     force: bool,
@@ -78,10 +93,34 @@ pub struct Args {
 
 /// Applies the command-line overrides to the rig config and validates the result.
 fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
-    let mut cfg = match &a.config {
-        Some(p) => load_rig(p)?,
-        None => RigConfig::default(),
+    let gains = a.gains.as_deref().map(super::verify::load).transpose()?;
+    let mut cfg = match (&a.config, &gains) {
+        (Some(p), _) => load_rig(p)?,
+        (None, Some(g)) => {
+            // the gain set's own rig and objective settings, as `verify` simulates them
+            let mut r = g.rig.clone();
+            if let Some(s) = g.objective_config.simulation {
+                r.simulation = s;
+            }
+            if let Some(ru) = g.objective_config.run_up {
+                r.excitation.run_up = Some(ru);
+            }
+            r.excitation.frequencies_hz = g.objective_config.frequencies_hz.clone();
+            r.excitation.sweep = None;
+            r
+        }
+        (None, None) => RigConfig::default(),
     };
+    if let Some(g) = &gains {
+        cfg.controller = g.controller_config.clone();
+        cfg.force_tracking = g.force_tracking;
+    }
+    if let (Some(from), Some(ramp)) = (a.run_up_from, a.ramp) {
+        cfg.excitation.run_up = Some(mrtune::config::RunUpConfig {
+            from_hz: from,
+            ramp_s: ramp,
+        });
+    }
     if let Some(p) = &a.damper {
         cfg.damper = load_damper(p)?;
     }
@@ -252,6 +291,41 @@ pub fn run(a: Args) -> CliResult {
             .map_err(io)?;
     }
 
+    if let Some(p) = &a.plot {
+        let many = scenarios.len() > 1;
+        for sc in &scenarios {
+            let path = if many {
+                let stem = p
+                    .file_stem()
+                    .map_or("plot".into(), |s| s.to_string_lossy().into_owned());
+                p.with_file_name(format!("{stem}_{}Hz.png", sc.frequency_hz))
+            } else {
+                p.clone()
+            };
+            ensure_new(&path, a.force)?;
+            let pas = sim.passive();
+            let mut tp = MemoryTrace::default();
+            let _ = pas.run_traced(sc, &mut pas.workspace(), &mut tp);
+            let mut tc = MemoryTrace::default();
+            let _ = sim.run_traced(sc, &mut sim.workspace(), &mut tc);
+            super::plots::signals(
+                &path,
+                &format!(
+                    "{} at {} Hz{}",
+                    name,
+                    sc.frequency_hz,
+                    cfg.excitation.run_up.map_or(String::new(), |r| format!(
+                        ", run-up from {} Hz over {} s",
+                        r.from_hz, r.ramp_s
+                    ))
+                ),
+                &tp,
+                &tc,
+            )
+            .map_err(|e| io(e.context(format!("writing {}", path.display()))))?;
+            eprintln!("wrote {}", path.display());
+        }
+    }
     match a.format {
         Format::Json => {
             let out = serde_json::json!({ "scenarios": reports });

@@ -350,3 +350,58 @@ fn band_run_writes_its_sweep_and_verifies() {
         "{c}"
     );
 }
+
+/// `simulate --gains` re-simulates a gain set on its own rig and objective settings, so its
+/// JSON equals the gain set's recorded scenarios bit for bit, for every controller family;
+/// `--plot` draws the run-up picture of the README.
+#[test]
+fn simulate_gains_reproduces_the_recorded_metrics_bit_for_bit() {
+    for name in [
+        "pid",
+        "fuzzy_pid",
+        "isolation_scheduled",
+        "isolation_balance",
+        "isolation_fuzzy_rules",
+    ] {
+        let path = root().join(format!("results/golden/{name}.json"));
+        let g: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let o = run(&[
+            "simulate",
+            "--gains",
+            path.to_str().unwrap(),
+            "--format",
+            "json",
+        ]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let now = v["scenarios"].as_array().unwrap();
+        let rec = g["scenarios"].as_array().unwrap();
+        assert_eq!(now.len(), rec.len(), "{name}");
+        for (a, b) in now.iter().zip(rec) {
+            for k in ["rms", "peak", "mean_current_a", "transmitted_force_rms_n"] {
+                assert_eq!(a[k], b[k], "{name} {} {k}", b["label"]);
+            }
+        }
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let png = tmp.path().join("runup.png");
+    let path = root().join("results/golden/isolation_scheduled.json");
+    let o = run(&[
+        "simulate",
+        "--gains",
+        path.to_str().unwrap(),
+        "--freq",
+        "20",
+        "--run-up-from",
+        "0",
+        "--ramp",
+        "3",
+        "--duration",
+        "4",
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+}
