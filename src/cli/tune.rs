@@ -51,6 +51,14 @@ pub struct Args {
     force: bool,
 }
 
+/// Writes a line to stderr, ignoring failures: a closed terminal or pipe must not end a run
+/// (SIGPIPE stays ignored in `tune`, and `eprintln!` would panic on EPIPE).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stderr(), $($arg)*);
+    }};
+}
+
 /// File names inside a results folder.
 pub const RESOLVED: &str = "config.resolved.toml";
 pub const CHECKPOINT: &str = "checkpoint.bin";
@@ -138,8 +146,8 @@ impl Job {
     fn describe(&self) -> String {
         match self {
             Job::Model { run, problem } => format!(
-                "tuning {:?} on {} scenario(s) ({})",
-                run.controller,
+                "tuning {} on {} scenario(s) ({})",
+                run.controller.label(),
                 problem.evaluator.prepared.len(),
                 problem.evaluator.labels().join(", ")
             ),
@@ -442,17 +450,25 @@ impl RunObserver<'_> {
                 )
             })
             .unwrap_or_default();
+        // a long genome would fill the terminal: the first few genes, then a count
+        const SHOWN: usize = 6;
         let genes = best
             .map(|b| {
-                self.names
+                let all: Vec<String> = self
+                    .names
                     .iter()
                     .zip(&self.units)
                     .zip(&b.genes)
                     .zip(&self.free)
                     .filter(|(_, free)| **free)
                     .map(|(((n, u), v), _)| format!("{n} = {v:.5} {u}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                    .collect();
+                let more = all.len().saturating_sub(SHOWN);
+                let mut text = all.into_iter().take(SHOWN).collect::<Vec<_>>().join(", ");
+                if more > 0 {
+                    text.push_str(&format!(", … {more} more in evaluations.jsonl"));
+                }
+                text
             })
             .unwrap_or_default();
         format!(
@@ -517,7 +533,7 @@ impl Observer for RunObserver<'_> {
             }
             None => {
                 if self.last_log.elapsed() >= Duration::from_secs(2) || g == 0 {
-                    eprintln!("[{:>8.1}s] {line}", t.elapsed.as_secs_f64());
+                    say!("[{:>8.1}s] {line}", t.elapsed.as_secs_f64());
                     self.last_log = Instant::now();
                 }
             }
@@ -529,7 +545,7 @@ impl Observer for RunObserver<'_> {
         let msg = e.to_string();
         match &self.bar {
             Some(b) => b.println(msg),
-            None => eprintln!("{msg}"),
+            None => say!("{msg}"),
         }
     }
 }
@@ -614,7 +630,7 @@ pub fn run(a: Args) -> CliResult {
                 if max_time.is_some() {
                     engine.state.finished = None;
                 } else {
-                    eprintln!(
+                    say!(
                         "note: this run was stopped by its wall-clock budget; pass --max-time to continue it"
                     );
                 }
@@ -623,7 +639,7 @@ pub fn run(a: Args) -> CliResult {
         } else {
             // killed before its first checkpoint: config.resolved.toml is all it takes to start
             // again from generation 0, which is exactly where the run began
-            eprintln!(
+            say!(
                 "note: {} has no checkpoint yet; starting the run again from generation 0",
                 dir.display()
             );
@@ -684,7 +700,7 @@ pub fn run(a: Args) -> CliResult {
                 return Err(input(anyhow!("{} {why}", dir.display())));
             }
             let n = folder::clear_run_files(&dir)?;
-            eprintln!(
+            say!(
                 "--force: removed {n} file(s) of the previous run in {}",
                 dir.display()
             );
@@ -734,7 +750,7 @@ pub fn run(a: Args) -> CliResult {
         b.set_position(engine.state.generation);
         b
     });
-    eprintln!(
+    say!(
         "mrtune {}: {}, seed {}, population {}, {} free gene(s); results in {}",
         env!("CARGO_PKG_VERSION"),
         job.describe(),
@@ -793,7 +809,7 @@ pub fn run(a: Args) -> CliResult {
     let plots = !interrupted && job.output().plots;
     if engine.best().is_none() {
         // stopped before one generation was complete: there is no result to report yet
-        eprintln!(
+        say!(
             "interrupted before generation 0 was evaluated: checkpoint saved; continue with `mrtune tune --resume {}`",
             dir.display()
         );
@@ -828,7 +844,7 @@ pub fn run(a: Args) -> CliResult {
         } else {
             130
         };
-        eprintln!(
+        say!(
             "interrupted: checkpoint saved; continue with `mrtune tune --resume {}`",
             dir.display()
         );
@@ -853,7 +869,7 @@ fn finish(
     write_atomic(&dir.join(BEST), format!("{json}\n").as_bytes())?;
     let summary = super::report::summary_markdown(&best, &base, r, dir);
     write_atomic(&dir.join(SUMMARY), summary.as_bytes())?;
-    println!("{summary}");
+    let _ = writeln!(std::io::stdout(), "{summary}");
     if plots {
         pool.install(|| super::plots::run_plots(dir, problem, &best, &r.best.genes, history))
             .map_err(|e| io(e.context("rendering plots")))?;
@@ -915,7 +931,7 @@ fn finish_external(
         s.push_str(&format!("| {} | {:.9} |\n", g.name, v));
     }
     write_atomic(&dir.join(SUMMARY), s.as_bytes())?;
-    println!("{s}");
+    let _ = writeln!(std::io::stdout(), "{s}");
     if plots {
         super::plots::convergence(&dir.join("convergence.png"), history)
             .map_err(|e| io(e.context("rendering plots")))?;
