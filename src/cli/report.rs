@@ -22,8 +22,18 @@ pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path
         best.objective.name
     ));
     s.push_str(&format!(
-        "- seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n",
-        r.seed, r.generations, r.evaluations, r.cache_hits, best.termination
+        "- {} (algorithm `{}`), seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n",
+        match best.optimizer {
+            mrtune::ga::Algorithm::Ga => "genetic algorithm",
+            mrtune::ga::Algorithm::Cmaes(_) => "CMA-ES with IPOP restarts",
+            mrtune::ga::Algorithm::Shade(_) => "SHADE adaptive differential evolution",
+        },
+        best.optimizer.name(),
+        r.seed,
+        r.generations,
+        r.evaluations,
+        r.cache_hits,
+        best.termination
     ));
     s.push_str(&format!(
         "- objective J = {:.6} (fitness C_p − J = {:.6}), violation {}, {}\n",

@@ -226,9 +226,18 @@ impl Resolved {
 /// Reads a run config and inlines every file it names.
 pub fn resolve(path: &Path) -> Result<Resolved, Failure> {
     let text = read_text(path)?;
-    let rc = RunConfig::from_toml(&text)
+    let mut rc = RunConfig::from_toml(&text)
         .with_context(|| format!("invalid run config {}", path.display()))
         .map_err(input)?;
+    if let Some(a) = rc.optimizer.take() {
+        if rc.ga.algorithm != mrtune::ga::Algorithm::Ga {
+            return Err(input(anyhow!(
+                "invalid run config {}: the algorithm is set twice (`[optimizer]` and `ga.algorithm`); keep `[optimizer]`",
+                path.display()
+            )));
+        }
+        rc.ga.algorithm = a;
+    }
     let dir = path.parent().unwrap_or(Path::new("."));
     let objective = match &rc.objective {
         ObjectiveRef::Command(c) => {
@@ -751,9 +760,10 @@ pub fn run(a: Args) -> CliResult {
         b
     });
     say!(
-        "mrtune {}: {}, seed {}, population {}, {} free gene(s); results in {}",
+        "mrtune {}: {}, {}, seed {}, population {}, {} free gene(s); results in {}",
         env!("CARGO_PKG_VERSION"),
         job.describe(),
+        job.ga().algorithm.name(),
         job.seed(),
         job.ga().population,
         problem.genes().free().len(),

@@ -121,7 +121,12 @@ pub fn from_bytes(bytes: &[u8], fingerprint: &str) -> Result<Engine, CheckpointE
         return Err(CheckpointError::ProblemMismatch);
     }
     let n = p.state.genomes.len();
-    if n != p.config.population || p.state.genomes.iter().any(|g| g.len() != p.genes.len()) {
+    // CMA-ES changes its population on restarts; the GA and SHADE keep theirs
+    let shape_ok = match p.config.algorithm {
+        super::Algorithm::Cmaes(_) => n >= 1,
+        _ => n == p.config.population,
+    };
+    if !shape_ok || p.state.genomes.iter().any(|g| g.len() != p.genes.len()) {
         return Err(CheckpointError::Invalid("population shape".into()));
     }
     if !(p.state.evals.is_empty() || p.state.evals.len() == n) {

@@ -212,6 +212,47 @@ pub struct GaConfig {
     /// Evaluations remembered (FIFO) so clones and elites are never re-evaluated.
     #[serde(default = "default_cache")]
     pub cache_capacity: usize,
+    /// The search algorithm that proposes each generation (default: this GA). The executor
+    /// (evaluation, cache, history, termination, polish, checkpoints) is shared by all.
+    #[serde(default, skip_serializing_if = "Algorithm::is_ga")]
+    pub algorithm: Algorithm,
+}
+
+/// Which algorithm proposes the genomes of each generation.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// The generational GA configured by the `[ga]` operators.
+    #[default]
+    Ga,
+    /// CMA-ES with IPOP restarts ([`super::cmaes`]); `population` is its first λ.
+    Cmaes(super::cmaes::CmaesConfig),
+    /// SHADE adaptive differential evolution ([`super::shade`]); `population` is NP.
+    Shade(super::shade::ShadeConfig),
+}
+
+impl Algorithm {
+    fn is_ga(&self) -> bool {
+        matches!(self, Algorithm::Ga)
+    }
+
+    /// The algorithm's name for reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Algorithm::Ga => "ga",
+            Algorithm::Cmaes(_) => "cmaes",
+            Algorithm::Shade(_) => "shade",
+        }
+    }
+}
+
+/// The state an algorithm other than the GA carries between generations.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub enum AlgoState {
+    #[default]
+    None,
+    Cmaes(super::cmaes::CmaState),
+    Shade(super::shade::ShadeState),
 }
 
 impl Default for GaConfig {
@@ -231,6 +272,7 @@ impl Default for GaConfig {
                 ..Termination::default()
             },
             cache_capacity: default_cache(),
+            algorithm: Algorithm::Ga,
         }
     }
 }
@@ -282,6 +324,22 @@ impl GaConfig {
         }
         if let Some(w) = self.mutation.check() {
             return bad("mutation", w);
+        }
+        match &self.algorithm {
+            Algorithm::Ga => {}
+            Algorithm::Cmaes(c) => {
+                if let Some(w) = c.check() {
+                    return bad("algorithm", w);
+                }
+            }
+            Algorithm::Shade(c) => {
+                if let Some(w) = c.check() {
+                    return bad("algorithm", w);
+                }
+                if self.population < 4 {
+                    return bad("population", "SHADE needs a population >= 4".into());
+                }
+            }
         }
         if let Constraints::Penalty { weight } = self.constraints {
             if !(weight.is_finite() && weight >= 0.0) {
@@ -402,6 +460,9 @@ pub struct GaState {
     /// How many individuals that re-seed replaced.
     #[serde(default)]
     pub reseeded_count: usize,
+    /// The state of a non-GA algorithm.
+    #[serde(default)]
+    pub algo: AlgoState,
 }
 
 /// What happened, for observers.
@@ -611,6 +672,7 @@ impl Engine {
                 polished: false,
                 reseeded: false,
                 reseeded_count: 0,
+                algo: AlgoState::None,
             },
         })
     }
@@ -880,6 +942,93 @@ impl Engine {
             !self.state.evals.is_empty(),
             "breed() needs an evaluated generation"
         );
+        match self.config.algorithm {
+            Algorithm::Ga => self.breed_ga(),
+            Algorithm::Cmaes(c) => self.breed_cmaes(&c),
+            Algorithm::Shade(c) => self.breed_shade(&c),
+        }
+    }
+
+    /// Maps unit points of the free genes to genomes (repaired) and starts the generation.
+    fn next_generation(&mut self, units: Vec<Vec<f64>>) {
+        let base: Vec<f64> = self.genes.genes.iter().map(|g| g.midpoint()).collect();
+        let nf = self.free.len();
+        let next = units
+            .iter()
+            .map(|u| self.child(&base, u, &vec![true; nf]))
+            .collect();
+        self.state.reseeded = false;
+        self.state.genomes = next;
+        self.state.evals.clear();
+        self.state.generation += 1;
+    }
+
+    /// CMA-ES: generation 0 (the GA's initial design) sets the first mean by weighted
+    /// recombination of its best half; later generations update the distribution, and a
+    /// stalled distribution restarts with a larger population (IPOP).
+    fn breed_cmaes(&mut self, cfg: &super::cmaes::CmaesConfig) {
+        use super::cmaes::CmaState;
+        let seed = self.state.seed;
+        let gen_next = self.state.generation + 1;
+        let c = self.config.constraints;
+        let floor: Vec<f64> = self
+            .free
+            .iter()
+            .map(|&j| match self.genes.genes[j].kind {
+                super::genes::GeneKind::Integer { lo, hi } => 0.5 / ((hi - lo + 1) as f64),
+                _ => 0.0,
+            })
+            .collect();
+        let mut st = match std::mem::take(&mut self.state.algo) {
+            AlgoState::Cmaes(mut st) => {
+                let restart = st.update(&self.state.evals, &c);
+                if restart && cfg.ipop {
+                    st = st.restart(cfg, seed, gen_next);
+                }
+                st
+            }
+            _ => {
+                let rank = self.ranking();
+                let n0 = rank.len();
+                let lambda = self.config.population;
+                let mut st =
+                    CmaState::start(vec![0.5; self.free.len()], lambda, cfg.sigma0, floor, 0);
+                let mu = st.mu.min(n0);
+                let mut mean = vec![0.0; self.free.len()];
+                let wsum: f64 = st.weights.iter().take(mu).sum();
+                for (w, &i) in st.weights.iter().zip(&rank).take(mu) {
+                    let u = self.units(&self.state.genomes[i]);
+                    for (m, x) in mean.iter_mut().zip(&u) {
+                        *m += w / wsum * x;
+                    }
+                }
+                st.mean = mean;
+                st
+            }
+        };
+        let units = st.sample(seed, gen_next);
+        self.state.algo = AlgoState::Cmaes(st);
+        self.next_generation(units);
+    }
+
+    /// SHADE: selection between parents and the told trials, memory update, new trials.
+    fn breed_shade(&mut self, cfg: &super::shade::ShadeConfig) {
+        use super::shade::ShadeState;
+        let seed = self.state.seed;
+        let gen_next = self.state.generation + 1;
+        let c = self.config.constraints;
+        let mut st = match std::mem::take(&mut self.state.algo) {
+            AlgoState::Shade(st) => st,
+            _ => ShadeState::new(cfg),
+        };
+        let units: Vec<Vec<f64>> = self.state.genomes.iter().map(|g| self.units(g)).collect();
+        let trials = st.next(cfg, &c, units, &self.state.evals, seed, gen_next);
+        self.state.algo = AlgoState::Shade(st);
+        self.next_generation(trials);
+    }
+
+    /// The GA's breeding step.
+    fn breed_ga(&mut self) {
         let n = self.config.population;
         let gen_next = self.state.generation + 1;
         let seed = self.state.seed;

@@ -9,15 +9,17 @@
 //! [`Evaluation::objectives`]; a CMA-ES engine implements the same ask/tell over a `Problem`.
 
 pub mod checkpoint;
+pub mod cmaes;
 pub mod engine;
 pub mod genes;
 pub mod operators;
 pub mod samples;
+pub mod shade;
 
 pub use engine::{
-    better, Constraints, Control, Engine, Evaluation, Event, GaConfig, GaError, GaResult, GaState,
-    GenerationStats, Individual, Init, Observer, Polish, Problem, Quiet, Report, StallReseed,
-    Termination, TerminationReason, Timing,
+    better, AlgoState, Algorithm, Constraints, Control, Engine, Evaluation, Event, GaConfig,
+    GaError, GaResult, GaState, GenerationStats, Individual, Init, Observer, Polish, Problem,
+    Quiet, Report, StallReseed, Termination, TerminationReason, Timing,
 };
 pub use genes::{Gene, GeneKind, GeneSet, Scale};
 pub use operators::{Crossover, Mutation, Selection};

@@ -1,5 +1,6 @@
 //! Canonical test problems with known optima (sphere, Rosenbrock, Rastrigin, Ackley, a bound
-//! optimum and a constrained problem), used by tests and benchmarks.
+//! optimum, a constrained problem, and rotated ellipsoid and Rosenbrock that no
+//! coordinate-wise operator can exploit), used by tests and benchmarks.
 
 use super::engine::{Evaluation, Problem};
 use super::genes::{Gene, GeneSet, Scale};
@@ -19,6 +20,33 @@ pub enum Function {
     BoundOptimum,
     /// min Σ x² s.t. Σ x ≥ n (g = n − Σ x ≤ 0), optimum n at x = 1, bounds [−5, 5].
     Constrained,
+    /// Σ 10^(6 i/(n−1)) z_i², z = R x with a fixed rotation R: condition 1e6, not
+    /// separable; optimum 0 at 0, bounds [−5, 5].
+    RotatedEllipsoid,
+    /// Rosenbrock of z = R (x − 1) + 1: optimum 0 at x = 1, bounds [−5, 5].
+    RotatedRosenbrock,
+}
+
+/// A fixed random rotation (Gram–Schmidt of a seeded Gaussian matrix), row-major.
+fn rotation(n: usize) -> Vec<f64> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x005E_ED0F_0123);
+    let mut q: Vec<Vec<f64>> = Vec::with_capacity(n);
+    while q.len() < n {
+        let mut v: Vec<f64> = (0..n).map(|_| StandardNormal.sample(&mut rng)).collect();
+        for u in &q {
+            let d: f64 = v.iter().zip(u).map(|(a, b)| a * b).sum();
+            for (x, y) in v.iter_mut().zip(u) {
+                *x -= d * y;
+            }
+        }
+        let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm > 1e-8 {
+            q.push(v.iter().map(|x| x / norm).collect());
+        }
+    }
+    q.concat()
 }
 
 /// A test function as a problem in `dim` dimensions.
@@ -26,6 +54,7 @@ pub enum Function {
 pub struct TestProblem {
     pub function: Function,
     genes: GeneSet,
+    rot: Vec<f64>,
 }
 
 impl TestProblem {
@@ -34,7 +63,10 @@ impl TestProblem {
             Function::Sphere | Function::Rastrigin => (-5.12, 5.12),
             Function::Rosenbrock => (-5.0, 10.0),
             Function::Ackley => (-32.768, 32.768),
-            Function::BoundOptimum | Function::Constrained => (-5.0, 5.0),
+            Function::BoundOptimum
+            | Function::Constrained
+            | Function::RotatedEllipsoid
+            | Function::RotatedRosenbrock => (-5.0, 5.0),
         };
         let genes = GeneSet {
             genes: (0..dim)
@@ -42,7 +74,15 @@ impl TestProblem {
                 .collect(),
             ordered: Vec::new(),
         };
-        TestProblem { function, genes }
+        let rot = match function {
+            Function::RotatedEllipsoid | Function::RotatedRosenbrock => rotation(dim),
+            _ => Vec::new(),
+        };
+        TestProblem {
+            function,
+            genes,
+            rot,
+        }
     }
 
     /// The optimal cost.
@@ -92,6 +132,37 @@ impl TestProblem {
             Function::Constrained => {
                 let g = n - x.iter().sum::<f64>();
                 (x.iter().map(|v| v * v).sum(), g.max(0.0))
+            }
+            Function::RotatedEllipsoid => {
+                let d = x.len();
+                let mut f = 0.0;
+                for i in 0..d {
+                    let z: f64 = (0..d).map(|j| self.rot[i * d + j] * x[j]).sum();
+                    let e = if d > 1 {
+                        6.0 * i as f64 / (d - 1) as f64
+                    } else {
+                        0.0
+                    };
+                    f += libm::pow(10.0, e) * z * z;
+                }
+                (f, 0.0)
+            }
+            Function::RotatedRosenbrock => {
+                let d = x.len();
+                let z: Vec<f64> = (0..d)
+                    .map(|i| {
+                        (0..d)
+                            .map(|j| self.rot[i * d + j] * (x[j] - 1.0))
+                            .sum::<f64>()
+                            + 1.0
+                    })
+                    .collect();
+                (
+                    z.windows(2)
+                        .map(|w| 100.0 * (w[1] - w[0] * w[0]).powi(2) + (1.0 - w[0]).powi(2))
+                        .sum(),
+                    0.0,
+                )
             }
         }
     }

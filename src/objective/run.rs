@@ -93,6 +93,10 @@ pub struct RunConfig {
     #[serde(default)]
     pub genome: BTreeMap<String, GeneSpec>,
     pub ga: GaConfig,
+    /// The search algorithm (`[optimizer] kind = "ga" | "cmaes" | "shade"`); the GA's
+    /// settings stay in `[ga]`, and `ga.population` is CMA-ES's first λ or SHADE's NP.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimizer: Option<crate::ga::Algorithm>,
     #[serde(default)]
     pub output: OutputConfig,
 }
@@ -377,6 +381,9 @@ pub struct GainSet {
     pub evaluations: u64,
     pub termination: String,
     pub config_hash: String,
+    /// The algorithm that found these gains, with its settings.
+    #[serde(default)]
+    pub optimizer: crate::ga::Algorithm,
     pub rig: RigConfig,
     pub objective_config: ObjectiveConfig,
 }
@@ -446,6 +453,7 @@ impl GainSet {
             evaluations: r.evaluations,
             termination: r.reason.to_string(),
             config_hash: run.hash(),
+            optimizer: run.ga.algorithm,
             rig: run.rig.clone(),
             objective_config: run.objective.clone(),
         }

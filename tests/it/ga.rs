@@ -472,3 +472,150 @@ fn cancel_during_the_polish_is_honoured_and_resumes_exactly() {
         assert_eq!(r2.best.eval.cost.to_bits(), full.best.eval.cost.to_bits());
     }
 }
+
+fn algo_config(a: Algorithm, population: usize, evals: u64) -> GaConfig {
+    GaConfig {
+        population,
+        algorithm: a,
+        termination: Termination {
+            max_evaluations: Some(evals),
+            max_generations: Some(5_000),
+            ..Default::default()
+        },
+        ..Default::default()
+    }
+}
+
+/// CMA-ES (IPOP) and SHADE reach known optima, rotated functions included, in 10-D with
+/// 20 000 evaluations, on 5 seeds. Bounds are the measured worst cases of
+/// `cargo run --release --example algo_explore` (CMA-ES: ≤ 6.6e-22 on sphere, Rosenbrock and
+/// both rotated functions; SHADE: ≤ 1.6e-30 sphere, 3.8e-18 rotated ellipsoid, 3.7e-15
+/// Rosenbrock, 3.6e-13 Rastrigin) with several orders of magnitude of margin. The GA, for
+/// contrast, stalls at 8.6e3 on the rotated ellipsoid: coordinate-wise operators cannot
+/// follow a rotated valley.
+#[test]
+fn cmaes_and_shade_reach_known_optima_including_rotated_functions() {
+    let cases: [(Algorithm, usize, Function, f64); 9] = [
+        (
+            Algorithm::Cmaes(Default::default()),
+            10,
+            Function::Sphere,
+            1e-15,
+        ),
+        (
+            Algorithm::Cmaes(Default::default()),
+            10,
+            Function::Rosenbrock,
+            1e-12,
+        ),
+        (
+            Algorithm::Cmaes(Default::default()),
+            10,
+            Function::RotatedEllipsoid,
+            1e-12,
+        ),
+        (
+            Algorithm::Cmaes(Default::default()),
+            10,
+            Function::RotatedRosenbrock,
+            1e-12,
+        ),
+        (
+            Algorithm::Cmaes(Default::default()),
+            10,
+            Function::BoundOptimum,
+            1e-6,
+        ),
+        (
+            Algorithm::Shade(Default::default()),
+            40,
+            Function::Sphere,
+            1e-20,
+        ),
+        (
+            Algorithm::Shade(Default::default()),
+            40,
+            Function::RotatedEllipsoid,
+            1e-10,
+        ),
+        (
+            Algorithm::Shade(Default::default()),
+            40,
+            Function::Rosenbrock,
+            1e-8,
+        ),
+        (
+            Algorithm::Shade(Default::default()),
+            40,
+            Function::Rastrigin,
+            1e-8,
+        ),
+    ];
+    for (a, pop, f, bound) in cases {
+        for seed in 0..5 {
+            let p = TestProblem::new(f, 10);
+            let mut e =
+                Engine::new(algo_config(a, pop, 20_000), p.genes().clone(), seed, &[]).unwrap();
+            let r = e.run(&p, &mut Quiet, None);
+            let gap = r.best.eval.cost - p.optimum();
+            assert!(
+                r.best.eval.is_feasible() && gap >= -1e-12 && gap < bound,
+                "{} on {f:?}, seed {seed}: gap {gap:e} >= {bound:e}",
+                a.name()
+            );
+            assert!(r.evaluations <= 20_000 + 2 * pop as u64 * 16);
+        }
+    }
+    // the GA's weakness that motivates them (measured 8.6e3 worst, 10 seeds)
+    let p = TestProblem::new(Function::RotatedEllipsoid, 10);
+    let mut e = Engine::new(
+        algo_config(Algorithm::Ga, 40, 20_000),
+        p.genes().clone(),
+        0,
+        &[],
+    )
+    .unwrap();
+    assert!(e.run(&p, &mut Quiet, None).best.eval.cost > 1.0);
+}
+
+/// Every algorithm gives the same bits at 1, 2 and 8 threads, and a run saved at any
+/// generation (with its algorithm state) and resumed ends exactly where an uninterrupted
+/// run does, CMA-ES restarts included.
+#[test]
+fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
+    for (a, pop, f) in [
+        (Algorithm::Cmaes(Default::default()), 6, Function::Rastrigin),
+        (Algorithm::Shade(Default::default()), 20, Function::Ackley),
+    ] {
+        let cfg = algo_config(a, pop, 6_000);
+        let runs: Vec<Engine> = [1, 2, 8]
+            .iter()
+            .map(|&t| run_with_threads(t, f, cfg.clone(), 3))
+            .collect();
+        for r in &runs[1..] {
+            assert_eq!(history_bits(&runs[0]), history_bits(r), "{}", a.name());
+            assert_eq!(runs[0].best(), r.best());
+        }
+        let full = &runs[0];
+        if let (Algorithm::Cmaes(_), AlgoState::Cmaes(s)) = (a, &full.state.algo) {
+            assert!(s.restarts >= 1, "the Rastrigin run restarted (IPOP)");
+        }
+        let last = full.state.generation;
+        let p = TestProblem::new(f, 10);
+        for k in [0, 1, last / 3, last - 2] {
+            let mut e = Engine::new(cfg.clone(), p.genes().clone(), 3, &[]).unwrap();
+            let mut snap = SnapAt(k, None);
+            e.run(&p, &mut snap, None);
+            let bytes = snap.1.expect("snapshot taken");
+            let mut resumed = checkpoint::from_bytes(&bytes, "fp").unwrap();
+            resumed.run(&p, &mut Quiet, None);
+            assert_eq!(
+                history_bits(full),
+                history_bits(&resumed),
+                "{} resumed at {k}",
+                a.name()
+            );
+            assert_eq!(full.best(), resumed.best(), "{} resumed at {k}", a.name());
+        }
+    }
+}

@@ -435,3 +435,45 @@ fn time_budget_stops_and_a_new_budget_continues() {
     assert_eq!(best["generations"], 12);
     assert_eq!(read(&out.join("history.csv")).lines().count(), 13);
 }
+
+/// `[optimizer] kind = "cmaes"` and `"shade"` run through the same executor: the results
+/// folder is complete, the summary and `best.json` name the algorithm, the gain set verifies,
+/// and 1 and 2 threads give the same files. Setting it twice is refused.
+#[test]
+fn optimizer_section_selects_the_algorithm() {
+    let tmp = tempfile::tempdir().unwrap();
+    for kind in ["cmaes", "shade"] {
+        let cfg = quick(tmp.path(), &format!("{kind}.toml"), |t| {
+            t.replace(
+                "[genome]",
+                &format!("[optimizer]\nkind = \"{kind}\"\n\n[genome]"),
+            )
+            .replace("plots = true", "plots = false")
+        });
+        let (a, b) = (
+            tmp.path().join(format!("{kind}1")),
+            tmp.path().join(format!("{kind}2")),
+        );
+        let o = tune(&cfg, &a, &["--threads", "1"]);
+        assert!(o.status.success(), "{kind}: {}", stderr(&o));
+        assert!(tune(&cfg, &b, &["--threads", "2"]).status.success());
+        for f in ["best.json", "history.csv", "evaluations.jsonl"] {
+            assert_eq!(read(&a.join(f)), read(&b.join(f)), "{kind}: {f}");
+        }
+        let best: serde_json::Value = serde_json::from_str(&read(&a.join("best.json"))).unwrap();
+        assert_eq!(best["optimizer"]["kind"], kind);
+        assert!(read(&a.join("summary.md")).contains(&format!("algorithm `{kind}`")));
+        let v = run(&["verify", a.join("best.json").to_str().unwrap()]);
+        assert_eq!(v.status.code(), Some(0));
+    }
+    let twice = quick(tmp.path(), "twice.toml", |t| {
+        t.replace("[genome]", "[optimizer]\nkind = \"cmaes\"\n\n[genome]")
+            .replace(
+                "population = 16",
+                "population = 16\nalgorithm = { kind = \"shade\" }",
+            )
+    });
+    let o = tune(&twice, &tmp.path().join("x"), &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("set twice"), "{}", stderr(&o));
+}

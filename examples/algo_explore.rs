@@ -1,0 +1,45 @@
+//! Measures each algorithm on the sample functions over seeds: the worst gap to the optimum
+//! (the numbers behind the stated bounds of the engine tests).
+//! `cargo run --release --example algo_explore`
+use mrtune::ga::samples::{Function, TestProblem};
+use mrtune::ga::*;
+
+fn main() {
+    let algos = [
+        ("ga", Algorithm::Ga),
+        ("cmaes", Algorithm::Cmaes(Default::default())),
+        ("shade", Algorithm::Shade(Default::default())),
+    ];
+    for f in [
+        Function::Sphere,
+        Function::Rosenbrock,
+        Function::RotatedEllipsoid,
+        Function::RotatedRosenbrock,
+        Function::Rastrigin,
+        Function::BoundOptimum,
+        Function::Constrained,
+    ] {
+        for (name, a) in algos {
+            let mut worst: f64 = 0.0;
+            let mut evals = 0;
+            for seed in 0..5 {
+                let p = TestProblem::new(f, 10);
+                let cfg = GaConfig {
+                    population: if name == "cmaes" { 10 } else { 40 },
+                    algorithm: a,
+                    termination: Termination {
+                        max_evaluations: Some(20_000),
+                        max_generations: Some(5_000),
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                };
+                let mut e = Engine::new(cfg, p.genes().clone(), seed, &[]).unwrap();
+                let r = e.run(&p, &mut Quiet, None);
+                worst = worst.max(r.best.eval.cost - p.optimum() + r.best.eval.violation * 1e6);
+                evals = evals.max(r.evaluations);
+            }
+            println!("{f:?} {name}: worst gap {worst:.3e} (max {evals} evaluations)");
+        }
+    }
+}
