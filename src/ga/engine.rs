@@ -101,6 +101,10 @@ pub trait Problem: Sync {
     }
 }
 
+/// Generations served entirely from the cache after which a run without a generation limit
+/// counts as stalled.
+const CACHED_ONLY: usize = 50;
+
 /// Largest population a run may ask for (a bound against typos such as `1e11`).
 pub const MAX_POPULATION: usize = 1_000_000;
 
@@ -1112,6 +1116,14 @@ impl Engine {
         }
         if let Some(w) = t.stall_generations {
             if st.since_improvement >= w {
+                return Some(TerminationReason::Stalled);
+            }
+        }
+        // without a generation limit, a search that only revisits cached genomes would never
+        // reach an evaluation budget: stop after CACHED_ONLY generations without a new one
+        if t.max_generations.is_none() && st.history.len() > CACHED_ONLY {
+            let h = &st.history;
+            if h[h.len() - 1].evaluations == h[h.len() - 1 - CACHED_ONLY].evaluations {
                 return Some(TerminationReason::Stalled);
             }
         }

@@ -619,3 +619,23 @@ fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
         }
     }
 }
+
+/// Regression: with only an evaluation budget, SHADE converged exactly onto a bound optimum
+/// served every later generation from the cache and never reached the budget (the run
+/// looped forever). It now stops as stalled after 50 generations without a new evaluation.
+#[test]
+fn a_run_that_only_revisits_cached_genomes_ends() {
+    let p = TestProblem::new(Function::BoundOptimum, 10);
+    let cfg = GaConfig {
+        algorithm: Algorithm::Shade(Default::default()),
+        termination: Termination {
+            max_evaluations: Some(1_000_000),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut e = Engine::new(cfg, p.genes().clone(), 0, &[]).unwrap();
+    let r = e.run(&p, &mut Quiet, None);
+    assert_eq!(r.reason, TerminationReason::Stalled);
+    assert!(r.evaluations < 1_000_000);
+}
