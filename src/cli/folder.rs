@@ -75,6 +75,8 @@ pub fn is_run_file(name: &str) -> bool {
         super::tune::EVALUATIONS,
         super::tune::BEST,
         super::tune::SUMMARY,
+        super::tune::RUN,
+        "sweep.csv",
         "convergence.png",
         "reductions.png",
     ];

@@ -15,6 +15,7 @@ mod folder;
 mod plots;
 mod report;
 mod simulate;
+mod status;
 mod study;
 mod sweep;
 mod tune;
@@ -93,6 +94,8 @@ enum Command {
     /// Fit a damper model (polynomial, hard-point, Bouc–Wen) to test data.
     #[command(allow_negative_numbers = true)]
     Fit(fit::FitArgs),
+    /// Where a run stands (generation, best J and genes, running or not, ETA), from its files.
+    Status(status::Args),
     /// Frequency sweep: acceleration and transmitted-force ratios to passive, with a plot.
     #[command(allow_negative_numbers = true)]
     Sweep(sweep::Args),
@@ -144,6 +147,7 @@ pub fn main() -> ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Zn(a) => zn::run(a),
         Command::Sweep(a) => sweep::run(a),
+        Command::Status(a) => status::run(a),
     };
     match result {
         Ok(code) => code,

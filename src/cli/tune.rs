@@ -66,6 +66,43 @@ pub const HISTORY: &str = "history.csv";
 pub const EVALUATIONS: &str = "evaluations.jsonl";
 pub const BEST: &str = "best.json";
 pub const SUMMARY: &str = "summary.md";
+/// Wall-clock facts of the run (start, end, wall time, status): the one file that depends on
+/// the clock, kept out of the reproducible files.
+pub const RUN: &str = "run.json";
+
+/// Writes `run.json` (ignoring a failure: it is information, not a result).
+fn write_run_info(
+    dir: &Path,
+    status: &str,
+    termination: Option<&str>,
+    wall_s: f64,
+    threads: usize,
+) {
+    let v = serde_json::json!({
+        "status": status,
+        "termination": termination,
+        "wall_time_s": wall_s,
+        "updated": humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+        "mrtune_version": env!("CARGO_PKG_VERSION"),
+        "threads": threads,
+        "pid": std::process::id(),
+    });
+    let _ = write_atomic(&dir.join(RUN), format!("{v:#}\n").as_bytes());
+}
+
+/// Points `results/latest` at a new default results folder (Unix; atomic via rename).
+fn link_latest(dir: &Path) {
+    #[cfg(unix)]
+    if let (Some(parent), Some(name)) = (dir.parent(), dir.file_name()) {
+        let tmp = parent.join(format!(".latest.tmp{}", std::process::id()));
+        let _ = fs::remove_file(&tmp);
+        if std::os::unix::fs::symlink(name, &tmp).is_ok()
+            && fs::rename(&tmp, parent.join("latest")).is_err()
+        {
+            let _ = fs::remove_file(&tmp);
+        }
+    }
+}
 
 fn parse_budget(s: &str) -> Result<f64, Failure> {
     let d = humantime::parse_duration(s)
@@ -715,9 +752,19 @@ pub fn run(a: Args) -> CliResult {
             );
         }
         write_atomic(&dir.join(RESOLVED), job.to_toml().as_bytes())?;
+        if a.out.is_none() {
+            link_latest(&dir);
+        }
         (job, dir, engine, lock, created)
     };
     let problem = job.problem();
+    write_run_info(
+        &dir,
+        "running",
+        None,
+        engine.elapsed().as_secs_f64(),
+        threads,
+    );
 
     // evaluations.jsonl continues where the checkpoint stands
     let last = engine.state.history.last().map(|h| h.generation);
@@ -816,6 +863,17 @@ pub fn run(a: Args) -> CliResult {
     }
     obs.save(&engine)?;
     let interrupted = result.reason == mrtune::ga::TerminationReason::Cancelled;
+    write_run_info(
+        &dir,
+        if interrupted {
+            "interrupted"
+        } else {
+            "finished"
+        },
+        Some(&result.reason.to_string()),
+        engine.elapsed().as_secs_f64(),
+        threads,
+    );
     let plots = !interrupted && job.output().plots;
     if engine.best().is_none() {
         // stopped before one generation was complete: there is no result to report yet

@@ -477,3 +477,66 @@ fn optimizer_section_selects_the_algorithm() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("set twice"), "{}", stderr(&o));
 }
+
+/// `mrtune status` reads a run in progress without disturbing it, then the stopped and the
+/// finished run; a default results folder is linked as `results/latest`, and `run.json`
+/// records the wall time.
+#[test]
+fn status_reports_a_running_and_a_finished_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = quick(tmp.path(), "long.toml", |t| {
+        t.replace("max_generations = 12", "max_generations = 100000")
+            .replace("checkpoint_every = 2", "checkpoint_every = 1")
+            .replace("plots = true", "plots = false")
+    });
+    let mut child = mrtune()
+        .current_dir(tmp.path())
+        .args(["tune", cfg.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let latest = tmp.path().join("results/latest");
+    let t0 = Instant::now();
+    while std::fs::read_to_string(latest.join("history.csv")).map_or(0, |h| h.lines().count()) < 3 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let o = run(&["status", latest.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        out.contains(&format!("running (pid {})", child.id())),
+        "{out}"
+    );
+    assert!(
+        out.contains("of 100000") && out.contains("best J = "),
+        "{out}"
+    );
+    assert!(out.contains("kp = "), "{out}");
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run was not disturbed"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let o = run(&["status", latest.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("not running"));
+    // a finished run
+    let q = quick(tmp.path(), "q.toml", |t| {
+        t.replace("plots = true", "plots = false")
+    });
+    let dir = tmp.path().join("done");
+    assert!(tune(&q, &dir, &[]).status.success());
+    let o = run(&["status", dir.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        out.contains("finished: maximum generations reached"),
+        "{out}"
+    );
+    assert!(out.contains("generation 12 of 12"), "{out}");
+    let info: serde_json::Value = serde_json::from_str(&read(&dir.join("run.json"))).unwrap();
+    assert!(info["wall_time_s"].as_f64().unwrap() > 0.0);
+    let o = run(&["status", tmp.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "not a results folder");
+}

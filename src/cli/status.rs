@@ -1,0 +1,151 @@
+//! `mrtune status DIR`: where a run stands, from its files alone, without touching its lock
+//! or any file: generation, evaluations, best J and genes, whether it is running, and an ETA.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::SystemTime;
+
+use anyhow::{anyhow, Context};
+
+use super::folder::LOCK;
+use super::tune::{EVALUATIONS, HISTORY, RESOLVED, RUN};
+use super::util::read_text;
+use super::{input, CliResult};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// A results folder (written by `mrtune tune`).
+    dir: PathBuf,
+}
+
+/// The pid in the folder's lock file, if that process is alive and is an mrtune.
+fn owner(dir: &Path) -> Option<u32> {
+    let pid: u32 = std::fs::read_to_string(dir.join(LOCK))
+        .ok()?
+        .trim()
+        .parse()
+        .ok()?;
+    let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+    String::from_utf8_lossy(&cmd)
+        .contains("mrtune")
+        .then_some(pid)
+}
+
+fn modified(p: &Path) -> Option<SystemTime> {
+    std::fs::metadata(p).and_then(|m| m.modified()).ok()
+}
+
+pub fn run(a: Args) -> CliResult {
+    let dir = &a.dir;
+    if !dir.join(RESOLVED).exists() {
+        return Err(input(anyhow!(
+            "{} is not a results folder (no {RESOLVED})",
+            dir.display()
+        )));
+    }
+    let resolved: toml::Value = toml::from_str(&read_text(&dir.join(RESOLVED))?)
+        .with_context(|| format!("invalid {}", dir.join(RESOLVED).display()))
+        .map_err(input)?;
+    let max_gen = resolved
+        .get("ga")
+        .and_then(|g| g.get("termination"))
+        .and_then(|t| t.get("max_generations"))
+        .and_then(|v| v.as_integer());
+    let max_evals = resolved
+        .get("ga")
+        .and_then(|g| g.get("termination"))
+        .and_then(|t| t.get("max_evaluations"))
+        .and_then(|v| v.as_integer());
+    let history = std::fs::read_to_string(dir.join(HISTORY)).unwrap_or_default();
+    let last: Option<Vec<String>> = history
+        .lines()
+        .skip(1)
+        .last()
+        .map(|l| l.split(',').map(String::from).collect());
+    let run: Option<serde_json::Value> = std::fs::read_to_string(dir.join(RUN))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let live = owner(dir);
+    let state = match (&live, &run) {
+        (Some(pid), _) => format!("running (pid {pid})"),
+        (None, Some(r)) if r["status"] == "finished" => format!(
+            "finished: {} ({:.1} s wall)",
+            r["termination"].as_str().unwrap_or("?"),
+            r["wall_time_s"].as_f64().unwrap_or(f64::NAN)
+        ),
+        (None, Some(r)) if r["status"] == "interrupted" => {
+            "interrupted by a signal; continue with `mrtune tune --resume`".into()
+        }
+        _ => "not running, not finished (killed?); continue with `mrtune tune --resume`".into(),
+    };
+    println!("{}: {state}", dir.display());
+    let Some(row) = last else {
+        println!("no generation finished yet");
+        return Ok(ExitCode::SUCCESS);
+    };
+    let gen: u64 = row[0].parse().unwrap_or(0);
+    let evals: u64 = row[1].parse().unwrap_or(0);
+    let best: f64 = row[3].parse().unwrap_or(f64::NAN);
+    println!(
+        "generation {}{}, evaluations {evals}{}, best J = {best:.6}",
+        gen + 1,
+        max_gen.map_or(String::new(), |m| format!(" of {m}")),
+        max_evals.map_or(String::new(), |m| format!(" of {m}")),
+    );
+    // the best individual logged so far (the polish's are not logged)
+    let mut best_line: Option<serde_json::Value> = None;
+    if let Ok(text) = std::fs::read_to_string(dir.join(EVALUATIONS)) {
+        for l in text.lines() {
+            let Ok(v) = serde_json::from_str::<serde_json::Value>(l) else {
+                continue; // a line being written
+            };
+            if v["feasible"] != true {
+                continue;
+            }
+            let c = v["cost"].as_f64().unwrap_or(f64::INFINITY);
+            if best_line
+                .as_ref()
+                .is_none_or(|b| c < b["cost"].as_f64().unwrap_or(f64::INFINITY))
+            {
+                best_line = Some(v);
+            }
+        }
+    }
+    if let Some(b) = best_line {
+        if let Some(genes) = b["genes"].as_object() {
+            let list: Vec<String> = genes
+                .iter()
+                .map(|(k, v)| {
+                    format!(
+                        "{k} = {}",
+                        v.as_f64().map_or(v.to_string(), |x| format!("{x:.6}"))
+                    )
+                })
+                .collect();
+            println!(
+                "best genes (generation {}): {}",
+                b["generation"],
+                list.join(", ")
+            );
+        }
+    }
+    // ETA from the files' times: time per generation so far × generations left
+    if live.is_some() {
+        if let (Some(m), Some(t0), Some(t1)) = (
+            max_gen,
+            modified(&dir.join(RESOLVED)),
+            modified(&dir.join(HISTORY)),
+        ) {
+            if let Ok(spent) = t1.duration_since(t0) {
+                let per = spent.as_secs_f64() / (gen + 1) as f64;
+                let left = (m as f64 - (gen + 1) as f64).max(0.0) * per;
+                println!(
+                    "ETA about {} (from {:.2} s per generation; checkpoints lag by up to `checkpoint_every` generations)",
+                    humantime::format_duration(std::time::Duration::from_secs(left.round() as u64)),
+                    per
+                );
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
