@@ -1110,7 +1110,15 @@ impl Engine {
             }
         }
         if let Some(m) = t.max_evaluations {
-            if st.evaluations >= m {
+            // the polish's budget is reserved out of the evaluation budget, so that a run
+            // ended by its budget still gets its local phase
+            let reserve = match self.config.polish {
+                Some(Polish::NelderMead {
+                    max_evaluations, ..
+                }) if !st.polished && !self.free.is_empty() => max_evaluations.min(m / 2),
+                _ => 0,
+            };
+            if st.evaluations + reserve >= m {
                 return Some(TerminationReason::MaxEvaluations);
             }
         }

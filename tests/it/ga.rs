@@ -639,3 +639,43 @@ fn a_run_that_only_revisits_cached_genomes_ends() {
     assert_eq!(r.reason, TerminationReason::Stalled);
     assert!(r.evaluations < 1_000_000);
 }
+
+struct Events(Vec<Event>);
+impl Observer for Events {
+    fn on_generation(&mut self, _: &GenerationStats, _: &Engine, _: &Timing) -> Control {
+        Control::Continue
+    }
+    fn on_event(&mut self, e: &Event) {
+        self.0.push(e.clone());
+    }
+}
+
+/// The polish is a budgeted part of the run: with an evaluation budget its share is reserved,
+/// so a run ended by `max_evaluations` still polishes (before, it got no polish at all, and
+/// the GA solved 4 % of BBOB in 5-D instead of the polish's share).
+#[test]
+fn the_polish_budget_is_reserved_out_of_max_evaluations() {
+    let p = TestProblem::new(Function::Sphere, 5);
+    let cfg = GaConfig {
+        polish: Some(Polish::NelderMead {
+            max_evaluations: 500,
+            step: 0.05,
+        }),
+        termination: Termination {
+            max_evaluations: Some(2_000),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut e = Engine::new(cfg, p.genes().clone(), 1, &[]).unwrap();
+    let mut ev = Events(Vec::new());
+    let r = e.run(&p, &mut ev, None);
+    assert_eq!(r.reason, TerminationReason::MaxEvaluations);
+    let budget = ev.0.iter().find_map(|e| match e {
+        Event::PolishStarted { evaluations } => Some(*evaluations),
+        _ => None,
+    });
+    let budget = budget.expect("the polish ran");
+    assert!(budget >= 450, "polish budget {budget}");
+    assert!(r.evaluations <= 2_000, "{}", r.evaluations);
+}
