@@ -212,19 +212,21 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
         (1, &bottom, "RMS transmitted force F_T / passive", 1),
     ] {
         let _ = panel;
+        // the panel's curve of one controller: the mean of the three DOF ratios, or F_T's
+        let curve = |c: &Curve| -> Vec<f64> {
+            if pick == 0 {
+                c.accel_ratio
+                    .iter()
+                    .map(|a| (a[0] + a[1] + a[2]) / 3.0)
+                    .collect()
+            } else {
+                c.force_ratio.clone()
+            }
+        };
         let values: Vec<f64> = s
             .curves
             .iter()
-            .flat_map(|c| -> Vec<f64> {
-                if pick == 0 {
-                    c.accel_ratio
-                        .iter()
-                        .map(|a| (a[0] + a[1] + a[2]) / 3.0)
-                        .collect()
-                } else {
-                    c.force_ratio.clone()
-                }
-            })
+            .flat_map(curve)
             .filter(|v| v.is_finite() && *v > 0.0)
             .collect();
         let lo = values.iter().copied().fold(1.0_f64, f64::min) * 0.8;
@@ -272,14 +274,7 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
         }
         for (k, c) in s.curves.iter().enumerate() {
             let col = colours[k % colours.len()];
-            let ys: Vec<f64> = if pick == 0 {
-                c.accel_ratio
-                    .iter()
-                    .map(|a| (a[0] + a[1] + a[2]) / 3.0)
-                    .collect()
-            } else {
-                c.force_ratio.clone()
-            };
+            let ys = curve(c);
             chart
                 .draw_series(LineSeries::new(
                     s.frequencies_hz

@@ -47,18 +47,9 @@ plots = false
     p
 }
 
+/// configs/quick.toml without plots (see `tune::quick`), optionally edited.
 fn quick(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/quick.toml")).unwrap();
-    let obj = root().join("objectives/thesis_rms_peak.toml");
-    let text = text
-        .replace(
-            "\"../objectives/thesis_rms_peak.toml\"",
-            &format!("{:?}", obj.to_str().unwrap()),
-        )
-        .replace("plots = true", "plots = false");
-    let p = dir.join(name);
-    std::fs::write(&p, edit(text)).unwrap();
-    p
+    super::tune::quick(dir, name, |t| edit(t.replace("plots = true", "plots = false")))
 }
 
 fn failures(out: &Path) -> Vec<serde_json::Value> {

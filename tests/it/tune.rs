@@ -12,7 +12,7 @@ fn root() -> PathBuf {
 }
 
 /// configs/quick.toml with the objective path made absolute, optionally edited.
-fn quick(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
+pub fn quick(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
     let text = std::fs::read_to_string(root().join("configs/quick.toml")).unwrap();
     let obj = root().join("objectives/thesis_rms_peak.toml");
     let text = text.replace(
