@@ -49,7 +49,9 @@ plots = false
 
 /// configs/quick.toml without plots (see `tune::quick`), optionally edited.
 fn quick(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
-    super::tune::quick(dir, name, |t| edit(t.replace("plots = true", "plots = false")))
+    super::tune::quick(dir, name, |t| {
+        edit(t.replace("plots = true", "plots = false"))
+    })
 }
 
 fn failures(out: &Path) -> Vec<serde_json::Value> {
