@@ -1,11 +1,12 @@
 # Turns compare_algorithms.py's res.json into the README table.
 import json, statistics
 res=json.load(open('./res.json'))
-known={'pid':2.0619012193514115, 'fuzzy_pid':None}
+# best J known: the golden PID set, and the GA's seed 2 of this comparison before the polish
+# budget was reserved out of max_evaluations
+known={'pid':2.0619012193514115, 'fuzzy_pid':1.8960201847259632}
 for base in ['pid','fuzzy_pid']:
     allbest=min(v['best'] for k,v in res.items() if k.startswith(base+'-'))
-    if base=='fuzzy_pid': allbest=min(allbest, 1.9005)  # issue 12: seed 2 of the GA found 1.9005
-    ref=min(allbest, known[base] or 9)
+    ref=min(allbest, known[base])
     print(base, 'best known', ref)
     for algo in ['ga','cmaes','shade']:
         bs=[res[f'{base}-{algo}-{s}']['best'] for s in range(1,6) if f'{base}-{algo}-{s}' in res]
