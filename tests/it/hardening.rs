@@ -673,3 +673,32 @@ fn checkpoint_refused_for_a_changed_seed_says_so() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("GA settings"), "{}", stderr(&o));
 }
+
+/// Item 11: a fit of forces around 1e300 exited 0 with RMS error inf and R² NaN and wrote a
+/// damper file. It is now exit 2, naming the data file, and writes nothing.
+#[test]
+fn fit_of_out_of_range_forces_is_refused_and_writes_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    let o = run(&["characterize", "--out", data.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(data.join("dataset.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    let k = header.split(',').position(|c| c == "force_n").unwrap();
+    let mut big = format!("{header}\n");
+    for l in lines {
+        let mut v: Vec<String> = l.split(',').map(String::from).collect();
+        let f: f64 = v[k].parse().unwrap();
+        v[k] = format!("{:e}", f * 1e298);
+        big.push_str(&v.join(","));
+        big.push('\n');
+    }
+    let csv = tmp.path().join("big.csv");
+    std::fs::write(&csv, big).unwrap();
+    let out = tmp.path().join("fit");
+    let o = run(&["fit", csv.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("big.csv") && stderr(&o).contains("nothing written"));
+    assert!(!out.join("damper.toml").exists());
+}
