@@ -966,23 +966,26 @@ impl Simulator {
             let in_window = kk > n0 && kk <= n1;
             let mut ft_total = 0.0;
             if in_window || T::RECORDS {
-                // F_T,i = k z_i + c ż_i + F_mr,i at x_new, with F_mr,i = F_meas,i of step 7
-                for j in 0..nm {
-                    let z = x[0] + ml.x[j] * x[1] + ml.y[j] * x[2];
-                    let zd = x[3] + ml.x[j] * x[4] + ml.y[j] * x[5];
-                    ft[j] = ml.k[j] * z + mc[j] * zd;
+                // F_T,i = k z_i + c ż_i + F_mr,i at x_new, with F_mr,i = F_meas,i of step 7.
+                // In lanes of four over fixed arrays, so it vectorises like the damper bank;
+                // padding mounts have k = c = 0 and no damper force, so they add exact zeros
+                // and the sums keep mount order.
+                let (x0, x1, x2, x3, x4, x5) = (x[0], x[1], x[2], x[3], x[4], x[5]);
+                for c in 0..nm.div_ceil(LANES).min(CHUNKS) {
+                    let mut lane = [0.0_f64; LANES];
+                    for l in 0..LANES {
+                        let j = c * LANES + l;
+                        let z = x0 + ml.x[j] * x1 + ml.y[j] * x2;
+                        let zd = x3 + ml.x[j] * x4 + ml.y[j] * x5;
+                        let at = if dampers_at_mounts { f_meas[j] } else { 0.0 };
+                        lane[l] = ml.k[j] * z + mc[j] * zd + at;
+                    }
+                    for l in 0..LANES {
+                        ft[c * LANES + l] = lane[l];
+                        ft_total += lane[l];
+                    }
                 }
-                if dampers_at_mounts {
-                    for d in 0..nd.min(nm) {
-                        ft[d] += f_meas[d];
-                    }
-                    for j in 0..nm {
-                        ft_total += ft[j];
-                    }
-                } else {
-                    for j in 0..nm {
-                        ft_total += ft[j];
-                    }
+                if !dampers_at_mounts {
                     for d in 0..nd {
                         ft_total += f_meas[d];
                     }
@@ -997,7 +1000,7 @@ impl Simulator {
                     &f_des[..nd],
                     self.v_lim,
                 );
-                m.add_transmitted(ft_total, &ft[..nm]);
+                m.add_transmitted(ft_total, &ft, nm);
             }
             sink.record(
                 t1,
@@ -1056,13 +1059,18 @@ impl Accum {
         }
     }
 
+    /// `per_mount` holds whole lanes of four (padding mounts are exact zeros).
     #[inline(always)]
-    fn add_transmitted(&mut self, total: f64, per_mount: &[f64]) {
+    fn add_transmitted(&mut self, total: f64, per_mount: &[f64; MAX_DAMPERS], nm: usize) {
         self.ft_sq += total * total;
         self.ft_peak = self.ft_peak.max(total.abs());
-        for (j, f) in per_mount.iter().enumerate().take(MAX_DAMPERS) {
-            self.ftm_sq[j] += f * f;
-            self.ftm_peak[j] = self.ftm_peak[j].max(f.abs());
+        for c in 0..nm.div_ceil(LANES).min(CHUNKS) {
+            for l in 0..LANES {
+                let j = c * LANES + l;
+                let f = per_mount[j];
+                self.ftm_sq[j] += f * f;
+                self.ftm_peak[j] = self.ftm_peak[j].max(f.abs());
+            }
         }
     }
 
