@@ -102,7 +102,7 @@ pub fn compute(
 ) -> Sweep {
     let sim0 = Simulator::new(rig);
     let run = |c: Option<&(String, ControllerConfig, ForceTrackingConfig)>, f: f64| -> Metrics {
-        let mut sim = match c {
+        let sim = match c {
             None => sim0.passive(),
             Some((_, c, ft)) => {
                 let mut s = sim0.clone();
@@ -118,14 +118,11 @@ pub fn compute(
         let sc = sim.scenario(f);
         let mut ws = sim.workspace();
         // a diverged run has no ratio: NaN, drawn as a gap
-        sim.run(&sc, &mut ws).unwrap_or_else(|_| {
-            sim.outer = Outer::Passive;
-            Metrics {
-                rms: [f64::NAN; 3],
-                transmitted_rms_n: f64::NAN,
-                mean_current_a: f64::NAN,
-                ..Metrics::default()
-            }
+        sim.run(&sc, &mut ws).unwrap_or_else(|_| Metrics {
+            rms: [f64::NAN; 3],
+            transmitted_rms_n: f64::NAN,
+            mean_current_a: f64::NAN,
+            ..Metrics::default()
         })
     };
     let jobs: Vec<(usize, Option<usize>)> = (0..freqs.len())
@@ -207,11 +204,10 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
         CYAN,
         BLACK,
     ];
-    for (panel, area, title, pick) in [
-        (0, &top, "RMS acceleration / passive (mean of z̈, θ̈, φ̈)", 0),
-        (1, &bottom, "RMS transmitted force F_T / passive", 1),
+    for (area, title, pick) in [
+        (&top, "RMS acceleration / passive (mean of z̈, θ̈, φ̈)", 0),
+        (&bottom, "RMS transmitted force F_T / passive", 1),
     ] {
-        let _ = panel;
         // the panel's curve of one controller: the mean of the three DOF ratios, or F_T's
         let curve = |c: &Curve| -> Vec<f64> {
             if pick == 0 {

@@ -63,6 +63,16 @@ fn failures(out: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// Starts `mrtune ARGS` in the background with its output discarded.
+fn spawn_quiet(args: &[&str]) -> std::process::Child {
+    mrtune()
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn mrtune")
+}
+
 fn wait_until(what: &str, limit: Duration, mut done: impl FnMut() -> bool) {
     let t0 = Instant::now();
     while !done() {
@@ -222,17 +232,12 @@ fn a_results_folder_is_locked_for_the_whole_run() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = worker_config(tmp.path(), "ok.toml", &["ok"], 100_000, 30.0);
     let out = tmp.path().join("o");
-    let mut first = mrtune()
-        .args([
-            "tune",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut first = spawn_quiet(&[
+        "tune",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     wait_until("the first checkpoint", Duration::from_secs(60), || {
         out.join("checkpoint.bin").exists()
     });
@@ -392,17 +397,12 @@ fn sigterm_while_waiting_on_a_hung_worker_acts_at_once() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = worker_config(tmp.path(), "hang.toml", &["hang"], 5, 120.0);
     let out = tmp.path().join("o");
-    let mut child = mrtune()
-        .args([
-            "tune",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_quiet(&[
+        "tune",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     // generation 0 holds candidates with x0 > 1.8, so a worker hangs within a moment
     std::thread::sleep(Duration::from_millis(1500));
     let t0 = Instant::now();
