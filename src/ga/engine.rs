@@ -12,7 +12,6 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -103,7 +102,7 @@ pub trait Problem: Sync {
 
 /// Generations served entirely from the cache after which a run without a generation limit
 /// counts as stalled.
-const CACHED_ONLY: usize = 50;
+pub(super) const CACHED_ONLY: usize = 50;
 
 /// Largest population a run may ask for (a bound against typos such as `1e11`).
 pub const MAX_POPULATION: usize = 1_000_000;
@@ -138,19 +137,44 @@ pub struct StallReseed {
     pub fraction: f64,
     /// Standard deviation of the perturbation around the best, in unit coordinates.
     pub sigma: f64,
+    /// Judge the stall by relative improvement: re-seed when the best cost improved by at most
+    /// `relative`·|best| over the last `generations` generations (and at least `generations`
+    /// generations have passed since the last re-seed). Unset: any improvement larger than
+    /// `termination.stall_tolerance` resets the count.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub relative: Option<f64>,
 }
 
-/// Local polish of the final best (counts against the evaluation budget).
+/// The local phase after the global search (its budget is reserved out of
+/// `termination.max_evaluations`, so a run ended by its budget still gets it).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Polish {
-    /// Bounded Nelder–Mead in unit coordinates.
+    /// Bounded Nelder–Mead from the best in unit coordinates, once, serially.
     NelderMead {
         max_evaluations: u64,
         /// Initial simplex edge in unit coordinates.
         #[serde(default = "default_step")]
         step: f64,
     },
+    /// A local CMA-ES from the best ([`super::local`]): generations of λ = 4 + ⌊3 ln n⌋
+    /// candidates evaluated in parallel, restarted from the best with a doubled λ while its
+    /// budget remains. It scales with dimension and learns rotated landscapes.
+    Cmaes {
+        /// Share of `termination.max_evaluations` reserved for it, in (0, 1).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        share: Option<f64>,
+        /// Its budget in evaluations (when `share` is unset, or no `max_evaluations` is set).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        max_evaluations: Option<u64>,
+        /// Initial step size in unit coordinates.
+        #[serde(default = "default_local_sigma")]
+        sigma: f64,
+    },
+}
+
+fn default_local_sigma() -> f64 {
+    0.05
 }
 
 fn default_step() -> f64 {
@@ -255,6 +279,7 @@ impl Algorithm {
 pub enum AlgoState {
     #[default]
     None,
+    Ga(super::genetic::GaAdapt),
     Cmaes(super::cmaes::CmaState),
     Shade(super::shade::ShadeState),
 }
@@ -362,6 +387,35 @@ impl GaConfig {
                 );
             }
         }
+        if let Some(r) = self.stall.and_then(|s| s.relative) {
+            if !(r.is_finite() && r >= 0.0) {
+                return bad("stall.relative", format!("{r} must be finite and >= 0"));
+            }
+        }
+        if let Some(Polish::Cmaes {
+            share,
+            max_evaluations,
+            sigma,
+        }) = self.polish
+        {
+            if !(sigma.is_finite() && sigma > 0.0 && sigma <= 1.0) {
+                return bad("polish.sigma", format!("{sigma} must be in (0, 1]"));
+            }
+            if let Some(f) = share {
+                if !(f > 0.0 && f < 1.0) {
+                    return bad("polish.share", format!("{f} must be in (0, 1)"));
+                }
+            }
+            let from_share = share.is_some() && self.termination.max_evaluations.is_some();
+            if !from_share && max_evaluations.is_none_or(|m| m == 0) {
+                return bad(
+                    "polish",
+                    "a cmaes polish needs max_evaluations >= 1, or a share together with \
+                     termination.max_evaluations"
+                        .into(),
+                );
+            }
+        }
         let t = &self.termination;
         if t.max_generations.is_none() && t.max_evaluations.is_none() && t.max_time_s.is_none() {
             return bad(
@@ -464,17 +518,40 @@ pub struct GaState {
     /// How many individuals that re-seed replaced.
     #[serde(default)]
     pub reseeded_count: usize,
-    /// The state of a non-GA algorithm.
+    /// The state of a non-GA algorithm, or of the GA's self-adaptive steps.
     #[serde(default)]
     pub algo: AlgoState,
+    /// The generation the last stall re-seed was born in.
+    #[serde(default)]
+    pub last_reseed: u64,
+    /// The local phase, once it has started.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub local: Option<super::local::LocalPhase>,
 }
 
 /// What happened, for observers.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
-    Reseeded { generation: u64, count: usize },
-    PolishStarted { evaluations: u64 },
-    PolishImproved { from: f64, to: f64 },
+    Reseeded {
+        generation: u64,
+        count: usize,
+    },
+    PolishStarted {
+        evaluations: u64,
+    },
+    /// The local CMA-ES phase began (budget in evaluations).
+    LocalStarted {
+        evaluations: u64,
+    },
+    /// The local phase restarted from the best with population `lambda`.
+    LocalRestarted {
+        generation: u64,
+        lambda: usize,
+    },
+    PolishImproved {
+        from: f64,
+        to: f64,
+    },
 }
 
 impl std::fmt::Display for Event {
@@ -486,6 +563,12 @@ impl std::fmt::Display for Event {
             ),
             Event::PolishStarted { evaluations } => {
                 write!(f, "polishing the best with Nelder–Mead (up to {evaluations} evaluations)")
+            }
+            Event::LocalStarted { evaluations } => {
+                write!(f, "local CMA-ES phase from the best (up to {evaluations} evaluations)")
+            }
+            Event::LocalRestarted { generation, lambda } => {
+                write!(f, "generation {generation}: local phase converged, restarted from the best with λ = {lambda}")
             }
             Event::PolishImproved { from, to } => write!(f, "polish improved the best cost from {from:.6} to {to:.6}"),
         }
@@ -539,8 +622,8 @@ pub struct GaResult {
 
 /// RNG purposes (part of the stream key).
 const P_INIT: u64 = 1;
-const P_BREED: u64 = 2;
-const P_RESEED: u64 = 3;
+pub(super) const P_BREED: u64 = 2;
+pub(super) const P_RESEED: u64 = 3;
 
 /// The random stream for `(seed, generation, index, purpose)`.
 pub fn stream(seed: u64, generation: u64, index: u64, purpose: u64) -> ChaCha8Rng {
@@ -552,7 +635,7 @@ pub fn stream(seed: u64, generation: u64, index: u64, purpose: u64) -> ChaCha8Rn
     ChaCha8Rng::from_seed(key)
 }
 
-fn bits(x: &[f64]) -> Vec<u64> {
+pub(super) fn bits(x: &[f64]) -> Vec<u64> {
     x.iter().map(|v| v.to_bits()).collect()
 }
 
@@ -590,9 +673,9 @@ pub struct Engine {
     pub config: GaConfig,
     pub genes: GeneSet,
     pub state: GaState,
-    free: Vec<usize>,
-    cache: HashMap<Vec<u64>, Evaluation>,
-    order: VecDeque<Vec<u64>>,
+    pub(super) free: Vec<usize>,
+    pub(super) cache: HashMap<Vec<u64>, Evaluation>,
+    pub(super) order: VecDeque<Vec<u64>>,
     started: Instant,
 }
 
@@ -677,6 +760,8 @@ impl Engine {
                 reseeded: false,
                 reseeded_count: 0,
                 algo: AlgoState::None,
+                last_reseed: 0,
+                local: None,
             },
         })
     }
@@ -729,7 +814,7 @@ impl Engine {
         Duration::from_secs_f64(self.state.elapsed_s) + self.started.elapsed()
     }
 
-    fn remember(&mut self, g: &[f64], ev: Evaluation) {
+    pub(super) fn remember(&mut self, g: &[f64], ev: Evaluation) {
         if self.config.cache_capacity == 0 {
             return;
         }
@@ -888,7 +973,7 @@ impl Engine {
 
 impl Engine {
     /// Ranking of the current generation, best first (stable: ties keep index order).
-    fn ranking(&self) -> Vec<usize> {
+    pub(super) fn ranking(&self) -> Vec<usize> {
         let c = self.config.constraints;
         let ev = &self.state.evals;
         let mut idx: Vec<usize> = (0..ev.len()).collect();
@@ -904,7 +989,7 @@ impl Engine {
         idx
     }
 
-    fn tournament(&self, rng: &mut ChaCha8Rng) -> usize {
+    pub(super) fn tournament(&self, rng: &mut ChaCha8Rng) -> usize {
         let Selection::Tournament { size } = self.config.selection;
         let n = self.state.genomes.len();
         let c = self.config.constraints;
@@ -919,14 +1004,14 @@ impl Engine {
         best
     }
 
-    fn units(&self, g: &[f64]) -> Vec<f64> {
+    pub(super) fn units(&self, g: &[f64]) -> Vec<f64> {
         self.free
             .iter()
             .map(|&j| self.genes.genes[j].to_unit(g[j]))
             .collect()
     }
 
-    fn child(&self, parent: &[f64], u: &[f64], touched: &[bool]) -> Vec<f64> {
+    pub(super) fn child(&self, parent: &[f64], u: &[f64], touched: &[bool]) -> Vec<f64> {
         let mut g = parent.to_vec();
         for (k, &j) in self.free.iter().enumerate() {
             if touched[k] {
@@ -946,6 +1031,9 @@ impl Engine {
             !self.state.evals.is_empty(),
             "breed() needs an evaluated generation"
         );
+        if self.state.local.is_some() {
+            return self.breed_local();
+        }
         match self.config.algorithm {
             Algorithm::Ga => self.breed_ga(),
             Algorithm::Cmaes(c) => self.breed_cmaes(&c),
@@ -954,7 +1042,7 @@ impl Engine {
     }
 
     /// Maps unit points of the free genes to genomes (repaired) and starts the generation.
-    fn next_generation(&mut self, units: Vec<Vec<f64>>) {
+    pub(super) fn next_generation(&mut self, units: Vec<Vec<f64>>) {
         let base: Vec<f64> = self.genes.genes.iter().map(|g| g.midpoint()).collect();
         let nf = self.free.len();
         let next = units
@@ -965,134 +1053,6 @@ impl Engine {
         self.state.genomes = next;
         self.state.evals.clear();
         self.state.generation += 1;
-    }
-
-    /// CMA-ES: generation 0 (the GA's initial design) sets the first mean by weighted
-    /// recombination of its best half; later generations update the distribution, and a
-    /// stalled distribution restarts with a larger population (IPOP).
-    fn breed_cmaes(&mut self, cfg: &super::cmaes::CmaesConfig) {
-        use super::cmaes::CmaState;
-        let seed = self.state.seed;
-        let gen_next = self.state.generation + 1;
-        let c = self.config.constraints;
-        let floor: Vec<f64> = self
-            .free
-            .iter()
-            .map(|&j| match self.genes.genes[j].kind {
-                super::genes::GeneKind::Integer { lo, hi } => 0.5 / ((hi - lo + 1) as f64),
-                _ => 0.0,
-            })
-            .collect();
-        let mut st = match std::mem::take(&mut self.state.algo) {
-            AlgoState::Cmaes(mut st) => {
-                let restart = st.update(&self.state.evals, &c);
-                if restart && cfg.ipop {
-                    st = st.restart(cfg, seed, gen_next);
-                }
-                st
-            }
-            _ => {
-                let rank = self.ranking();
-                let n0 = rank.len();
-                let lambda = self.config.population;
-                let mut st =
-                    CmaState::start(vec![0.5; self.free.len()], lambda, cfg.sigma0, floor, 0);
-                let mu = st.mu.min(n0);
-                let mut mean = vec![0.0; self.free.len()];
-                let wsum: f64 = st.weights.iter().take(mu).sum();
-                for (w, &i) in st.weights.iter().zip(&rank).take(mu) {
-                    let u = self.units(&self.state.genomes[i]);
-                    for (m, x) in mean.iter_mut().zip(&u) {
-                        *m += w / wsum * x;
-                    }
-                }
-                st.mean = mean;
-                st
-            }
-        };
-        let units = st.sample(seed, gen_next);
-        self.state.algo = AlgoState::Cmaes(st);
-        self.next_generation(units);
-    }
-
-    /// SHADE: selection between parents and the told trials, memory update, new trials.
-    fn breed_shade(&mut self, cfg: &super::shade::ShadeConfig) {
-        use super::shade::ShadeState;
-        let seed = self.state.seed;
-        let gen_next = self.state.generation + 1;
-        let c = self.config.constraints;
-        let mut st = match std::mem::take(&mut self.state.algo) {
-            AlgoState::Shade(st) => st,
-            _ => ShadeState::new(cfg),
-        };
-        let units: Vec<Vec<f64>> = self.state.genomes.iter().map(|g| self.units(g)).collect();
-        let trials = st.next(cfg, &c, units, &self.state.evals, seed, gen_next);
-        self.state.algo = AlgoState::Shade(st);
-        self.next_generation(trials);
-    }
-
-    /// The GA's breeding step.
-    fn breed_ga(&mut self) {
-        let n = self.config.population;
-        let gen_next = self.state.generation + 1;
-        let seed = self.state.seed;
-        let rank = self.ranking();
-        let mut next: Vec<Vec<f64>> = Vec::with_capacity(n);
-        for &i in rank.iter().take(self.config.elitism) {
-            next.push(self.state.genomes[i].clone());
-        }
-        let mut pair = 0u64;
-        while next.len() < n {
-            let mut rng = stream(seed, gen_next, pair, P_BREED);
-            pair += 1;
-            let (pa, pb) = (self.tournament(&mut rng), self.tournament(&mut rng));
-            let (ga, gb) = (&self.state.genomes[pa], &self.state.genomes[pb]);
-            let (mut ua, mut ub) = (self.units(ga), self.units(gb));
-            let nf = self.free.len();
-            let (mut ta, mut tb) = (vec![false; nf], vec![false; nf]);
-            self.config
-                .crossover
-                .apply(&mut rng, &mut ua, &mut ub, &mut ta, &mut tb);
-            self.config.mutation.apply(&mut rng, &mut ua, &mut ta);
-            self.config.mutation.apply(&mut rng, &mut ub, &mut tb);
-            let ca = self.child(ga, &ua, &ta);
-            let cb = self.child(gb, &ub, &tb);
-            next.push(ca);
-            if next.len() < n {
-                next.push(cb);
-            }
-        }
-        // stall: re-seed part of the offspring around the best and at random
-        self.state.reseeded = false;
-        if let (Some(s), Some(best)) = (self.config.stall, self.state.best.as_ref()) {
-            if self.state.since_reseed >= s.generations {
-                let slots = n - self.config.elitism;
-                let count = ((slots as f64) * s.fraction).round() as usize;
-                let bu = self.units(&best.genes);
-                for k in 0..count {
-                    let mut rng = stream(seed, gen_next, k as u64, P_RESEED);
-                    let nf = self.free.len();
-                    let u: Vec<f64> = if k % 2 == 0 {
-                        (0..nf)
-                            .map(|j| {
-                                let z: f64 = rng.sample(StandardNormal);
-                                (bu[j] + s.sigma * z).clamp(0.0, 1.0)
-                            })
-                            .collect()
-                    } else {
-                        (0..nf).map(|_| rng.gen()).collect()
-                    };
-                    let g = self.child(&best.genes, &u, &vec![true; nf]);
-                    next[self.config.elitism + k] = g;
-                }
-                self.state.since_reseed = 0;
-                self.state.reseeded = count > 0;
-                self.state.reseeded_count = count;
-            }
-        }
-        self.state.genomes = next;
-        self.state.evals.clear();
-        self.state.generation = gen_next;
     }
 
     /// The deterministic termination tests (everything but time, cancel and observers).
@@ -1109,6 +1069,9 @@ impl Engine {
                 return Some(TerminationReason::MaxGenerations);
             }
         }
+        if let Some(lp) = &st.local {
+            return self.check_local_termination(lp);
+        }
         if let Some(m) = t.max_evaluations {
             // the polish's budget is reserved out of the evaluation budget, so that a run
             // ended by its budget still gets its local phase
@@ -1116,6 +1079,9 @@ impl Engine {
                 Some(Polish::NelderMead {
                     max_evaluations, ..
                 }) if !st.polished && !self.free.is_empty() => max_evaluations.min(m / 2),
+                Some(Polish::Cmaes { .. }) if !st.polished && !self.free.is_empty() => {
+                    self.local_budget()
+                }
                 _ => 0,
             };
             if st.evaluations + reserve >= m {
@@ -1196,6 +1162,11 @@ impl Engine {
                 }
             }
             if let Some(r) = self.check_termination() {
+                if self.state.local.is_some() {
+                    self.state.polished = true;
+                } else if self.start_local(r, observer) {
+                    continue;
+                }
                 break r;
             }
             if let Some(limit) = self.config.termination.max_time_s {
@@ -1222,7 +1193,7 @@ impl Engine {
         r
     }
 
-    fn result(&self, reason: TerminationReason) -> GaResult {
+    pub(super) fn result(&self, reason: TerminationReason) -> GaResult {
         GaResult {
             best: self.state.best.clone().unwrap_or(Individual {
                 genes: self.state.genomes.first().cloned().unwrap_or_default(),
@@ -1234,178 +1205,6 @@ impl Engine {
             cache_hits: self.state.cache_hits,
             seed: self.state.seed,
         }
-    }
-
-    fn eval_one<P: Problem + ?Sized>(&mut self, problem: &P, g: &[f64]) -> Evaluation {
-        let k = bits(g);
-        if let Some(e) = self.cache.get(&k) {
-            self.state.cache_hits += 1;
-            return e.clone();
-        }
-        self.state.evaluations += 1;
-        let e = problem.evaluate(g);
-        self.remember(g, e.clone());
-        e
-    }
-
-    /// Bounded Nelder–Mead from the best in unit coordinates; keeps the result only if better.
-    /// Returns false if `cancel` stopped it; every counter and the cache are then rolled back,
-    /// so a resumed run polishes exactly as an uninterrupted one.
-    fn polish<P: Problem + ?Sized>(
-        &mut self,
-        problem: &P,
-        observer: &mut dyn Observer,
-        cancel: Option<&AtomicBool>,
-    ) -> bool {
-        let Some(Polish::NelderMead {
-            max_evaluations,
-            step,
-        }) = self.config.polish
-        else {
-            return true;
-        };
-        if self.state.polished || self.free.is_empty() {
-            return true;
-        }
-        let Some(best) = self.state.best.clone() else {
-            return true;
-        };
-        let cancelled = || cancel.is_some_and(|c| c.load(Ordering::SeqCst));
-        let saved = (
-            self.state.evaluations,
-            self.state.cache_hits,
-            self.cache.clone(),
-            self.order.clone(),
-        );
-        let budget_left = self
-            .config
-            .termination
-            .max_evaluations
-            .map_or(u64::MAX, |m| m.saturating_sub(self.state.evaluations));
-        let budget = max_evaluations.min(budget_left);
-        observer.on_event(&Event::PolishStarted {
-            evaluations: budget,
-        });
-        let c = self.config.constraints;
-        let nf = self.free.len();
-        let start = self.state.evaluations;
-        let to_genome = |e: &Engine, u: &[f64]| e.child(&best.genes, u, &vec![true; nf]);
-        let u0 = self.units(&best.genes);
-        let mut simplex: Vec<(Vec<f64>, Evaluation)> = vec![(u0.clone(), best.eval.clone())];
-        for j in 0..nf {
-            let mut u = u0.clone();
-            u[j] = if u[j] + step <= 1.0 {
-                u[j] + step
-            } else {
-                u[j] - step
-            };
-            if self.state.evaluations - start >= budget || cancelled() {
-                break;
-            }
-            let g = to_genome(self, &u);
-            let e = self.eval_one(problem, &g);
-            simplex.push((u, e));
-        }
-        let cmp = |a: &(Vec<f64>, Evaluation), b: &(Vec<f64>, Evaluation)| {
-            if better(&c, &a.1, &b.1) {
-                std::cmp::Ordering::Less
-            } else if better(&c, &b.1, &a.1) {
-                std::cmp::Ordering::Greater
-            } else {
-                std::cmp::Ordering::Equal
-            }
-        };
-        while simplex.len() == nf + 1 && self.state.evaluations - start < budget && !cancelled() {
-            simplex.sort_by(cmp);
-            let worst = simplex[nf].clone();
-            let mut centroid = vec![0.0; nf];
-            for (u, _) in &simplex[..nf] {
-                for j in 0..nf {
-                    centroid[j] += u[j] / nf as f64;
-                }
-            }
-            let point = |t: f64| -> Vec<f64> {
-                (0..nf)
-                    .map(|j| (centroid[j] + t * (worst.0[j] - centroid[j])).clamp(0.0, 1.0))
-                    .collect()
-            };
-            let ur = point(-1.0);
-            let er = self.eval_one(problem, &to_genome(self, &ur));
-            if better(&c, &er, &simplex[0].1) {
-                let ue = point(-2.0);
-                if self.state.evaluations - start >= budget {
-                    simplex[nf] = (ur, er);
-                    break;
-                }
-                let ee = self.eval_one(problem, &to_genome(self, &ue));
-                simplex[nf] = if better(&c, &ee, &er) {
-                    (ue, ee)
-                } else {
-                    (ur, er)
-                };
-            } else if better(&c, &er, &simplex[nf - 1].1) {
-                simplex[nf] = (ur, er);
-            } else {
-                if self.state.evaluations - start >= budget {
-                    break;
-                }
-                let uc = point(0.5);
-                let ec = self.eval_one(problem, &to_genome(self, &uc));
-                if better(&c, &ec, &worst.1) {
-                    simplex[nf] = (uc, ec);
-                } else {
-                    // shrink towards the best
-                    let b0 = simplex[0].0.clone();
-                    for k in 1..=nf {
-                        if self.state.evaluations - start >= budget {
-                            break;
-                        }
-                        let u: Vec<f64> = (0..nf)
-                            .map(|j| b0[j] + 0.5 * (simplex[k].0[j] - b0[j]))
-                            .collect();
-                        let e = self.eval_one(problem, &to_genome(self, &u));
-                        simplex[k] = (u, e);
-                    }
-                }
-            }
-            // a collapsed simplex cannot improve further
-            let spread = simplex
-                .iter()
-                .map(|(u, _)| {
-                    u.iter()
-                        .zip(&simplex[0].0)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0, f64::max)
-                })
-                .fold(0.0, f64::max);
-            if spread < 1e-12 {
-                break;
-            }
-        }
-        if cancelled() {
-            (
-                self.state.evaluations,
-                self.state.cache_hits,
-                self.cache,
-                self.order,
-            ) = saved;
-            return false;
-        }
-        simplex.sort_by(cmp);
-        if let Some((u, e)) = simplex.into_iter().next() {
-            if better(&c, &e, &best.eval) {
-                observer.on_event(&Event::PolishImproved {
-                    from: best.eval.cost,
-                    to: e.cost,
-                });
-                let g = to_genome(self, &u);
-                let ind = Individual { genes: g, eval: e };
-                observer.on_new_best(&ind, self.state.generation);
-                self.state.best = Some(ind);
-            }
-        }
-        self.state.polished = true;
-        true
     }
 }
 

@@ -12,6 +12,8 @@ pub mod checkpoint;
 pub mod cmaes;
 pub mod engine;
 pub mod genes;
+pub mod genetic;
+pub mod local;
 pub mod operators;
 pub mod samples;
 pub mod shade;

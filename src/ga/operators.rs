@@ -63,6 +63,19 @@ pub enum Mutation {
         #[serde(default)]
         rate: Option<f64>,
     },
+    /// Self-adaptive Gaussian ([`super::genetic`]): every individual carries its own step,
+    /// starting at `sigma0`; children inherit their parents' geometric mean times
+    /// exp(N(0, 1)/√n). `rate` (default 1: every free gene) is the share of genes it moves.
+    SelfAdaptive {
+        #[serde(default = "default_sigma0")]
+        sigma0: f64,
+        #[serde(default)]
+        rate: Option<f64>,
+    },
+}
+
+fn default_sigma0() -> f64 {
+    0.1
 }
 
 impl Default for Mutation {
@@ -160,6 +173,12 @@ impl Mutation {
         let (x, rate) = match *self {
             Mutation::Polynomial { eta, rate } => (eta, rate),
             Mutation::Gaussian { sigma, rate } => (sigma, rate),
+            Mutation::SelfAdaptive { sigma0, rate } => {
+                if !(sigma0 > 0.0 && sigma0 <= 1.0) {
+                    return Some(format!("mutation sigma0 = {sigma0} must be in (0, 1]"));
+                }
+                (sigma0, rate)
+            }
         };
         if !(x.is_finite() && x >= 0.0) {
             return Some(format!("mutation parameter {x} must be finite and >= 0"));
@@ -170,6 +189,31 @@ impl Mutation {
             }
         }
         None
+    }
+
+    /// Mutates unit vector `u` in place with an individual's own step `sigma` (the
+    /// self-adaptive kind; the other kinds ignore `sigma`).
+    pub fn apply_with_sigma<R: Rng>(
+        &self,
+        rng: &mut R,
+        u: &mut [f64],
+        touched: &mut [bool],
+        sigma: f64,
+    ) {
+        match *self {
+            Mutation::SelfAdaptive { rate, .. } => {
+                let p = rate.unwrap_or(1.0);
+                for i in 0..u.len() {
+                    if p < 1.0 && rng.gen::<f64>() >= p {
+                        continue;
+                    }
+                    let z: f64 = rng.sample(StandardNormal);
+                    u[i] = (u[i] + sigma * z).clamp(0.0, 1.0);
+                    touched[i] = true;
+                }
+            }
+            _ => self.apply(rng, u, touched),
+        }
     }
 
     /// Mutates unit vector `u` in place, marking touched genes.
@@ -213,6 +257,7 @@ impl Mutation {
                     touched[i] = true;
                 }
             }
+            Mutation::SelfAdaptive { sigma0, .. } => self.apply_with_sigma(rng, u, touched, sigma0),
         }
     }
 }

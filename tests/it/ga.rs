@@ -125,6 +125,7 @@ fn stall_reseeding_is_reported() {
         generations: 5,
         fraction: 0.5,
         sigma: 0.05,
+        relative: None,
     });
     let p = TestProblem::new(Function::Rastrigin, 10);
     let mut e = Engine::new(cfg, p.genes().clone(), 4, &[]).unwrap();
@@ -198,6 +199,7 @@ fn identical_bits_at_1_2_and_8_threads() {
         generations: 10,
         fraction: 0.3,
         sigma: 0.1,
+        relative: None,
     });
     cfg.polish = Some(Polish::NelderMead {
         max_evaluations: 200,
@@ -230,6 +232,7 @@ fn resume_from_any_checkpoint_is_bit_identical() {
         generations: 6,
         fraction: 0.3,
         sigma: 0.1,
+        relative: None,
     });
     cfg.polish = Some(Polish::NelderMead {
         max_evaluations: 150,
@@ -374,7 +377,7 @@ proptest! {
         cfg.population = 16;
         cfg.crossover = if blx { Crossover::Blx { probability: 0.9, alpha: 0.5 } } else { Crossover::Sbx { probability: 0.9, eta: 2.0 } };
         cfg.mutation = if gauss { Mutation::Gaussian { sigma: 0.5, rate: Some(0.5) } } else { Mutation::Polynomial { eta: 1.0, rate: Some(0.5) } };
-        cfg.stall = Some(StallReseed { generations: 1, fraction: 0.5, sigma: 0.5 });
+        cfg.stall = Some(StallReseed { generations: 1, fraction: 0.5, sigma: 0.5, relative: None });
         let mut e = Engine::new(cfg, genes.clone(), seed, &[]).unwrap();
         for _ in 0..8 {
             for g in &e.state.genomes {

@@ -1,0 +1,350 @@
+//! The local phase after the global search: a serial bounded Nelder–Mead (the original
+//! polish), or a restarted local CMA-ES that runs as ordinary generations.
+//!
+//! The CMA-ES local phase starts from the best individual with a small step (`sigma`) and
+//! Hansen's default population; each time its distribution converges (the restart tests of
+//! [`CmaState::update`]) it starts again from the best so far with a doubled population, until
+//! its budget is spent. Its generations go through the same ask/tell, cache, history,
+//! observers and checkpoints as the global phase, so a run killed in the local phase resumes
+//! in it, bit for bit, and its candidates are evaluated in parallel. Nelder–Mead, by contrast,
+//! evaluates one point at a time and its simplex degenerates beyond about five dimensions.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use serde::{Deserialize, Serialize};
+
+use super::cmaes::{default_lambda, CmaState};
+use super::engine::{
+    better, bits, Engine, Evaluation, Event, Individual, Observer, Polish, Problem,
+    TerminationReason,
+};
+
+/// The state of a running local CMA-ES phase (stored in checkpoints).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LocalPhase {
+    /// Evaluations done when the phase began.
+    pub start_evaluations: u64,
+    /// Its budget in evaluations.
+    pub budget: u64,
+    /// Why the global phase ended (the run's reason once the local phase is done).
+    pub reason: TerminationReason,
+    pub cma: CmaState,
+}
+
+impl Engine {
+    /// The local CMA-ES phase's budget in evaluations (0 without one).
+    pub fn local_budget(&self) -> u64 {
+        let Some(Polish::Cmaes {
+            share,
+            max_evaluations,
+            ..
+        }) = self.config.polish
+        else {
+            return 0;
+        };
+        match (share, self.config.termination.max_evaluations) {
+            (Some(f), Some(m)) => ((m as f64) * f).floor() as u64,
+            _ => max_evaluations.unwrap_or(0),
+        }
+    }
+
+    /// Evaluations the local phase may still spend (its own budget and the run's).
+    fn local_remaining(&self, lp: &LocalPhase) -> u64 {
+        let used = self.state.evaluations - lp.start_evaluations;
+        let own = lp.budget.saturating_sub(used);
+        match self.config.termination.max_evaluations {
+            Some(m) => own.min(m.saturating_sub(self.state.evaluations)),
+            None => own,
+        }
+    }
+
+    /// Starts the local CMA-ES phase after the global phase ended for `reason`. Returns false
+    /// (and changes nothing) when there is none to run: no such polish, already done, a target
+    /// reached, no best yet, no free gene, or no budget left.
+    pub(super) fn start_local(
+        &mut self,
+        reason: TerminationReason,
+        observer: &mut dyn Observer,
+    ) -> bool {
+        let Some(Polish::Cmaes { sigma, .. }) = self.config.polish else {
+            return false;
+        };
+        if self.state.polished
+            || self.state.local.is_some()
+            || self.free.is_empty()
+            || reason == TerminationReason::TargetCost
+        {
+            return false;
+        }
+        let Some(best) = self.state.best.as_ref() else {
+            return false;
+        };
+        let mean = self.units(&best.genes);
+        let cma = CmaState::start(
+            mean,
+            default_lambda(self.free.len()),
+            sigma,
+            self.integer_floor(),
+            0,
+        );
+        let lp = LocalPhase {
+            start_evaluations: self.state.evaluations,
+            budget: self.local_budget(),
+            reason,
+            cma,
+        };
+        if self.local_remaining(&lp) == 0 {
+            self.state.polished = true;
+            return false;
+        }
+        observer.on_event(&Event::LocalStarted {
+            evaluations: self.local_remaining(&lp),
+        });
+        self.state.local = Some(lp);
+        self.sample_local();
+        true
+    }
+
+    /// Samples the local phase's next generation (cut to the budget left) and starts it.
+    fn sample_local(&mut self) {
+        let seed = self.state.seed;
+        let gen_next = self.state.generation + 1;
+        let Some(mut lp) = self.state.local.take() else {
+            return;
+        };
+        let mut units = lp.cma.sample(seed, gen_next);
+        let room = self.local_remaining(&lp).max(1) as usize;
+        units.truncate(room);
+        lp.cma.pending.truncate(room);
+        self.state.local = Some(lp);
+        self.next_generation(units);
+    }
+
+    /// The local phase's breeding step: update the distribution, restart from the best with a
+    /// doubled population when it has converged, sample the next generation.
+    pub(super) fn breed_local(&mut self) {
+        let c = self.config.constraints;
+        let Some(mut lp) = self.state.local.take() else {
+            return;
+        };
+        let sigma = match self.config.polish {
+            Some(Polish::Cmaes { sigma, .. }) => sigma,
+            _ => lp.cma.sigma,
+        };
+        if lp.cma.update(&self.state.evals, &c) {
+            let mean = match &self.state.best {
+                Some(b) => self.units(&b.genes),
+                None => lp.cma.mean.clone(),
+            };
+            let lambda = lp.cma.lambda * 2;
+            lp.cma = CmaState::start(
+                mean,
+                lambda,
+                sigma,
+                lp.cma.floor.clone(),
+                lp.cma.restarts + 1,
+            );
+            self.state.reseeded = true;
+            self.state.reseeded_count = lambda;
+        }
+        self.state.local = Some(lp);
+        let restarted = self.state.reseeded;
+        let count = self.state.reseeded_count;
+        self.sample_local();
+        // next_generation clears the flag; keep it so the history marks the restart
+        self.state.reseeded = restarted;
+        self.state.reseeded_count = count;
+    }
+
+    /// Termination while the local phase runs: a spent budget ends it with the global phase's
+    /// reason (or the run's evaluation budget); so does a phase served only from the cache.
+    pub(super) fn check_local_termination(&self, lp: &LocalPhase) -> Option<TerminationReason> {
+        if self.local_remaining(lp) == 0 {
+            let used = self.state.evaluations - lp.start_evaluations;
+            return Some(if used >= lp.budget {
+                lp.reason
+            } else {
+                TerminationReason::MaxEvaluations
+            });
+        }
+        let h = &self.state.history;
+        if h.len() > super::engine::CACHED_ONLY
+            && h[h.len() - 1].evaluations == h[h.len() - 1 - super::engine::CACHED_ONLY].evaluations
+        {
+            return Some(lp.reason);
+        }
+        None
+    }
+
+    fn eval_one<P: Problem + ?Sized>(&mut self, problem: &P, g: &[f64]) -> Evaluation {
+        let k = bits(g);
+        if let Some(e) = self.cache.get(&k) {
+            self.state.cache_hits += 1;
+            return e.clone();
+        }
+        self.state.evaluations += 1;
+        let e = problem.evaluate(g);
+        self.remember(g, e.clone());
+        e
+    }
+
+    /// Bounded Nelder–Mead from the best in unit coordinates; keeps the result only if better.
+    /// Returns false if `cancel` stopped it; every counter and the cache are then rolled back,
+    /// so a resumed run polishes exactly as an uninterrupted one.
+    pub(super) fn polish<P: Problem + ?Sized>(
+        &mut self,
+        problem: &P,
+        observer: &mut dyn Observer,
+        cancel: Option<&AtomicBool>,
+    ) -> bool {
+        let Some(Polish::NelderMead {
+            max_evaluations,
+            step,
+        }) = self.config.polish
+        else {
+            return true;
+        };
+        if self.state.polished || self.free.is_empty() {
+            return true;
+        }
+        let Some(best) = self.state.best.clone() else {
+            return true;
+        };
+        let cancelled = || cancel.is_some_and(|c| c.load(Ordering::SeqCst));
+        let saved = (
+            self.state.evaluations,
+            self.state.cache_hits,
+            self.cache.clone(),
+            self.order.clone(),
+        );
+        let budget_left = self
+            .config
+            .termination
+            .max_evaluations
+            .map_or(u64::MAX, |m| m.saturating_sub(self.state.evaluations));
+        let budget = max_evaluations.min(budget_left);
+        observer.on_event(&Event::PolishStarted {
+            evaluations: budget,
+        });
+        let c = self.config.constraints;
+        let nf = self.free.len();
+        let start = self.state.evaluations;
+        let to_genome = |e: &Engine, u: &[f64]| e.child(&best.genes, u, &vec![true; nf]);
+        let u0 = self.units(&best.genes);
+        let mut simplex: Vec<(Vec<f64>, Evaluation)> = vec![(u0.clone(), best.eval.clone())];
+        for j in 0..nf {
+            let mut u = u0.clone();
+            u[j] = if u[j] + step <= 1.0 {
+                u[j] + step
+            } else {
+                u[j] - step
+            };
+            if self.state.evaluations - start >= budget || cancelled() {
+                break;
+            }
+            let g = to_genome(self, &u);
+            let e = self.eval_one(problem, &g);
+            simplex.push((u, e));
+        }
+        let cmp = |a: &(Vec<f64>, Evaluation), b: &(Vec<f64>, Evaluation)| {
+            if better(&c, &a.1, &b.1) {
+                std::cmp::Ordering::Less
+            } else if better(&c, &b.1, &a.1) {
+                std::cmp::Ordering::Greater
+            } else {
+                std::cmp::Ordering::Equal
+            }
+        };
+        while simplex.len() == nf + 1 && self.state.evaluations - start < budget && !cancelled() {
+            simplex.sort_by(cmp);
+            let worst = simplex[nf].clone();
+            let mut centroid = vec![0.0; nf];
+            for (u, _) in &simplex[..nf] {
+                for j in 0..nf {
+                    centroid[j] += u[j] / nf as f64;
+                }
+            }
+            let point = |t: f64| -> Vec<f64> {
+                (0..nf)
+                    .map(|j| (centroid[j] + t * (worst.0[j] - centroid[j])).clamp(0.0, 1.0))
+                    .collect()
+            };
+            let ur = point(-1.0);
+            let er = self.eval_one(problem, &to_genome(self, &ur));
+            if better(&c, &er, &simplex[0].1) {
+                let ue = point(-2.0);
+                if self.state.evaluations - start >= budget {
+                    simplex[nf] = (ur, er);
+                    break;
+                }
+                let ee = self.eval_one(problem, &to_genome(self, &ue));
+                simplex[nf] = if better(&c, &ee, &er) {
+                    (ue, ee)
+                } else {
+                    (ur, er)
+                };
+            } else if better(&c, &er, &simplex[nf - 1].1) {
+                simplex[nf] = (ur, er);
+            } else {
+                if self.state.evaluations - start >= budget {
+                    break;
+                }
+                let uc = point(0.5);
+                let ec = self.eval_one(problem, &to_genome(self, &uc));
+                if better(&c, &ec, &worst.1) {
+                    simplex[nf] = (uc, ec);
+                } else {
+                    // shrink towards the best
+                    let b0 = simplex[0].0.clone();
+                    for k in 1..=nf {
+                        if self.state.evaluations - start >= budget {
+                            break;
+                        }
+                        let u: Vec<f64> = (0..nf)
+                            .map(|j| b0[j] + 0.5 * (simplex[k].0[j] - b0[j]))
+                            .collect();
+                        let e = self.eval_one(problem, &to_genome(self, &u));
+                        simplex[k] = (u, e);
+                    }
+                }
+            }
+            // a collapsed simplex cannot improve further
+            let spread = simplex
+                .iter()
+                .map(|(u, _)| {
+                    u.iter()
+                        .zip(&simplex[0].0)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max)
+                })
+                .fold(0.0, f64::max);
+            if spread < 1e-12 {
+                break;
+            }
+        }
+        if cancelled() {
+            (
+                self.state.evaluations,
+                self.state.cache_hits,
+                self.cache,
+                self.order,
+            ) = saved;
+            return false;
+        }
+        simplex.sort_by(cmp);
+        if let Some((u, e)) = simplex.into_iter().next() {
+            if better(&c, &e, &best.eval) {
+                observer.on_event(&Event::PolishImproved {
+                    from: best.eval.cost,
+                    to: e.cost,
+                });
+                let g = to_genome(self, &u);
+                let ind = Individual { genes: g, eval: e };
+                observer.on_new_best(&ind, self.state.generation);
+                self.state.best = Some(ind);
+            }
+        }
+        self.state.polished = true;
+        true
+    }
+}
