@@ -7,6 +7,7 @@ use mrtune::ga::*;
 fn main() {
     let algos = [
         ("ga", Algorithm::Ga),
+        ("ga-local", Algorithm::Ga),
         ("cmaes", Algorithm::Cmaes(Default::default())),
         ("shade", Algorithm::Shade(Default::default())),
     ];
@@ -28,11 +29,18 @@ fn main() {
                     population: if name == "cmaes" { 10 } else { 40 },
                     algorithm: a,
                     termination: Termination {
-                        max_evaluations: Some(20_000),
+                        max_evaluations: Some(
+                            std::env::var("EVALS").map_or(20_000, |v| v.parse().unwrap()),
+                        ),
                         max_generations: Some(5_000),
                         ..Default::default()
                     },
                     ..Default::default()
+                };
+                let cfg = if name == "ga-local" {
+                    improved_ga(cfg)
+                } else {
+                    cfg
                 };
                 let mut e = Engine::new(cfg, p.genes().clone(), seed, &[]).unwrap();
                 let r = e.run(&p, &mut Quiet, None);
@@ -41,5 +49,32 @@ fn main() {
             }
             println!("{f:?} {name}: worst gap {worst:.3e} (max {evals} evaluations)");
         }
+    }
+}
+
+/// The improved GA: self-adaptive mutation, stall judged by relative improvement, and half
+/// of the budget to the restarted local CMA-ES phase.
+pub fn improved_ga(cfg: GaConfig) -> GaConfig {
+    GaConfig {
+        mutation: if std::env::var("POLY").is_ok() {
+            cfg.mutation
+        } else {
+            Mutation::SelfAdaptive {
+                sigma0: 0.1,
+                rate: std::env::var("RATE").ok().map(|r| r.parse().unwrap()),
+            }
+        },
+        stall: Some(StallReseed {
+            generations: 10,
+            fraction: 0.3,
+            sigma: 0.05,
+            relative: Some(1e-3),
+        }),
+        polish: Some(Polish::Cmaes {
+            share: Some(std::env::var("SHARE").map_or(0.5, |v| v.parse().unwrap())),
+            max_evaluations: None,
+            sigma: 0.05,
+        }),
+        ..cfg
     }
 }

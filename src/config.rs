@@ -165,19 +165,19 @@ impl RigConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantConfig {
-    /// Engine (motor) + frame mass M_e [kg].
+    /// Engine (motor) + frame mass M_e \[kg\].
     pub engine_mass_kg: f64,
-    /// Unbalance mass M_u [kg] (part of the moving body).
+    /// Unbalance mass M_u \[kg\] (part of the moving body).
     pub unbalance_mass_kg: f64,
-    /// Eccentricity e of the unbalance mass [m].
+    /// Eccentricity e of the unbalance mass \[m\].
     pub eccentricity_m: f64,
     /// Pitch inertia I_θ about the lateral axis through the COG [kg·m²].
     pub pitch_inertia_kg_m2: f64,
     /// Roll inertia I_φ about the longitudinal axis through the COG [kg·m²].
     pub roll_inertia_kg_m2: f64,
-    /// Unbalance location (a, b) from the COG [m].
+    /// Unbalance location (a, b) from the COG \[m\].
     pub unbalance_offset_m: [f64; 2],
-    /// Height of the shaft above the COG for the horizontal force component [m]; 0 = off.
+    /// Height of the shaft above the COG for the horizontal force component \[m\]; 0 = off.
     #[serde(default)]
     pub shaft_height_m: f64,
     /// Axis of the shaft: `x` gives a roll moment, `y` a pitch moment.
@@ -253,7 +253,7 @@ pub enum ShaftAxis {
 pub struct MountConfig {
     /// Name (`front`, `back`, `left`, `right`, ...).
     pub name: String,
-    /// (x, y) from the COG [m]; x forward, y left.
+    /// (x, y) from the COG \[m\]; x forward, y left.
     pub position_m: [f64; 2],
     /// Stiffness k_s [N/m].
     pub stiffness_n_per_m: f64,
@@ -267,7 +267,7 @@ pub struct MountConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DamperConfig {
-    /// Maximum coil current I_max [A].
+    /// Maximum coil current I_max \[A\].
     pub i_max_a: f64,
     /// First-order coil lag rate η [1/s]; `0` turns the lag off (I = I_cmd).
     pub coil_lag_per_s: f64,
@@ -372,7 +372,7 @@ pub struct PolynomialConfig {
     pub dead_band_m_s2: f64,
     /// Validity limit v_lim [m/s]; linear tail beyond.
     pub v_lim_m_s: f64,
-    /// c_post(I) = c_post[0] + c_post[1]·I [N·s/m, N·s/(m·A)].
+    /// c_post(I) = c_post\[0\] + c_post\[1\]·I \[N·s/m, N·s/(m·A)\].
     pub c_post: [f64; 2],
     /// b_i of the positive-acceleration branch, i = 0..n [N/(m/s)^i].
     pub pos_b: Vec<f64>,
@@ -451,9 +451,9 @@ pub struct HardPointConfig {
     pub dead_band_m_s2: f64,
     /// Ascending grid velocities [m/s].
     pub velocities_m_s: Vec<f64>,
-    /// Ascending current levels [A].
+    /// Ascending current levels \[A\].
     pub currents_a: Vec<f64>,
-    /// Positive-branch forces, one row per current [N].
+    /// Positive-branch forces, one row per current \[N\].
     pub pos_forces_n: Vec<Vec<f64>>,
     /// Negative branch; omitted = F_neg(v) = −F_pos(−v) (needs a symmetric velocity grid).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -655,7 +655,7 @@ pub enum Placement {
     /// One damper at `position_m`, driven by the body's vertical signals (z̈, ż) or by its own
     /// local signals.
     Single {
-        /// (x, y) of the damper [m].
+        /// (x, y) of the damper \[m\].
         position_m: [f64; 2],
         /// `body` (default) or `local`.
         #[serde(default)]
@@ -712,7 +712,7 @@ pub enum ControllerConfig {
     PassiveOff,
     /// Dampers fitted at I_max.
     PassiveOn,
-    /// Dampers at a constant current [A].
+    /// Dampers at a constant current \[A\].
     Constant { current_a: f64 },
     /// PID on mount acceleration with a filtered derivative.
     Pid(PidConfig),
@@ -773,16 +773,16 @@ impl ControllerConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PidConfig {
-    /// Kp [kg].
+    /// Kp \[kg\].
     pub kp: f64,
     /// Ki [N·s/m].
     pub ki: f64,
     /// Kd [kg·s].
     pub kd: f64,
-    /// Derivative filter time constant τ_d [s].
+    /// Derivative filter time constant τ_d \[s\].
     #[serde(default = "default_tau_d")]
     pub derivative_filter_s: f64,
-    /// Leak time constant of the integrator [s]; absent = pure integrator.
+    /// Leak time constant of the integrator \[s\]; absent = pure integrator.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integrator_leak_s: Option<f64>,
 }
@@ -900,14 +900,14 @@ pub struct FuzzyPidConfig {
     pub accel_breakpoints: Vec<f64>,
     /// Centres of the membership functions of the normalised velocity.
     pub vel_breakpoints: Vec<f64>,
-    /// Output constants of Kp for labels [S, M, B] [kg].
+    /// Output constants of Kp for labels \[S, M, B\] \[kg\].
     pub kp_out: [f64; 3],
     /// Output constants of Ki for labels [S, M, B] [N·s/m].
     pub ki_out: [f64; 3],
     /// Fixed Kd [kg·s].
     #[serde(default)]
     pub kd: f64,
-    /// Derivative filter τ_d [s].
+    /// Derivative filter τ_d \[s\].
     #[serde(default = "default_tau_d")]
     pub derivative_filter_s: f64,
     /// Kp rule table: row per acceleration set, column per velocity set; each entry a label
@@ -918,7 +918,7 @@ pub struct FuzzyPidConfig {
     /// Signed inputs (default) or envelopes of |z̈| and |ż|.
     #[serde(default, skip_serializing_if = "is_default")]
     pub inputs: FuzzyInputs,
-    /// Time constant of the input envelopes [s] (with `inputs = "envelope"`).
+    /// Time constant of the input envelopes \[s\] (with `inputs = "envelope"`).
     #[serde(
         default = "default_envelope_tau",
         skip_serializing_if = "is_default_envelope_tau"
@@ -1113,7 +1113,7 @@ pub enum EnvelopeSignal {
     Accel,
     /// |ż_i| [m/s].
     Velocity,
-    /// |z_i| [m].
+    /// |z_i| \[m\].
     Displacement,
 }
 
@@ -1121,7 +1121,7 @@ pub enum EnvelopeSignal {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ScheduleKind {
-    /// Coil current [A].
+    /// Coil current \[A\].
     #[default]
     Current,
     /// Skyhook coefficient [N·s/m] (F_mr,d = value·ż, tracked by the force PI).
@@ -1138,7 +1138,7 @@ pub struct ScheduledConfig {
     /// What the values are (current or skyhook gain).
     #[serde(default)]
     pub output: ScheduleKind,
-    /// Envelope time constant τ [s], > 0.
+    /// Envelope time constant τ \[s\], > 0.
     pub envelope_tau_s: f64,
     /// Breakpoints of the envelope, non-decreasing, in the input's unit (1 to 8).
     pub breakpoints: Vec<f64>,
@@ -1199,18 +1199,18 @@ impl ScheduledConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimulationConfig {
-    /// Fixed RK4 step [s].
+    /// Fixed RK4 step \[s\].
     pub dt_s: f64,
     /// Controller period as a whole number of steps (zero-order hold in between).
     #[serde(default = "one")]
     pub control_every_steps: u32,
-    /// Simulated time from rest [s].
+    /// Simulated time from rest \[s\].
     pub duration_s: f64,
-    /// Metric window (t0, t1]: samples with t0 < t ≤ t1 [s].
+    /// Metric window (t0, t1]: samples with t0 < t ≤ t1 \[s\].
     pub window_s: [f64; 2],
-    /// A run whose |bounce| exceeds this is infeasible [m].
+    /// A run whose |bounce| exceeds this is infeasible \[m\].
     pub max_displacement_m: f64,
-    /// A run whose |pitch| or |roll| exceeds this is infeasible [rad].
+    /// A run whose |pitch| or |roll| exceeds this is infeasible \[rad\].
     pub max_angle_rad: f64,
 }
 
@@ -1297,7 +1297,7 @@ impl SimulationConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExcitationConfig {
-    /// Excitation frequencies [Hz], each a scenario.
+    /// Excitation frequencies \[Hz\], each a scenario.
     pub frequencies_hz: Vec<f64>,
     /// A stepped sweep appended to `frequencies_hz` (transmissibility curves).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -1333,9 +1333,9 @@ pub struct SweepConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunUpConfig {
-    /// Start frequency [Hz].
+    /// Start frequency \[Hz\].
     pub from_hz: f64,
-    /// Ramp duration [s].
+    /// Ramp duration \[s\].
     pub ramp_s: f64,
 }
 

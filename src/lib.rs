@@ -18,6 +18,66 @@
 //! Determinism contract: for the same version, configuration and seed, every result is
 //! bit-identical at any thread count, and a resumed run ends where an uninterrupted one does.
 //! The physics layers (`model`, `control`, `sim`) hold no randomness and no threads.
+//!
+//! # Examples
+//!
+//! Simulate the rig of a config string at 10 Hz and read its metrics:
+//!
+//! ```
+//! use mrtune::config::{ControllerConfig, RigConfig};
+//! use mrtune::sim::Simulator;
+//!
+//! let mut rig = RigConfig::from_toml(include_str!("../configs/rig.toml"))?;
+//! rig.controller = ControllerConfig::Constant { current_a: 1.0 };
+//! let sim = Simulator::new(&rig);
+//! let metrics = sim.run(&sim.scenario(10.0), &mut sim.workspace()).expect("stable");
+//! assert!(metrics.rms[0] > 0.0 && metrics.mean_current_a > 0.9);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! Score a controller against the passive mount under a shipped objective:
+//!
+//! ```
+//! use mrtune::config::{ControllerConfig, ForceTrackingConfig, RigConfig};
+//! use mrtune::objective::{Evaluator, ObjectiveConfig};
+//!
+//! let objective = ObjectiveConfig::from_toml(include_str!("../objectives/thesis_rms_peak.toml"))?;
+//! let ev = Evaluator::new(&RigConfig::default(), &objective)?;
+//! let on = ev.score(&ControllerConfig::PassiveOn, &ForceTrackingConfig::default());
+//! let off = ev.score(&ControllerConfig::PassiveOff, &ForceTrackingConfig::default());
+//! // body acceleration alone rewards more damping (spec §4.5, the thesis objective's flaw)
+//! assert!(on.cost < off.cost);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! Tune your own [`ga::Problem`] with the engine (any algorithm; here CMA-ES):
+//!
+//! ```
+//! use mrtune::ga::{Algorithm, Engine, Evaluation, GaConfig, Gene, GeneSet, Problem, Quiet,
+//!                  Scale, Termination};
+//!
+//! struct Sphere(GeneSet);
+//! impl Problem for Sphere {
+//!     fn genes(&self) -> &GeneSet { &self.0 }
+//!     fn evaluate(&self, x: &[f64]) -> Evaluation {
+//!         Evaluation::feasible(x.iter().map(|v| (v - 1.0) * (v - 1.0)).sum())
+//!     }
+//! }
+//!
+//! let genes = (0..4).map(|i| Gene::real(&format!("x{i}"), "-", -5.0, 5.0, Scale::Linear));
+//! let genes = GeneSet { genes: genes.collect(), ordered: Vec::new() };
+//! let problem = Sphere(genes);
+//! let config = GaConfig {
+//!     population: 8,
+//!     algorithm: Algorithm::Cmaes(Default::default()),
+//!     termination: Termination { max_evaluations: Some(3_000), ..Default::default() },
+//!     ..Default::default()
+//! };
+//! let mut engine = Engine::new(config, problem.genes().clone(), 42, &[])?;
+//! let result = engine.run(&problem, &mut Quiet, None);
+//! assert!(result.best.eval.cost < 1e-10);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 // One audited exception: `sim` calls its AVX2 copy of the step loop after detecting the CPU
 // features at run time (see `Simulator::run_traced`). Nothing else may use `unsafe`.

@@ -26,6 +26,17 @@ crossover = {{ kind = "sbx", probability = 0.8, eta = 15.0 }}
 mutation = {{ kind = "gaussian", sigma = 0.1, rate = 0.1 }}
 polish = {{ kind = "nelder-mead", max_evaluations = {budget // 10} }}
 """),
+    # the improved GA: self-adaptive mutation, stall judged by relative improvement, and
+    # 80 % of the budget to the restarted local CMA-ES phase
+    "ga-local": lambda d, budget: ("", """[ga]
+population = 40
+elitism = 2
+selection = { kind = "tournament", size = 3 }
+crossover = { kind = "sbx", probability = 0.8, eta = 15.0 }
+mutation = { kind = "self-adaptive", sigma0 = 0.1, rate = 0.1 }
+stall = { generations = 10, fraction = 0.3, sigma = 0.05, relative = 1e-3 }
+polish = { kind = "cmaes", share = 0.8, sigma = 0.05 }
+"""),
     "cmaes": lambda d, budget: ("[optimizer]\nkind = \"cmaes\"\nsigma0 = 0.2\n",
                                 f"[ga]\npopulation = {4 + int(3 * np.log(d))}\n"),
     "shade": lambda d, budget: ("[optimizer]\nkind = \"shade\"\n", "[ga]\npopulation = 50\n"),
@@ -74,7 +85,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--dims", default="5")
     ap.add_argument("--instances", default="1-5")
-    ap.add_argument("--algos", default="ga,cmaes,shade,pycma")
+    ap.add_argument("--algos", default="ga,ga-local,cmaes,shade,pycma")
     a = ap.parse_args()
     results = {}
     for d in [int(x) for x in a.dims.split(",")]:

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use mrtune::ga::GaResult;
+use mrtune::ga::{GaResult, GeneKind, GeneSet};
 use mrtune::objective::run::GainSet;
 
 fn pct(x: f64) -> String {
@@ -14,7 +14,13 @@ fn pct(x: f64) -> String {
 }
 
 /// `summary.md`: reductions against passive and against the untuned base gains.
-pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path) -> String {
+pub fn summary_markdown(
+    best: &GainSet,
+    base: &GainSet,
+    r: &GaResult,
+    dir: &Path,
+    genes: &GeneSet,
+) -> String {
     let mut s = String::new();
     s.push_str(&format!(
         "# mrtune tuning summary: {} on `{}`\n\n",
@@ -53,14 +59,39 @@ pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path
         best.mrtune_version,
         dir.join("best.json").display()
     ));
-    s.push_str("## Tuned gains\n\n| parameter | value | unit | tuned |\n|---|---:|---|---|\n");
+    s.push_str(
+        "## Tuned gains\n\n| parameter | value | unit | tuned | range | on a bound |\n|---|---:|---|---|---|---|\n",
+    );
+    let mut on_bound = Vec::new();
     for p in &best.parameters {
+        let gene = genes.genes.iter().find(|g| g.name == p.name);
+        let (range, flag) = match gene.map(|g| (g, g.kind)) {
+            Some((g, GeneKind::Real { lo, hi, .. })) if p.tuned => {
+                (format!("[{lo}, {hi}]"), bound_flag(g.to_unit(p.value)))
+            }
+            Some((g, GeneKind::Integer { lo, hi })) if p.tuned => {
+                (format!("[{lo}, {hi}]"), bound_flag(g.to_unit(p.value)))
+            }
+            _ => ("–".to_string(), ""),
+        };
+        if !flag.is_empty() {
+            on_bound.push(format!("`{}` ({flag})", p.name));
+        }
         s.push_str(&format!(
-            "| {} | {:.6} | {} | {} |\n",
+            "| {} | {:.6} | {} | {} | {range} | {} |\n",
             p.name,
             p.value,
             p.unit,
-            if p.tuned { "yes" } else { "frozen" }
+            if p.tuned { "yes" } else { "frozen" },
+            if flag.is_empty() { "" } else { flag },
+        ));
+    }
+    if !on_bound.is_empty() {
+        s.push_str(&format!(
+            "\n**{} tuned gene(s) on a bound of the search range:** {}. The best controller may \
+             lie outside the range; widen it under `[genome]` if the bound is only an assumption.\n",
+            on_bound.len(),
+            on_bound.join(", ")
         ));
     }
     s.push_str("\n## Reductions against the passive mount (%)\n\n");
@@ -115,4 +146,15 @@ pub fn summary_markdown(best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path
         "\nRMS F_T is the force the mounts pass to the base (spec §4.6), as % reduction against the passive mount; negative means more force reaches the chassis.\n",
     );
     s
+}
+
+/// "lower"/"upper" when a gene's unit coordinate is within 0.1 % of its range of a bound.
+fn bound_flag(u: f64) -> &'static str {
+    if u <= 1e-3 {
+        "lower"
+    } else if u >= 1.0 - 1e-3 {
+        "upper"
+    } else {
+        ""
+    }
 }

@@ -935,7 +935,7 @@ fn finish(
     let base = GainSet::from_genome(run, problem, &problem.codec.base_genome(), r);
     let json = serde_json::to_string_pretty(&best).map_err(io)?;
     write_atomic(&dir.join(BEST), format!("{json}\n").as_bytes())?;
-    let summary = super::report::summary_markdown(&best, &base, r, dir);
+    let summary = super::report::summary_markdown(&best, &base, r, dir, problem.genes());
     write_atomic(&dir.join(SUMMARY), summary.as_bytes())?;
     let _ = writeln!(std::io::stdout(), "{summary}");
     if plots {

@@ -17,7 +17,7 @@ pub struct Balance {
     pub gain: f64,
     /// On-off form (coil at `i_max` or 0) instead of the continuous force demand.
     pub on_off: bool,
-    /// Coil current of the on state [A].
+    /// Coil current of the on state \[A\].
     pub i_max: f64,
 }
 

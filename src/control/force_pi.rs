@@ -15,7 +15,7 @@ pub struct ForcePi {
     pub kp: f64,
     /// Ki_f [A/(N·s)].
     pub ki: f64,
-    /// I_max [A].
+    /// I_max \[A\].
     pub i_max: f64,
 }
 

@@ -23,7 +23,7 @@ pub struct Signals {
     pub acc: f64,
     /// Mount velocity ż_i [m/s].
     pub vel: f64,
-    /// Mount displacement z_i [m].
+    /// Mount displacement z_i \[m\].
     pub disp: f64,
     /// Stiffness of the mount the damper sits at [N/m] (the sum over mounts for a single
     /// damper away from the mounts).

@@ -13,9 +13,9 @@ use crate::control::{Balance, FuzzyScheduler, Scheduled, Signals};
 /// What the outer loop asks of one damper for the next control period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Command {
-    /// Drive the coil at this current [A] (baselines, on-off skyhook).
+    /// Drive the coil at this current \[A\] (baselines, on-off skyhook).
     Current(f64),
-    /// Track this damper force F_mr,d [N] with the force PI.
+    /// Track this damper force F_mr,d \[N\] with the force PI.
     Force(f64),
 }
 
@@ -24,7 +24,7 @@ pub enum Command {
 pub enum Outer {
     /// No MR damper at all (the passive mount).
     Passive,
-    /// Fixed coil current [A].
+    /// Fixed coil current \[A\].
     Current(f64),
     Pid {
         kp: f64,
@@ -38,7 +38,7 @@ pub enum Outer {
         sched: FuzzyScheduler,
         kd: f64,
         tau_d: f64,
-        /// Schedule on envelopes of |z̈| and |ż| with this time constant [s] (0 = signed
+        /// Schedule on envelopes of |z̈| and |ż| with this time constant \[s\] (0 = signed
         /// inputs).
         envelope_tau: f64,
     },

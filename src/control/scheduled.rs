@@ -24,14 +24,14 @@ pub enum EnvelopeInput {
     Accel,
     /// |ż_i| [m/s].
     Velocity,
-    /// |z_i| [m].
+    /// |z_i| \[m\].
     Displacement,
 }
 
 /// What the schedule's values are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ScheduleOutput {
-    /// A coil current [A], sent straight to the coil (clamped to [0, I_max]).
+    /// A coil current \[A\], sent straight to the coil (clamped to \[0, I_max\]).
     Current,
     /// A skyhook coefficient [N·s/m]: the force PI tracks F_mr,d = y·ż.
     Skyhook,
@@ -42,7 +42,7 @@ pub enum ScheduleOutput {
 pub struct Scheduled {
     pub input: EnvelopeInput,
     pub output: ScheduleOutput,
-    /// Envelope time constant τ [s].
+    /// Envelope time constant τ \[s\].
     pub tau: f64,
     /// Number of breakpoints in use.
     pub n: usize,

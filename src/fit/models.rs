@@ -205,7 +205,7 @@ pub struct GaFit {
     pub seed: u64,
     pub evaluations: u64,
     pub generations: u64,
-    /// RMS residual of the best candidate per branch (polynomial) or overall (Bouc–Wen) [N].
+    /// RMS residual of the best candidate per branch (polynomial) or overall (Bouc–Wen) \[N\].
     pub best_rms: Vec<f64>,
 }
 

@@ -20,23 +20,23 @@ use crate::model::{DamperModel, Held};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigTestConfig {
-    /// Crank radius r = displacement amplitude [m].
+    /// Crank radius r = displacement amplitude \[m\].
     pub crank_radius_m: f64,
-    /// Connecting-rod length l [m].
+    /// Connecting-rod length l \[m\].
     pub rod_length_m: f64,
-    /// Motor (crank) frequencies [Hz], one test per frequency and current.
+    /// Motor (crank) frequencies \[Hz\], one test per frequency and current.
     pub frequencies_hz: Vec<f64>,
-    /// Coil currents [A].
+    /// Coil currents \[A\].
     pub currents_a: Vec<f64>,
     /// Cycles recorded per test (the first one is dropped as a transient).
     pub cycles: u32,
-    /// Sample rate of the DAQ [Hz].
+    /// Sample rate of the DAQ \[Hz\].
     pub sample_rate_hz: f64,
-    /// Internal integration step for damper models with internal states [s].
+    /// Internal integration step for damper models with internal states \[s\].
     pub integration_dt_s: f64,
-    /// Standard deviation of the load-cell noise [N].
+    /// Standard deviation of the load-cell noise \[N\].
     pub force_noise_n: f64,
-    /// Standard deviation of the displacement-transducer noise [m].
+    /// Standard deviation of the displacement-transducer noise \[m\].
     pub displacement_noise_m: f64,
     /// Seed of the noise.
     pub seed: u64,

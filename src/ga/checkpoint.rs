@@ -121,9 +121,11 @@ pub fn from_bytes(bytes: &[u8], fingerprint: &str) -> Result<Engine, CheckpointE
         return Err(CheckpointError::ProblemMismatch);
     }
     let n = p.state.genomes.len();
-    // CMA-ES changes its population on restarts; the GA and SHADE keep theirs
-    let shape_ok = match p.config.algorithm {
-        super::Algorithm::Cmaes(_) => n >= 1,
+    // CMA-ES (and the local CMA-ES phase) changes its population on restarts and cuts its last
+    // generation to the budget; the GA and SHADE keep theirs
+    let shape_ok = match (&p.state.local, p.config.algorithm) {
+        (Some(lp), _) => n >= 1 && n <= lp.cma.lambda,
+        (None, super::Algorithm::Cmaes(_)) => n >= 1,
         _ => n == p.config.population,
     };
     if !shape_ok || p.state.genomes.iter().any(|g| g.len() != p.genes.len()) {

@@ -309,6 +309,14 @@ impl CmaState {
         !self.sigma.is_finite() || stagnant || tiny || ill || flat
     }
 
+    /// Replaces the covariance (row-major n×n, symmetric positive definite) and recomputes
+    /// its eigendecomposition; for a start from a known spread.
+    pub fn set_covariance(&mut self, c: Vec<f64>) {
+        debug_assert_eq!(c.len(), self.n * self.n);
+        self.c = c;
+        self.decompose();
+    }
+
     /// B and D from C (symmetric eigendecomposition; eigenvalues floored at 0).
     fn decompose(&mut self) {
         let n = self.n;

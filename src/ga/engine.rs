@@ -190,7 +190,7 @@ pub struct Termination {
     pub max_generations: Option<u64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_evaluations: Option<u64>,
-    /// Wall-clock budget [s] (the only limit that depends on the machine).
+    /// Wall-clock budget \[s\] (the only limit that depends on the machine).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_time_s: Option<f64>,
     /// Stop when the best feasible cost is at or below this.
@@ -509,7 +509,7 @@ pub struct GaState {
     pub history: Vec<GenerationStats>,
     /// Cache entries in insertion order.
     pub cache: Vec<(Vec<f64>, Evaluation)>,
-    /// Wall time spent before the last resume [s].
+    /// Wall time spent before the last resume \[s\].
     pub elapsed_s: f64,
     pub finished: Option<TerminationReason>,
     pub polished: bool,

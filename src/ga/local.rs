@@ -80,13 +80,17 @@ impl Engine {
             return false;
         };
         let mean = self.units(&best.genes);
-        let cma = CmaState::start(
+        let mut cma = CmaState::start(
             mean,
             default_lambda(self.free.len()),
             sigma,
             self.integer_floor(),
             0,
         );
+        if let Some((s, c)) = self.elite_spread() {
+            cma.sigma = s;
+            cma.set_covariance(c);
+        }
         let lp = LocalPhase {
             start_evaluations: self.state.evaluations,
             budget: self.local_budget(),
@@ -103,6 +107,52 @@ impl Engine {
         self.state.local = Some(lp);
         self.sample_local();
         true
+    }
+
+    /// The spread of the better half of the last generation, as a start for the local phase's
+    /// distribution: σ² = tr(C)/n and the shape C/σ² blended with 10 % of the identity (the
+    /// global phase has already mapped the basin; learning that shape from an isotropic start
+    /// costs CMA-ES O(n²) evaluations). `None` when the elites coincide or are too few.
+    fn elite_spread(&self) -> Option<(f64, Vec<f64>)> {
+        let rank = self.ranking();
+        let feasible: Vec<usize> = rank
+            .into_iter()
+            .filter(|&i| self.state.evals[i].is_feasible())
+            .collect();
+        let k = feasible.len() / 2;
+        let n = self.free.len();
+        if k < 2 || n == 0 {
+            return None;
+        }
+        let us: Vec<Vec<f64>> = feasible[..k]
+            .iter()
+            .map(|&i| self.units(&self.state.genomes[i]))
+            .collect();
+        let mut m = vec![0.0; n];
+        for u in &us {
+            for j in 0..n {
+                m[j] += u[j] / k as f64;
+            }
+        }
+        let mut c = vec![0.0; n * n];
+        for u in &us {
+            for i in 0..n {
+                for j in 0..n {
+                    c[i * n + j] += (u[i] - m[i]) * (u[j] - m[j]) / (k - 1) as f64;
+                }
+            }
+        }
+        let trace: f64 = (0..n).map(|i| c[i * n + i]).sum();
+        let s2 = trace / n as f64;
+        if !(s2.is_finite() && s2 > 1e-24) {
+            return None;
+        }
+        for i in 0..n {
+            for j in 0..n {
+                c[i * n + j] = 0.9 * c[i * n + j] / s2 + if i == j { 0.1 } else { 0.0 };
+            }
+        }
+        Some((s2.sqrt().min(0.3), c))
     }
 
     /// Samples the local phase's next generation (cut to the budget left) and starts it.

@@ -66,7 +66,7 @@ impl BranchMode {
 /// Per-step precomputed data of one damper at its held coil current.
 #[derive(Debug, Clone, Copy)]
 pub struct Held {
-    /// Held current [A].
+    /// Held current \[A\].
     pub current: f64,
     /// Polynomial: mean-curve coefficients ½(a_i^pos + a_i^neg) at this current.
     pub mean: [f64; MAX_COEFFS],
@@ -106,7 +106,7 @@ pub struct Polynomial {
     pub neg_c: [f64; MAX_COEFFS],
     /// Validity limit of the polynomial [m/s].
     pub v_lim: f64,
-    /// c_post(I) = c_post[0] + c_post[1]·I [N·s/m].
+    /// c_post(I) = c_post\[0\] + c_post\[1\]·I \[N·s/m\].
     pub c_post: [f64; 2],
     /// Branches are point-antisymmetric (F_neg(v) = −F_pos(−v)), so the mean curve is odd and
     /// the half difference even: both are evaluated in v² with half the work.
@@ -118,12 +118,12 @@ pub struct Polynomial {
 pub struct HardPoint {
     /// Ascending velocities [m/s].
     pub velocities: Vec<f64>,
-    /// Ascending currents [A].
+    /// Ascending currents \[A\].
     pub currents: Vec<f64>,
-    /// Positive-branch forces [N], one row per current, rows stored one after another
+    /// Positive-branch forces \[N\], one row per current, rows stored one after another
     /// (row r, velocity j at `r * velocities.len() + j`).
     pub pos: Vec<f64>,
-    /// Negative-branch forces [N], laid out as `pos`.
+    /// Negative-branch forces \[N\], laid out as `pos`.
     pub neg: Vec<f64>,
     /// c_post(I) for the linear tail beyond the grid [N·s/m].
     pub c_post: [f64; 2],
@@ -313,7 +313,7 @@ impl DamperModel {
         }
     }
 
-    /// Damper force `F_mr` [N] at displacement `x` [m], velocity `v` [m/s] and branch weight `w`;
+    /// Damper force `F_mr` \[N\] at displacement `x` \[m\], velocity `v` \[m/s\] and branch weight `w`;
     /// `internal` holds the model's internal states (empty for the static models).
     #[inline(always)]
     pub fn force(&self, h: &Held, x: f64, v: f64, w: f64, internal: &[f64]) -> f64 {

@@ -22,9 +22,9 @@ use crate::config::{PlantConfig, ShaftAxis};
 pub struct Mount {
     /// Name used in traces and reports (`front`, `back`, ...).
     pub name: String,
-    /// Position along x (forward) from the COG [m].
+    /// Position along x (forward) from the COG \[m\].
     pub x: f64,
-    /// Position along y (left) from the COG [m].
+    /// Position along y (left) from the COG \[m\].
     pub y: f64,
     /// Stiffness [N/m].
     pub k: f64,
@@ -40,7 +40,7 @@ pub struct Mount {
 pub struct Plant {
     /// Passive mounts.
     pub mounts: Vec<Mount>,
-    /// Moving mass M_t = M_e + M_u [kg].
+    /// Moving mass M_t = M_e + M_u \[kg\].
     pub total_mass: f64,
     /// Diagonal of M⁻¹: [1/M_t, 1/I_θ, 1/I_φ].
     pub inv_mass: [f64; 3],
@@ -52,11 +52,11 @@ pub struct Plant {
     pub c_passive: [[f64; 3]; 3],
     /// Damping matrix used when MR dampers are fitted (zero when `replace_passive_damping`).
     pub c_semi_active: [[f64; 3]; 3],
-    /// Unbalance location [a, b] from the COG [m].
+    /// Unbalance location \[a, b\] from the COG \[m\].
     pub unbalance_offset: [f64; 2],
     /// M_u·e [kg·m].
     pub unbalance_moment: f64,
-    /// Shaft height above the COG for the horizontal component [m] (0 = off).
+    /// Shaft height above the COG for the horizontal component \[m\] (0 = off).
     pub shaft_height: f64,
     /// Axis of the shaft (decides which moment the horizontal component produces).
     pub shaft_axis: ShaftAxis,
@@ -164,7 +164,7 @@ impl Plant {
         out
     }
 
-    /// Kinetic plus elastic energy of the body: ½ q̇ᵀ M q̇ + ½ qᵀ K q [J].
+    /// Kinetic plus elastic energy of the body: ½ q̇ᵀ M q̇ + ½ qᵀ K q \[J\].
     pub fn stored_energy(&self, q: &[f64], qd: &[f64]) -> f64 {
         let mut e = 0.0;
         for r in 0..3 {
@@ -176,7 +176,7 @@ impl Plant {
         e
     }
 
-    /// Power dissipated by the rubber damping, q̇ᵀ C q̇ [W].
+    /// Power dissipated by the rubber damping, q̇ᵀ C q̇ \[W\].
     pub fn dissipated_power(&self, c: &[[f64; 3]; 3], qd: &[f64]) -> f64 {
         let mut p = 0.0;
         for r in 0..3 {
@@ -197,7 +197,7 @@ pub struct Excitation {
     pub omega0: f64,
     /// Final angular speed of the run-up [rad/s] (equal to `omega0` at constant speed).
     pub omega1: f64,
-    /// Duration of the linear ramp from `omega0` to `omega1` [s] (0 = constant speed).
+    /// Duration of the linear ramp from `omega0` to `omega1` \[s\] (0 = constant speed).
     pub ramp_s: f64,
 }
 
@@ -236,7 +236,7 @@ impl Excitation {
         }
     }
 
-    /// Vertical and horizontal unbalance force components at time `t` [N]:
+    /// Vertical and horizontal unbalance force components at time `t` \[N\]:
     /// `F_v = M_u e (ω² sin θ_u − ω̇ cos θ_u)`, `F_h = M_u e (ω² cos θ_u + ω̇ sin θ_u)`.
     pub fn force(&self, t: f64) -> (f64, f64) {
         let (th, w, wd) = self.kinematics(t);

@@ -103,7 +103,7 @@ pub struct HardConstraints {
     /// Every RMS and peak value at most its passive value.
     #[serde(default)]
     pub no_worse_than_passive: bool,
-    /// Force-tracking RMS error bound [N].
+    /// Force-tracking RMS error bound \[N\].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_force_tracking_rms_n: Option<f64>,
 }
@@ -115,7 +115,7 @@ pub struct ObjectiveConfig {
     pub name: String,
     #[serde(default)]
     pub description: String,
-    /// Excitation frequencies [Hz].
+    /// Excitation frequencies \[Hz\].
     pub frequencies_hz: Vec<f64>,
     /// Weight per frequency (default all 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -149,7 +149,7 @@ pub struct CommandObjective {
     /// Worker processes (default: one per thread).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub workers: Option<usize>,
-    /// Per-evaluation timeout [s]; a worker that does not answer in time is killed.
+    /// Per-evaluation timeout \[s\]; a worker that does not answer in time is killed.
     #[serde(default = "default_timeout")]
     pub timeout_s: f64,
     /// Retries of a candidate after its worker crashed or hung.
@@ -158,7 +158,7 @@ pub struct CommandObjective {
     /// Working directory of the workers (default: the run config's folder).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cwd: Option<String>,
-    /// Longest answer line a worker may write [bytes]; a longer one counts as a broken worker.
+    /// Longest answer line a worker may write \[bytes\]; a longer one counts as a broken worker.
     #[serde(default = "default_answer_cap")]
     pub max_answer_bytes: usize,
 }

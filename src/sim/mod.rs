@@ -33,7 +33,7 @@ pub use rk4::Rk4;
 /// One damper position and the signals its controller sees.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Site {
-    /// Position (x, y) [m].
+    /// Position (x, y) \[m\].
     pub x: f64,
     pub y: f64,
     /// Feed the controller the body's vertical signals instead of the local ones.
@@ -46,7 +46,7 @@ pub struct Site {
 /// One excitation case.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scenario {
-    /// Nominal (final) excitation frequency [Hz].
+    /// Nominal (final) excitation frequency \[Hz\].
     pub frequency_hz: f64,
     pub excitation: Excitation,
 }
@@ -57,16 +57,16 @@ pub struct Scenario {
 pub enum DivergenceReason {
     /// A state became NaN or infinite.
     NonFinite,
-    /// |bounce| exceeded `simulation.max_displacement_m` [m].
+    /// |bounce| exceeded `simulation.max_displacement_m` \[m\].
     Displacement { value: f64, bound: f64 },
-    /// |pitch| or |roll| exceeded `simulation.max_angle_rad` [rad].
+    /// |pitch| or |roll| exceeded `simulation.max_angle_rad` \[rad\].
     Angle { value: f64, bound: f64 },
 }
 
 /// A diverged run: an infeasible candidate, not an error.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Diverged {
-    /// Simulated time at which the bound was crossed [s].
+    /// Simulated time at which the bound was crossed \[s\].
     pub t: f64,
     pub reason: DivergenceReason,
 }
@@ -96,24 +96,24 @@ pub struct Metrics {
     pub rms: [f64; 3],
     /// Peak |·| of the same.
     pub peak: [f64; 3],
-    /// Mean coil current over dampers and samples [A].
+    /// Mean coil current over dampers and samples \[A\].
     pub mean_current_a: f64,
-    /// Largest coil current [A].
+    /// Largest coil current \[A\].
     pub max_current_a: f64,
-    /// RMS of F_mr,d − F_mr over samples with a feasible force demand [N] (0 if none).
+    /// RMS of F_mr,d − F_mr over samples with a feasible force demand \[N\] (0 if none).
     pub force_tracking_rms_n: f64,
     /// Fraction of samples at which any |v_i| exceeds the damper model's validity limit.
     pub over_v_lim_fraction: f64,
     /// Number of samples in the window.
     pub samples: usize,
-    /// RMS of the total force transmitted to the base, F_T = Σ_i F_T,i (spec §4.6) [N].
+    /// RMS of the total force transmitted to the base, F_T = Σ_i F_T,i (spec §4.6) \[N\].
     pub transmitted_rms_n: f64,
-    /// Peak |F_T| [N].
+    /// Peak |F_T| \[N\].
     pub transmitted_peak_n: f64,
-    /// RMS of each mount's transmitted force F_T,i = k z_i + c ż_i + F_mr,i [N] (first
+    /// RMS of each mount's transmitted force F_T,i = k z_i + c ż_i + F_mr,i \[N\] (first
     /// `mounts` entries).
     pub mount_transmitted_rms_n: [f64; MAX_DAMPERS],
-    /// Peak |F_T,i| per mount [N].
+    /// Peak |F_T,i| per mount \[N\].
     pub mount_transmitted_peak_n: [f64; MAX_DAMPERS],
     /// Number of mounts.
     pub mounts: usize,
@@ -122,9 +122,9 @@ pub struct Metrics {
 /// Receives every step's signals (for `--trace`, energy checks and plots).
 pub trait TraceSink {
     /// Called once per step at time `t` (end of the step) with the body state
-    /// [z, θ, φ, ż, θ̇, φ̇], body accelerations, and per damper: velocity [m/s], force F_mr [N],
-    /// current [A] and demanded force F_mr,d [N] (NaN when the command was a current), and per
-    /// mount the force transmitted to the base F_T,i [N] and their total F_T (spec §4.6; a
+    /// \[z, θ, φ, ż, θ̇, φ̇\], body accelerations, and per damper: velocity \[m/s\], force F_mr \[N\],
+    /// current \[A\] and demanded force F_mr,d \[N\] (NaN when the command was a current), and per
+    /// mount the force transmitted to the base F_T,i \[N\] and their total F_T (spec §4.6; a
     /// single damper away from the mounts counts in the total only).
     #[allow(clippy::too_many_arguments)]
     fn record(
@@ -174,9 +174,9 @@ pub struct MemoryTrace {
     pub f: Vec<Vec<f64>>,
     pub i: Vec<Vec<f64>>,
     pub f_des: Vec<Vec<f64>>,
-    /// Per mount transmitted force F_T,i [N].
+    /// Per mount transmitted force F_T,i \[N\].
     pub ft: Vec<Vec<f64>>,
-    /// Total transmitted force F_T [N].
+    /// Total transmitted force F_T \[N\].
     pub ft_total: Vec<f64>,
 }
 

@@ -103,7 +103,7 @@ pub struct ScenarioReport {
     pub force_tracking_rms_n: f64,
     #[serde(with = "nan_as_null")]
     pub over_v_lim_fraction: f64,
-    /// RMS of the total force into the base F_T (spec §4.6) [N]. Gain sets written before
+    /// RMS of the total force into the base F_T (spec §4.6) \[N\]. Gain sets written before
     /// mrtune recorded it read back NaN, and `verify` then skips it.
     #[serde(default = "nan", with = "nan_as_null")]
     pub transmitted_force_rms_n: f64,

@@ -16,9 +16,9 @@ pub enum Waveform {
 /// Result of one tracking run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackingResult {
-    /// RMS of F_des − F over the window [N].
+    /// RMS of F_des − F over the window \[N\].
     pub rms_error_n: f64,
-    /// RMS of F_des over the window [N].
+    /// RMS of F_des over the window \[N\].
     pub rms_desired_n: f64,
 }
 

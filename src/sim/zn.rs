@@ -15,9 +15,9 @@ use crate::model::Plant;
 /// The ultimate gain and period, if the loop has them below the search limit.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Ultimate {
-    /// Critical gain K_cr [kg].
+    /// Critical gain K_cr \[kg\].
     pub kcr: f64,
-    /// Period of the sustained oscillation at K_cr [s].
+    /// Period of the sustained oscillation at K_cr \[s\].
     pub pcr: f64,
 }
 

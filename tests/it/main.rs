@@ -8,6 +8,7 @@ mod cli;
 mod eval;
 mod fit;
 mod ga;
+mod ga_local;
 mod hardening;
 mod isolation;
 mod physics;

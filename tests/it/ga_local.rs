@@ -1,0 +1,234 @@
+//! The improved GA: self-adaptive mutation, stall judged by relative improvement, and the
+//! restarted local CMA-ES phase with a reserved share of the budget.
+
+use mrtune::ga::checkpoint;
+use mrtune::ga::samples::{Function, TestProblem};
+use mrtune::ga::*;
+
+/// The settings of `examples/bbob/run.py`'s `ga-local` (and of the shipped configs' GA).
+fn improved(evals: u64) -> GaConfig {
+    GaConfig {
+        mutation: Mutation::SelfAdaptive {
+            sigma0: 0.1,
+            rate: None,
+        },
+        stall: Some(StallReseed {
+            generations: 10,
+            fraction: 0.3,
+            sigma: 0.05,
+            relative: Some(1e-3),
+        }),
+        polish: Some(Polish::Cmaes {
+            share: Some(0.5),
+            max_evaluations: None,
+            sigma: 0.05,
+        }),
+        termination: Termination {
+            max_evaluations: Some(evals),
+            max_generations: Some(5_000),
+            ..Default::default()
+        },
+        ..Default::default()
+    }
+}
+
+#[derive(Default)]
+struct Events(Vec<Event>);
+impl Observer for Events {
+    fn on_event(&mut self, e: &Event) {
+        self.0.push(e.clone());
+    }
+}
+
+/// On the functions where the plain GA fails (rotated ellipsoid 8.6e3, Rosenbrock 6.9 worst
+/// of 5 seeds at 20 000 evaluations, 10-D), the improved GA reaches the optimum. Bounds are
+/// the measured worst cases of `cargo run --release --example algo_explore` (sphere 3.9e-22,
+/// rotated ellipsoid 7.4e-22) with many orders of margin.
+#[test]
+fn the_local_phase_solves_what_the_ga_cannot() {
+    for (f, bound) in [
+        (Function::Sphere, 1e-15),
+        (Function::RotatedEllipsoid, 1e-12),
+    ] {
+        for seed in 0..5 {
+            let p = TestProblem::new(f, 10);
+            let mut e = Engine::new(improved(20_000), p.genes().clone(), seed, &[]).unwrap();
+            let r = e.run(&p, &mut Quiet, None);
+            let gap = r.best.eval.cost - p.optimum();
+            assert!(
+                r.best.eval.is_feasible() && gap >= -1e-12 && gap < bound,
+                "{f:?}, seed {seed}: gap {gap:e}"
+            );
+            // the last local generation is cut to the budget: never a single evaluation over
+            assert!(r.evaluations <= 20_000, "{}", r.evaluations);
+            assert_eq!(r.reason, TerminationReason::MaxEvaluations);
+        }
+    }
+}
+
+/// The share is reserved: the global phase stops at half the budget, the local phase gets
+/// the other half and reports it, and its restarts are marked in the history.
+#[test]
+fn the_local_share_is_reserved_and_restarts_are_reported() {
+    let p = TestProblem::new(Function::Rastrigin, 5);
+    let mut e = Engine::new(improved(6_000), p.genes().clone(), 2, &[]).unwrap();
+    let mut ev = Events::default();
+    let r = e.run(&p, &mut ev, None);
+    let budget = ev.0.iter().find_map(|e| match e {
+        Event::LocalStarted { evaluations } => Some(*evaluations),
+        _ => None,
+    });
+    let budget = budget.expect("the local phase ran");
+    assert!((2_900..=3_000).contains(&budget), "local budget {budget}");
+    assert_eq!(r.evaluations, 6_000);
+    // Rastrigin's local minima make the local CMA-ES converge and restart
+    assert!(e.state.history.iter().any(|h| h.reseeded));
+    assert!(e.state.polished);
+}
+
+/// Self-adaptive steps, the relative stall rule and the local phase keep the engine's
+/// promises: 1, 2 and 8 threads give the same bits, and a checkpoint taken in the global
+/// phase, at the switch, or inside the local phase resumes to the same end.
+#[test]
+fn the_improved_ga_is_thread_independent_and_resumes_bit_identical() {
+    let cfg = improved(4_000);
+    let f = Function::Rastrigin;
+    let run = |threads: usize, snap_at: Option<u64>| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let p = TestProblem::new(f, 10);
+            let mut e = Engine::new(cfg.clone(), p.genes().clone(), 4, &[]).unwrap();
+            let mut snap = Snap(snap_at, None);
+            e.run(&p, &mut snap, None);
+            (e, snap.1)
+        })
+    };
+    let (full, _) = run(1, None);
+    for t in [2, 8] {
+        let (other, _) = run(t, None);
+        assert_eq!(bits(&full), bits(&other), "{t} threads");
+        assert_eq!(full.best(), other.best());
+    }
+    let switch = full
+        .state
+        .history
+        .iter()
+        .position(|h| h.evaluations >= 2_000)
+        .expect("global phase ended") as u64;
+    let last = full.state.generation;
+    assert!(last > switch + 3, "the local phase ran several generations");
+    let p = TestProblem::new(f, 10);
+    for k in [3, switch - 1, switch, switch + 2, last - 1] {
+        let (_, bytes) = run(1, Some(k));
+        let mut resumed = checkpoint::from_bytes(&bytes.expect("snapshot"), "fp").unwrap();
+        resumed.run(&p, &mut Quiet, None);
+        assert_eq!(bits(&full), bits(&resumed), "resumed at {k}");
+        assert_eq!(full.best(), resumed.best(), "resumed at {k}");
+    }
+}
+
+struct Snap(Option<u64>, Option<Vec<u8>>);
+impl Observer for Snap {
+    fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
+        if Some(s.generation) == self.0 {
+            self.1 = Some(checkpoint::to_bytes(e, "fp"));
+        }
+        Control::Continue
+    }
+}
+
+fn bits(e: &Engine) -> Vec<u64> {
+    let mut v = Vec::new();
+    for h in &e.state.history {
+        for x in [
+            h.best_cost,
+            h.gen_best,
+            h.mean,
+            h.median,
+            h.worst,
+            h.diversity,
+        ] {
+            v.push(x.to_bits());
+        }
+        v.push(h.evaluations);
+        v.push(h.cache_hits);
+        v.push(h.reseeded as u64);
+    }
+    v
+}
+
+/// A slow trickle of improvements kept the old stall rule from ever firing (the fuzzy PID's
+/// trap at J ≈ 2.079 improved by ~1e-4 a generation). Judged by relative improvement over the
+/// window, the same run re-seeds.
+#[test]
+fn a_trickle_of_tiny_improvements_no_longer_hides_a_stall() {
+    let count = |relative: Option<f64>| {
+        let p = TestProblem::new(Function::Sphere, 10);
+        let cfg = GaConfig {
+            stall: Some(StallReseed {
+                generations: 5,
+                fraction: 0.3,
+                sigma: 0.05,
+                relative,
+            }),
+            termination: Termination {
+                max_generations: Some(200),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut e = Engine::new(cfg, p.genes().clone(), 0, &[]).unwrap();
+        let mut ev = Events::default();
+        e.run(&p, &mut ev, None);
+        ev.0.iter()
+            .filter(|e| matches!(e, Event::Reseeded { .. }))
+            .count()
+    };
+    // the GA on the sphere improves its best almost every generation, by ever smaller amounts
+    let absolute = count(None);
+    let relative = count(Some(0.05));
+    assert!(
+        relative > absolute,
+        "relative rule re-seeded {relative} times, absolute {absolute}"
+    );
+}
+
+/// Bad local-phase and stall settings name their key.
+#[test]
+fn bad_local_and_stall_settings_are_refused() {
+    let mut cfg = improved(1_000);
+    cfg.polish = Some(Polish::Cmaes {
+        share: Some(1.5),
+        max_evaluations: None,
+        sigma: 0.05,
+    });
+    assert!(cfg
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("polish.share"));
+    cfg.polish = Some(Polish::Cmaes {
+        share: Some(0.5),
+        max_evaluations: None,
+        sigma: 0.05,
+    });
+    cfg.termination.max_evaluations = None;
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(e.contains("max_evaluations"), "{e}");
+    let mut cfg = improved(1_000);
+    cfg.stall.as_mut().unwrap().relative = Some(-1.0);
+    assert!(cfg
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("stall.relative"));
+    let mut cfg = improved(1_000);
+    cfg.mutation = Mutation::SelfAdaptive {
+        sigma0: 0.0,
+        rate: None,
+    };
+    assert!(cfg.validate().unwrap_err().to_string().contains("sigma0"));
+}
