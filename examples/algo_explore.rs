@@ -52,8 +52,8 @@ fn main() {
     }
 }
 
-/// The improved GA: self-adaptive mutation, stall judged by relative improvement, and half
-/// of the budget to the restarted local CMA-ES phase.
+/// The improved GA of `examples/bbob/run.py` (`ga-local`): self-adaptive mutation, stall
+/// judged by relative improvement, and 80 % of the budget to the restarted local CMA-ES phase.
 pub fn improved_ga(cfg: GaConfig) -> GaConfig {
     GaConfig {
         mutation: if std::env::var("POLY").is_ok() {
@@ -71,7 +71,7 @@ pub fn improved_ga(cfg: GaConfig) -> GaConfig {
             relative: Some(1e-3),
         }),
         polish: Some(Polish::Cmaes {
-            share: Some(std::env::var("SHARE").map_or(0.5, |v| v.parse().unwrap())),
+            share: Some(0.8),
             max_evaluations: None,
             sigma: 0.05,
         }),

@@ -22,6 +22,8 @@ pub enum Format {
 pub struct Args {
     /// Gain set (best.json).
     gainset: PathBuf,
+    /// Output format: the gain set as JSON or TOML, a CSV of parameters, a MATLAB script that
+    /// defines a `gains` struct, or a C header of `static const double` constants.
     #[arg(long, value_enum)]
     format: Format,
     /// Output file (default: standard output).

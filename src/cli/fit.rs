@@ -103,6 +103,8 @@ pub enum Method {
 pub struct FitArgs {
     /// Test data (CSV: test_id,time_s,displacement_m,[velocity_m_s,acceleration_m_s2,]current_a,force_n).
     data: PathBuf,
+    /// Damper model to fit: the thesis' sixth-order polynomial with positive/negative
+    /// acceleration branches, a hard-point (look-up) table, or a Bouc–Wen model.
     #[arg(long, value_enum, default_value = "polynomial")]
     model: Model,
     /// Fitting method (default: ls, except bouc-wen which needs ga).

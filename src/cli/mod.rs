@@ -74,36 +74,80 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Simulate the rig (passive baseline and one controller) at each excitation frequency.
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune simulate --controller passive-on --freq 5 --freq 10\n  mrtune simulate --gains results/latest/best.json --trace trace.csv --plot signals.png\n  mrtune simulate --gains results/golden/isolation_scheduled.json --run-up-from 5 --ramp 3 --freq 20"
+    )]
     Simulate(simulate::Args),
     /// Tune a controller with the GA; writes a results folder.
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune tune                                   # the built-in quick config\n  mrtune tune configs/fuzzy_pid.toml --seed 2\n  mrtune tune configs/pid.toml --max-time 8h --out results/night\n  mrtune tune --resume results/night            # after a kill, ends where it would have"
+    )]
     Tune(tune::Args),
     /// Re-simulate gain sets and compare every metric (exit 1 on a regression).
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune verify results/golden/*.json\n  mrtune verify results/latest/best.json"
+    )]
     Verify(verify::Args),
     /// Export a gain set for MATLAB, C or other tools.
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune export results/latest/best.json --format matlab --out gains.m\n  mrtune export results/latest/best.json --format c --out mrtune_gains.h"
+    )]
     Export(export::Args),
     /// The thesis comparison table: baselines, untuned and GA-tuned controllers vs passive.
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune study results/latest/best.json\n  mrtune study --objective objectives/isolation_band.toml results/golden/isolation_scheduled.json"
+    )]
     Study(study::Args),
     /// Run the virtual damper test rig and write a dataset (CSV + metadata).
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune characterize --out data"
+    )]
     Characterize(fit::CharacterizeArgs),
     /// Fit a damper model (polynomial, hard-point, Bouc–Wen) to test data.
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune fit data/dataset.csv --model polynomial --method ls --out fit\n  mrtune fit data/dataset.csv --model bouc-wen --population 40 --generations 60 --out fit-bw"
+    )]
     Fit(fit::FitArgs),
     /// Where a run stands (generation, best J and genes, running or not, ETA), from its files.
+    #[command(after_long_help = "Examples:\n  mrtune status results/latest")]
     Status(status::Args),
     /// Frequency sweep: acceleration and transmitted-force ratios to passive, with a plot.
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune sweep results/golden/isolation_scheduled.json --from 2 --to 40 --points 30"
+    )]
     Sweep(sweep::Args),
     /// Ziegler–Nichols second method on the ideal-actuator model, with the spec's caveat.
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune zn"
+    )]
     Zn(zn::Args),
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell) to stdout.
+    #[command(
+        after_long_help = "Examples:\n  mrtune completions bash > ~/.local/share/bash-completion/completions/mrtune\n  mrtune completions zsh > ~/.zfunc/_mrtune"
+    )]
+    Completions {
+        /// The shell to complete for.
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page (roff) to stdout.
+    #[command(
+        after_long_help = "Examples:\n  mrtune man > ~/.local/share/man/man1/mrtune.1 && man mrtune"
+    )]
+    Man,
     /// Evaluate a run config's objective over JSON lines on stdin (for external optimisers).
-    #[command(allow_negative_numbers = true)]
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  echo '{\"id\": 1, \"genome\": [10.0, 500.0, 0.01]}' | mrtune eval configs/pid.toml"
+    )]
     Eval(eval::Args),
 }
 
@@ -148,6 +192,19 @@ pub fn main() -> ExitCode {
         Command::Zn(a) => zn::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Status(a) => status::run(a),
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            let mut cmd = Cli::command();
+            clap_complete::generate(shell, &mut cmd, "mrtune", &mut std::io::stdout());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Man => {
+            use clap::CommandFactory;
+            clap_mangen::Man::new(Cli::command())
+                .render(&mut std::io::stdout())
+                .map(|_| ExitCode::SUCCESS)
+                .map_err(io)
+        }
     };
     match result {
         Ok(code) => code,

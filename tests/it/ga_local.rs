@@ -5,12 +5,12 @@ use mrtune::ga::checkpoint;
 use mrtune::ga::samples::{Function, TestProblem};
 use mrtune::ga::*;
 
-/// The settings of `examples/bbob/run.py`'s `ga-local` (and of the shipped configs' GA).
+/// The settings of `examples/bbob/run.py`'s `ga-local`.
 fn improved(evals: u64) -> GaConfig {
     GaConfig {
         mutation: Mutation::SelfAdaptive {
             sigma0: 0.1,
-            rate: None,
+            rate: Some(0.1),
         },
         stall: Some(StallReseed {
             generations: 10,
@@ -19,7 +19,7 @@ fn improved(evals: u64) -> GaConfig {
             relative: Some(1e-3),
         }),
         polish: Some(Polish::Cmaes {
-            share: Some(0.5),
+            share: Some(0.8),
             max_evaluations: None,
             sigma: 0.05,
         }),
@@ -42,12 +42,13 @@ impl Observer for Events {
 
 /// On the functions where the plain GA fails (rotated ellipsoid 8.6e3, Rosenbrock 6.9 worst
 /// of 5 seeds at 20 000 evaluations, 10-D), the improved GA reaches the optimum. Bounds are
-/// the measured worst cases of `cargo run --release --example algo_explore` (sphere 3.9e-22,
-/// rotated ellipsoid 7.4e-22) with many orders of margin.
+/// the measured worst cases of `cargo run --release --example algo_explore` (sphere 2.6e-22,
+/// Rosenbrock 7.6e-12, rotated ellipsoid 8.8e-22) with orders of margin.
 #[test]
 fn the_local_phase_solves_what_the_ga_cannot() {
     for (f, bound) in [
         (Function::Sphere, 1e-15),
+        (Function::Rosenbrock, 1e-8),
         (Function::RotatedEllipsoid, 1e-12),
     ] {
         for seed in 0..5 {
@@ -79,7 +80,7 @@ fn the_local_share_is_reserved_and_restarts_are_reported() {
         _ => None,
     });
     let budget = budget.expect("the local phase ran");
-    assert!((2_900..=3_000).contains(&budget), "local budget {budget}");
+    assert!((4_700..=4_800).contains(&budget), "local budget {budget}");
     assert_eq!(r.evaluations, 6_000);
     // Rastrigin's local minima make the local CMA-ES converge and restart
     assert!(e.state.history.iter().any(|h| h.reseeded));
