@@ -146,7 +146,7 @@ enum Command {
     /// Evaluate a run config's objective over JSON lines on stdin (for external optimisers).
     #[command(
         allow_negative_numbers = true,
-        after_long_help = "Examples:\n  echo '{\"id\": 1, \"genome\": [10.0, 500.0, 0.01]}' | mrtune eval configs/pid.toml"
+        after_long_help = "Examples:\n  mrtune eval configs/pid.toml --describe\n  echo '{\"id\": 1, \"genome\": [10.0, 500.0, 0.01]}' | mrtune eval configs/pid.toml"
     )]
     Eval(eval::Args),
 }

@@ -171,11 +171,37 @@ fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
         cfg.excitation.frequencies_hz = a.freq.clone();
         cfg.excitation.sweep = None;
     }
+    if let Some(i) = a.current {
+        let i_max = cfg.damper.i_max_a;
+        if !(0.0..=i_max).contains(&i) {
+            return Err(input(anyhow::anyhow!(
+                "--current {i} A is outside the coil's range [0, {i_max}] A (damper.i_max_a); \
+                 the drive would clamp it to {} A",
+                i.clamp(0.0, i_max)
+            )));
+        }
+    }
     if let Some(d) = a.duration {
+        let t0 = cfg.simulation.window_s[0];
+        if d <= t0 {
+            return Err(input(anyhow::anyhow!(
+                "--duration {d} s ends before the metric window begins: RMS and peak are taken \
+                 from t = {t0} s (simulation.window_s, after the start-up transient) to the end; \
+                 give --duration > {t0}, or move simulation.window_s in the rig config"
+            )));
+        }
         cfg.simulation.duration_s = d;
         cfg.simulation.window_s[1] = d;
     }
     if let Some(dt) = a.dt {
+        let configured = cfg.simulation.dt_s;
+        if dt > configured {
+            eprintln!(
+                "warning: --dt {dt} s is coarser than the configured step ({configured} s). \
+                 The fixed-step RK4 result depends on the step; compare with a run at \
+                 --dt {configured} before trusting these figures (spec §6.1)."
+            );
+        }
         cfg.simulation.dt_s = dt;
     }
     cfg.validate()

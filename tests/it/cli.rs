@@ -209,3 +209,43 @@ fn damper_file_replaces_the_model() {
         vb["scenarios"][0]["passive_rms"]
     );
 }
+
+/// Small error paths a literal user hit: a duration that ends before the metric window, a
+/// current above I_max (clamped without a word before), a coarse step (accuracy warning).
+#[test]
+fn simulate_explains_short_durations_out_of_range_currents_and_coarse_steps() {
+    let o = run(&["simulate", "--duration", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("--duration 1 s ends before the metric window"), "{e}");
+    assert!(e.contains("simulation.window_s"), "{e}");
+    let o = run(&["simulate", "--current", "3"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("--current 3 A") && e.contains("damper.i_max_a"), "{e}");
+    let o = run(&["simulate", "--dt", "0.0002", "--freq", "5", "--duration", "1.5"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("warning: --dt 0.0002 s is coarser"));
+    let o = run(&["simulate", "--dt", "0.00005", "--freq", "5", "--duration", "1.5"]);
+    assert!(o.status.success() && !stderr(&o).contains("warning"));
+}
+
+/// `completions` and `man` print what they promise; every subcommand's long help has examples.
+#[test]
+fn completions_man_page_and_help_examples() {
+    let o = run(&["completions", "bash"]);
+    assert!(o.status.success());
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("complete") && s.contains("mrtune"));
+    let o = run(&["man"]);
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with(".ie"));
+    for sub in [
+        "simulate", "tune", "verify", "export", "study", "characterize", "fit", "status",
+        "sweep", "zn", "eval",
+    ] {
+        let o = run(&[sub, "--help"]);
+        let h = String::from_utf8_lossy(&o.stdout);
+        assert!(h.contains("Examples:\n  mrtune "), "{sub} --help has no examples");
+    }
+}
