@@ -16,14 +16,17 @@ pub enum Format {
     Csv,
     Matlab,
     C,
+    Fis,
 }
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Gain set (best.json).
     gainset: PathBuf,
-    /// Output format: the gain set as JSON or TOML, a CSV of parameters, a MATLAB script that
-    /// defines a `gains` struct, or a C header of `static const double` constants.
+    /// Output format: the gain set as JSON or TOML, a CSV of parameters, a MATLAB script (a
+    /// `gains` struct with the whole controller, and Simulink.Parameter objects), a C header
+    /// (every constant and a reference implementation of the control law), or a Fuzzy Logic
+    /// Toolbox .fis of a fuzzy PID's scheduler.
     #[arg(long, value_enum)]
     format: Format,
     /// Output file (default: standard output).
@@ -39,15 +42,25 @@ fn num(x: f64) -> String {
     format!("{x:?}")
 }
 
-/// Units in plain ASCII for C and MATLAB sources.
-fn ascii_unit(u: &str) -> String {
-    u.replace('·', "*").replace('²', "^2")
-}
-
-fn ident(name: &str) -> String {
-    name.chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-        .collect()
+pub fn run(a: Args) -> CliResult {
+    let g = super::verify::load(&a.gainset)?;
+    let text = match a.format {
+        Format::Fis => {
+            super::controller_export::fis(&g).map_err(|e| super::input(anyhow::anyhow!(e)))?
+        }
+        f => render(&g, f),
+    };
+    match &a.out {
+        Some(p) => {
+            ensure_new(p, a.force)?;
+            write_atomic(p, text.as_bytes())?;
+        }
+        None => {
+            use std::io::Write;
+            std::io::stdout().write_all(text.as_bytes()).map_err(io)?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Renders the gain set in `format`.
@@ -108,49 +121,9 @@ pub fn render(g: &GainSet, format: Format) -> String {
                 ));
             }
         }
-        Format::Matlab => {
-            s.push_str(&format!("% {prov}\n% Defines the struct `gains`; units in the comments.\ngains = struct();\ngains.controller = '{kind}';\n"));
-            for p in &g.parameters {
-                s.push_str(&format!(
-                    "gains.{} = {};  % [{}]{}\n",
-                    ident(&p.name),
-                    num(p.value),
-                    ascii_unit(&p.unit),
-                    if p.tuned { "" } else { " frozen" }
-                ));
-            }
-        }
-        Format::C => {
-            s.push_str(&format!(
-                "/* {prov} */\n#ifndef MRTUNE_GAINS_H\n#define MRTUNE_GAINS_H\n\n"
-            ));
-            for p in &g.parameters {
-                s.push_str(&format!(
-                    "static const double MRTUNE_{} = {};  /* [{}]{} */\n",
-                    ident(&p.name).to_uppercase(),
-                    num(p.value),
-                    ascii_unit(&p.unit),
-                    if p.tuned { "" } else { " frozen" }
-                ));
-            }
-            s.push_str("\n#endif /* MRTUNE_GAINS_H */\n");
-        }
+        Format::Matlab => s = super::controller_export::matlab_script(g, &prov),
+        Format::C => s = super::controller_export::c_header(g, &prov),
+        Format::Fis => s = super::controller_export::fis(g).unwrap_or_else(|e| format!("{e}\n")),
     }
     s
-}
-
-pub fn run(a: Args) -> CliResult {
-    let g = super::verify::load(&a.gainset)?;
-    let text = render(&g, a.format);
-    match &a.out {
-        Some(p) => {
-            ensure_new(p, a.force)?;
-            write_atomic(p, text.as_bytes())?;
-        }
-        None => {
-            use std::io::Write;
-            std::io::stdout().write_all(text.as_bytes()).map_err(io)?;
-        }
-    }
-    Ok(ExitCode::SUCCESS)
 }

@@ -217,16 +217,38 @@ fn simulate_explains_short_durations_out_of_range_currents_and_coarse_steps() {
     let o = run(&["simulate", "--duration", "1"]);
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
-    assert!(e.contains("--duration 1 s ends before the metric window"), "{e}");
+    assert!(
+        e.contains("--duration 1 s ends before the metric window"),
+        "{e}"
+    );
     assert!(e.contains("simulation.window_s"), "{e}");
     let o = run(&["simulate", "--current", "3"]);
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
-    assert!(e.contains("--current 3 A") && e.contains("damper.i_max_a"), "{e}");
-    let o = run(&["simulate", "--dt", "0.0002", "--freq", "5", "--duration", "1.5"]);
+    assert!(
+        e.contains("--current 3 A") && e.contains("damper.i_max_a"),
+        "{e}"
+    );
+    let o = run(&[
+        "simulate",
+        "--dt",
+        "0.0002",
+        "--freq",
+        "5",
+        "--duration",
+        "1.5",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("warning: --dt 0.0002 s is coarser"));
-    let o = run(&["simulate", "--dt", "0.00005", "--freq", "5", "--duration", "1.5"]);
+    let o = run(&[
+        "simulate",
+        "--dt",
+        "0.00005",
+        "--freq",
+        "5",
+        "--duration",
+        "1.5",
+    ]);
     assert!(o.status.success() && !stderr(&o).contains("warning"));
 }
 
@@ -241,11 +263,23 @@ fn completions_man_page_and_help_examples() {
     assert!(o.status.success());
     assert!(String::from_utf8_lossy(&o.stdout).starts_with(".ie"));
     for sub in [
-        "simulate", "tune", "verify", "export", "study", "characterize", "fit", "status",
-        "sweep", "zn", "eval",
+        "simulate",
+        "tune",
+        "verify",
+        "export",
+        "study",
+        "characterize",
+        "fit",
+        "status",
+        "sweep",
+        "zn",
+        "eval",
     ] {
         let o = run(&[sub, "--help"]);
         let h = String::from_utf8_lossy(&o.stdout);
-        assert!(h.contains("Examples:\n  mrtune "), "{sub} --help has no examples");
+        assert!(
+            h.contains("Examples:\n  mrtune "),
+            "{sub} --help has no examples"
+        );
     }
 }

@@ -6,6 +6,7 @@
 mod alloc;
 mod cli;
 mod eval;
+mod export;
 mod fit;
 mod ga;
 mod ga_local;

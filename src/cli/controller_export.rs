@@ -1,0 +1,566 @@
+//! The whole controller of a gain set, for tools outside mrtune: a C header with the constants
+//! and a reference implementation, a MATLAB script with a struct and `Simulink.Parameter`
+//! objects, and a Fuzzy Logic Toolbox `.fis` of the fuzzy scheduler.
+//!
+//! Every number is written as Rust's shortest round-trip text, so a reader that parses it back
+//! gets the same bits. The controller's fields come from its serialised config (the same text
+//! `best.json` holds), so a field added to a controller is exported without a change here.
+
+use serde_json::Value;
+
+use mrtune::config::{ControllerConfig, FuzzyInputs, FuzzyPidConfig};
+use mrtune::objective::run::GainSet;
+
+/// One exported value.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Leaf {
+    Num(f64),
+    Vector(Vec<f64>),
+    Matrix(Vec<Vec<f64>>),
+    Text(String),
+    Bool(bool),
+}
+
+/// Shortest text that parses back to exactly `x`.
+fn num(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:?}")
+    } else if x.is_nan() {
+        "NAN".into()
+    } else if x > 0.0 {
+        "INFINITY".into()
+    } else {
+        "-INFINITY".into()
+    }
+}
+
+fn flatten(v: &Value, path: &str, out: &mut Vec<(String, Leaf)>) {
+    let join = |k: &str| {
+        if path.is_empty() {
+            k.to_string()
+        } else {
+            format!("{path}_{k}")
+        }
+    };
+    match v {
+        Value::Null => {}
+        Value::Bool(b) => out.push((path.into(), Leaf::Bool(*b))),
+        Value::Number(n) => out.push((path.into(), Leaf::Num(n.as_f64().unwrap_or(f64::NAN)))),
+        Value::String(s) => out.push((path.into(), Leaf::Text(s.clone()))),
+        Value::Array(a) => {
+            if a.iter().all(Value::is_number) {
+                let xs = a.iter().filter_map(Value::as_f64).collect();
+                out.push((path.into(), Leaf::Vector(xs)));
+            } else if !a.is_empty()
+                && a.iter().all(|r| {
+                    r.as_array().is_some_and(|r| {
+                        r.iter().all(Value::is_number)
+                            && r.len() == a[0].as_array().map_or(0, |x| x.len())
+                    })
+                })
+            {
+                let m = a
+                    .iter()
+                    .map(|r| {
+                        r.as_array()
+                            .into_iter()
+                            .flatten()
+                            .filter_map(Value::as_f64)
+                            .collect()
+                    })
+                    .collect();
+                out.push((path.into(), Leaf::Matrix(m)));
+            } else {
+                for (i, x) in a.iter().enumerate() {
+                    flatten(x, &join(&(i + 1).to_string()), out);
+                }
+            }
+        }
+        Value::Object(m) => {
+            for (k, x) in m {
+                flatten(x, &join(k), out);
+            }
+        }
+    }
+}
+
+/// The per-rule gains of a fuzzy PID (row: acceleration set, column: velocity set), each
+/// rule's label or λ already resolved against the output constants.
+pub fn rule_gains(f: &FuzzyPidConfig) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let map = |rules: &Vec<Vec<mrtune::config::Rule>>, out: &[f64; 3]| {
+        rules
+            .iter()
+            .map(|r| r.iter().map(|x| x.output(out)).collect())
+            .collect()
+    };
+    (map(&f.kp_rules, &f.kp_out), map(&f.ki_rules, &f.ki_out))
+}
+
+/// Every value the controller needs, by name: the controller's own fields (a fuzzy PID's rule
+/// tables resolved to gains), the force loop, the control period and the coil range.
+pub fn controller_leaves(g: &GainSet) -> Vec<(String, Leaf)> {
+    let mut out = Vec::new();
+    let mut v = serde_json::to_value(&g.controller_config).unwrap_or(Value::Null);
+    if let Value::Object(m) = &mut v {
+        m.remove("kind");
+        if let ControllerConfig::FuzzyPid(_) = g.controller_config {
+            m.remove("kp_rules");
+            m.remove("ki_rules");
+        }
+    }
+    let mut ctrl = Vec::new();
+    flatten(&v, "", &mut ctrl);
+    if let ControllerConfig::FuzzyPid(f) = &g.controller_config {
+        let (kp, ki) = rule_gains(f);
+        ctrl.push(("kp_rule_gain".into(), Leaf::Matrix(kp)));
+        ctrl.push(("ki_rule_gain".into(), Leaf::Matrix(ki)));
+        // fields at their defaults are left out of the serialised config
+        if !v.get("inputs").is_some_and(Value::is_string) {
+            ctrl.push(("inputs".into(), Leaf::Text("signed".into())));
+        }
+        if v.get("envelope_tau_s").is_none() {
+            ctrl.push(("envelope_tau_s".into(), Leaf::Num(f.envelope_tau_s)));
+        }
+    }
+    out.extend(ctrl.into_iter().map(|(k, l)| (format!("ctrl_{k}"), l)));
+    out.push((
+        "force_kp_a_per_n".into(),
+        Leaf::Num(g.force_tracking.kp_a_per_n),
+    ));
+    out.push((
+        "force_ki_a_per_n_s".into(),
+        Leaf::Num(g.force_tracking.ki_a_per_n_s),
+    ));
+    let s = &g.rig.simulation;
+    out.push((
+        "control_period_s".into(),
+        Leaf::Num(s.dt_s * s.control_every_steps.max(1) as f64),
+    ));
+    out.push(("integration_step_s".into(), Leaf::Num(s.dt_s)));
+    out.push(("i_max_a".into(), Leaf::Num(g.rig.damper.i_max_a)));
+    out.push((
+        "coil_lag_per_s".into(),
+        Leaf::Num(g.rig.damper.coil_lag_per_s),
+    ));
+    out
+}
+
+/// The unit a field's name ends in, as a Simulink unit string ("" when unknown).
+fn unit_of(name: &str) -> &'static str {
+    const SUFFIXES: [(&str, &str); 11] = [
+        ("_a_per_n_s", "A/(N*s)"),
+        ("_a_per_n", "A/N"),
+        ("_n_s_per_m", "N*s/m"),
+        ("_per_s", "1/s"),
+        ("_m_s2", "m/s^2"),
+        ("_m_s", "m/s"),
+        ("_hz", "Hz"),
+        ("_rad", "rad"),
+        ("_a", "A"),
+        ("_s", "s"),
+        ("_n", "N"),
+    ];
+    for (s, u) in SUFFIXES {
+        if name.ends_with(s) {
+            return u;
+        }
+    }
+    match name {
+        "ctrl_kp" | "ctrl_kp_out" | "ctrl_kp_rule_gain" => "kg",
+        "ctrl_ki" | "ctrl_ki_out" | "ctrl_ki_rule_gain" => "N*s/m",
+        "ctrl_kd" => "kg*s",
+        _ => "",
+    }
+}
+
+fn c_name(path: &str) -> String {
+    let s: String = path
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_uppercase()
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("MRTUNE_{s}")
+}
+
+fn ascii(u: &str) -> String {
+    u.replace('·', "*").replace('²', "^2")
+}
+
+/// A C99 header: the tuned parameters, every value of the controller, and `static inline`
+/// reference functions of the outer loop (PID and fuzzy PID) and the force-tracking PI.
+pub fn c_header(g: &GainSet, provenance: &str) -> String {
+    let kind = g.controller.name();
+    let mut s = format!(
+        "/* {provenance}\n *\n * The whole controller: the tuned parameters, every value of the controller (MRTUNE_CTRL_*),\n * the force loop, the control period and the coil range, and reference functions that\n * reproduce mrtune's control law step for step. Units in the comments. C99.\n */\n#ifndef MRTUNE_GAINS_H\n#define MRTUNE_GAINS_H\n\n#include <math.h>\n\n#define MRTUNE_CONTROLLER \"{kind}\"\n\n/* tuned (and frozen) parameters, as in best.json */\n"
+    );
+    for p in &g.parameters {
+        s.push_str(&format!(
+            "static const double {} = {};  /* [{}]{} */\n",
+            c_name(&p.name),
+            num(p.value),
+            ascii(&p.unit),
+            if p.tuned { "" } else { " frozen" }
+        ));
+    }
+    s.push_str("\n/* the controller, the force loop and the drive */\n");
+    for (k, leaf) in controller_leaves(g) {
+        let n = c_name(&k);
+        let u = unit_of(&k);
+        let unit = if u.is_empty() {
+            String::new()
+        } else {
+            format!("  /* [{u}] */")
+        };
+        match leaf {
+            Leaf::Num(x) => s.push_str(&format!("static const double {n} = {};{unit}\n", num(x))),
+            Leaf::Bool(b) => s.push_str(&format!("static const int {n} = {};\n", b as i32)),
+            Leaf::Text(t) => s.push_str(&format!("#define {n} \"{}\"\n", t.replace('"', "'"))),
+            Leaf::Vector(v) => s.push_str(&format!(
+                "static const double {n}[{}] = {{{}}};{unit}\n",
+                v.len().max(1),
+                if v.is_empty() {
+                    "0".into()
+                } else {
+                    v.iter().map(|x| num(*x)).collect::<Vec<_>>().join(", ")
+                }
+            )),
+            Leaf::Matrix(m) => {
+                let cols = m.first().map_or(1, |r| r.len().max(1));
+                s.push_str(&format!(
+                    "static const double {n}[{}][{cols}] = {{\n",
+                    m.len().max(1)
+                ));
+                for r in &m {
+                    s.push_str(&format!(
+                        "    {{{}}},\n",
+                        r.iter().map(|x| num(*x)).collect::<Vec<_>>().join(", ")
+                    ));
+                }
+                s.push_str(&format!("}};{unit}\n"));
+            }
+        }
+    }
+    s.push_str(&c_reference(g));
+    s.push_str("\n#endif /* MRTUNE_GAINS_H */\n");
+    s
+}
+
+const C_FORCE_PI: &str = r#"
+/* Force-tracking PI (spec §4.2), once per control period dt = MRTUNE_CONTROL_PERIOD_S for each
+ * damper: f_des is the damper force asked for [N], f_meas the measured damper force [N], v the
+ * damper's relative velocity [m/s]. Returns the coil current command in [0, I_max] [A]; the
+ * integrator (start at 0) is reset when the demand cannot be met (f_des·v <= 0) and is held
+ * when the current saturates at I_max. */
+static inline double mrtune_force_pi(double *integral, double f_des, double f_meas, double v,
+                                     double dt) {
+    if (f_des * v > 0.0) {
+        double e = (v > 0.0 ? 1.0 : -1.0) * (f_des - f_meas);
+        double i;
+        *integral += e * dt;
+        i = MRTUNE_FORCE_KP_A_PER_N * e + MRTUNE_FORCE_KI_A_PER_N_S * *integral;
+        if (i > MRTUNE_I_MAX_A) {
+            *integral -= e * dt;
+            i = MRTUNE_I_MAX_A;
+        } else if (i < 0.0) {
+            i = 0.0;
+        }
+        if (*integral < 0.0) *integral = 0.0;
+        return i;
+    }
+    *integral = 0.0;
+    return 0.0;
+}
+"#;
+
+const C_STATE: &str = r#"
+/* State of the outer loop of one damper; zero-initialise it. */
+typedef struct {
+    double integral; /* ∫e dt with e = −z̈ (= −ż from rest: Ki is a skyhook coefficient) */
+    double deriv;    /* filtered de/dt */
+    double e_prev;
+    double env;      /* envelopes of |z̈| and |ż| (fuzzy PID with envelope inputs) */
+    double env2;
+} mrtune_outer_state;
+
+static inline double mrtune_advance(mrtune_outer_state *st, double e, double dt, double tau_d,
+                                    double leak) {
+    st->integral += e * dt - leak * st->integral * dt;
+    st->deriv += dt / (tau_d + dt) * ((e - st->e_prev) / dt - st->deriv);
+    st->e_prev = e;
+    return st->deriv;
+}
+"#;
+
+const C_FUZZY: &str = r#"
+/* The (at most two) active triangular sets of a normalised input u in [−1, 1]: centres c[0..n),
+ * the outer sets saturate. Memberships sum to 1. */
+static inline void mrtune_memberships(const double *c, int n, double u, int j[2], double m[2]) {
+    int k = 0;
+    double f;
+    if (u <= c[0]) { j[0] = j[1] = 0; m[0] = 1.0; m[1] = 0.0; return; }
+    if (u >= c[n - 1]) { j[0] = j[1] = n - 1; m[0] = 1.0; m[1] = 0.0; return; }
+    while (k + 2 < n && u >= c[k + 1]) k++;
+    f = (u - c[k]) / (c[k + 1] - c[k]);
+    j[0] = k; j[1] = k + 1; m[0] = 1.0 - f; m[1] = f;
+}
+
+/* Zero-order Sugeno schedule (spec §4.4): Kp [kg] and Ki [N·s/m] from the two inputs. */
+static inline void mrtune_schedule(double acc, double vel, double *kp, double *ki) {
+    enum { NA = sizeof MRTUNE_CTRL_ACCEL_BREAKPOINTS / sizeof(double),
+           NV = sizeof MRTUNE_CTRL_VEL_BREAKPOINTS / sizeof(double) };
+    double a = fmin(1.0, fmax(-1.0, acc / MRTUNE_CTRL_ACCEL_NORM_M_S2));
+    double v = fmin(1.0, fmax(-1.0, vel / MRTUNE_CTRL_VEL_NORM_M_S));
+    int ja[2], jv[2], p, q;
+    double ma[2], mv[2];
+    mrtune_memberships(MRTUNE_CTRL_ACCEL_BREAKPOINTS, NA, a, ja, ma);
+    mrtune_memberships(MRTUNE_CTRL_VEL_BREAKPOINTS, NV, v, jv, mv);
+    *kp = 0.0; *ki = 0.0;
+    for (p = 0; p < 2; p++)
+        for (q = 0; q < 2; q++) {
+            *kp += ma[p] * mv[q] * MRTUNE_CTRL_KP_RULE_GAIN[ja[p]][jv[q]];
+            *ki += ma[p] * mv[q] * MRTUNE_CTRL_KI_RULE_GAIN[ja[p]][jv[q]];
+        }
+}
+"#;
+
+/// The reference functions for the outer loop of this controller family.
+fn c_reference(g: &GainSet) -> String {
+    let mut s = String::from("\n/* ---- reference implementation (mrtune's control law) ---- */\n");
+    s.push_str(C_FORCE_PI);
+    let outer_doc = "\n/* Outer loop, once per control period dt for each damper: acc and vel are the mount's\n * acceleration [m/s²] (held from the previous integration step) and velocity [m/s]. Returns\n * the damper force to track, F_mr,d [N], for mrtune_force_pi. The damper resists: the body\n * feels −F_mr. */\n";
+    match &g.controller_config {
+        ControllerConfig::Pid(p) => {
+            s.push_str(C_STATE);
+            s.push_str(outer_doc);
+            s.push_str(&format!(
+                "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n    double e = -acc;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, {leak});\n    (void)vel;\n    return -(MRTUNE_CTRL_KP * e + MRTUNE_CTRL_KI * st->integral + MRTUNE_CTRL_KD * d);\n}}\n",
+                leak = p
+                    .integrator_leak_s
+                    .map_or("0.0".to_string(), |_| "1.0 / MRTUNE_CTRL_INTEGRATOR_LEAK_S".into())
+            ));
+        }
+        ControllerConfig::FuzzyPid(f) => {
+            s.push_str(C_STATE);
+            s.push_str(C_FUZZY);
+            s.push_str(outer_doc);
+            let schedule = if f.inputs == FuzzyInputs::Envelope {
+                "    double k = fmin(dt / MRTUNE_CTRL_ENVELOPE_TAU_S, 1.0);\n    st->env += k * (fabs(acc) - st->env);\n    st->env2 += k * (fabs(vel) - st->env2);\n    mrtune_schedule(st->env, st->env2, &kp, &ki);\n"
+            } else {
+                "    (void)dt;\n    mrtune_schedule(acc, vel, &kp, &ki);\n"
+            };
+            s.push_str(&format!(
+                "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n    double e = -acc, kp, ki;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, 0.0);\n{schedule}    return -(kp * e + ki * st->integral + MRTUNE_CTRL_KD * d);\n}}\n"
+            ));
+        }
+        other => s.push_str(&format!(
+            "\n/* The outer loop of `{}` is not written out here: see spec §4.6 and\n * src/control/ for its law; every value it needs is above. */\n",
+            other.name()
+        )),
+    }
+    s.push_str("\n/* The plant side, for a simulation: the coil follows the command with a first-order lag,\n * I += min(MRTUNE_COIL_LAG_PER_S·h, 1)·(I_cmd − I) every integration step h\n * (MRTUNE_INTEGRATION_STEP_S); 0 = no lag. */\n");
+    s
+}
+
+fn m_value(leaf: &Leaf) -> String {
+    match leaf {
+        Leaf::Num(x) => m_num(*x),
+        Leaf::Bool(b) => if *b { "true" } else { "false" }.into(),
+        Leaf::Text(t) => format!("'{}'", t.replace('\'', "''")),
+        Leaf::Vector(v) => format!(
+            "[{}]",
+            v.iter().map(|x| m_num(*x)).collect::<Vec<_>>().join(", ")
+        ),
+        Leaf::Matrix(m) => format!(
+            "[{}]",
+            m.iter()
+                .map(|r| r.iter().map(|x| m_num(*x)).collect::<Vec<_>>().join(", "))
+                .collect::<Vec<_>>()
+                .join("; ")
+        ),
+    }
+}
+
+fn m_num(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:?}")
+    } else if x.is_nan() {
+        "NaN".into()
+    } else if x > 0.0 {
+        "Inf".into()
+    } else {
+        "-Inf".into()
+    }
+}
+
+/// A MATLAB script: the struct `gains` (tuned parameters and the whole controller under
+/// `gains.controller`), and, where Simulink is installed, one `Simulink.Parameter` per value
+/// (`MRTUNE_<NAME>`, with unit and description) for a Simulink model's workspace.
+pub fn matlab_script(g: &GainSet, provenance: &str) -> String {
+    let kind = g.controller.name();
+    let mut s = format!(
+        "% {provenance}\n% Defines the struct `gains` (units in the comments) and, with Simulink, one\n% Simulink.Parameter per value named MRTUNE_<NAME>.\ngains = struct();\ngains.controller_kind = '{kind}';\n"
+    );
+    for p in &g.parameters {
+        s.push_str(&format!(
+            "gains.{} = {};  % [{}]{}\n",
+            ident(&p.name),
+            m_num(p.value),
+            ascii(&p.unit),
+            if p.tuned { "" } else { " frozen" }
+        ));
+    }
+    let leaves = controller_leaves(g);
+    s.push_str("% the whole controller, the force loop, the control period and the coil range\n");
+    for (k, leaf) in &leaves {
+        let u = unit_of(k);
+        let field = match k.strip_prefix("ctrl_") {
+            Some(c) => format!("controller.{c}"),
+            None => k.clone(),
+        };
+        s.push_str(&format!(
+            "gains.{} = {};{}\n",
+            field,
+            m_value(leaf),
+            if u.is_empty() {
+                String::new()
+            } else {
+                format!("  % [{u}]")
+            }
+        ));
+    }
+    s.push_str("if exist('Simulink.Parameter', 'class') == 8\n");
+    let tuned: std::collections::BTreeSet<String> = g
+        .parameters
+        .iter()
+        .filter(|p| p.tuned)
+        .map(|p| p.name.clone())
+        .collect();
+    for p in &g.parameters {
+        let n = c_name(&p.name);
+        s.push_str(&format!(
+            "    {n} = Simulink.Parameter({});\n    {n}.Unit = '{}';\n    {n}.Description = '{} of the {kind} controller ({}; mrtune)';\n",
+            m_num(p.value),
+            simulink_unit(&ascii(&p.unit)),
+            p.name,
+            if tuned.contains(&p.name) { "tuned" } else { "frozen" }
+        ));
+    }
+    for (k, leaf) in &leaves {
+        if matches!(leaf, Leaf::Text(_) | Leaf::Bool(_)) {
+            continue;
+        }
+        let n = c_name(k);
+        s.push_str(&format!(
+            "    {n} = Simulink.Parameter({});\n    {n}.Unit = '{}';\n    {n}.Description = '{}';\n",
+            m_value(leaf),
+            simulink_unit(unit_of(k)),
+            k.replace('_', " ")
+        ));
+    }
+    s.push_str("end\n");
+    s
+}
+
+fn simulink_unit(u: &str) -> String {
+    if u.is_empty() || u == "-" {
+        "1".into()
+    } else {
+        u.to_string()
+    }
+}
+
+fn ident(name: &str) -> String {
+    name.chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect()
+}
+
+/// A Fuzzy Logic Toolbox `.fis` (Sugeno, product AND, weighted average) of a fuzzy PID's
+/// scheduler. Its inputs are the normalised, clipped signals: clip(z̈/A_n, −1, 1) and
+/// clip(ż/V_n, −1, 1), or of their envelopes with envelope inputs. Each rule has its own
+/// constant output, so tuned λ rules export exactly.
+pub fn fis(g: &GainSet) -> Result<String, String> {
+    let ControllerConfig::FuzzyPid(f) = &g.controller_config else {
+        return Err(format!(
+            "--format fis needs a fuzzy-pid gain set, not {}",
+            g.controller.name()
+        ));
+    };
+    let (kp, ki) = rule_gains(f);
+    let (na, nv) = (f.accel_breakpoints.len(), f.vel_breakpoints.len());
+    let nr = na * nv;
+    let mut s = String::new();
+    s.push_str(&format!(
+        "[System]\nName='mrtune_fuzzy_pid'\nType='sugeno'\nVersion=2.0\nNumInputs=2\nNumOutputs=2\nNumRules={nr}\nAndMethod='prod'\nOrMethod='probor'\nImpMethod='prod'\nAggMethod='sum'\nDefuzzMethod='wtaver'\n\n"
+    ));
+    let input = |k: usize, name: &str, c: &[f64]| {
+        let n = c.len();
+        let mut t = format!("[Input{k}]\nName='{name}'\nRange=[-1 1]\nNumMFs={n}\n");
+        for j in 0..n {
+            let mf = if j == 0 {
+                format!(
+                    "'trapmf',[-2 -2 {} {}]",
+                    m_num(c[0]),
+                    m_num(c[1.min(n - 1)])
+                )
+            } else if j == n - 1 {
+                format!("'trapmf',[{} {} 2 2]", m_num(c[n - 2]), m_num(c[n - 1]))
+            } else {
+                format!(
+                    "'trimf',[{} {} {}]",
+                    m_num(c[j - 1]),
+                    m_num(c[j]),
+                    m_num(c[j + 1])
+                )
+            };
+            t.push_str(&format!("MF{}='set{}':{mf}\n", j + 1, j + 1));
+        }
+        t.push('\n');
+        t
+    };
+    let (ia, iv) = if f.inputs == FuzzyInputs::Envelope {
+        ("accel_envelope_normalised", "vel_envelope_normalised")
+    } else {
+        ("accel_normalised", "vel_normalised")
+    };
+    s.push_str(&input(1, ia, &f.accel_breakpoints));
+    s.push_str(&input(2, iv, &f.vel_breakpoints));
+    let output = |k: usize, name: &str, table: &[Vec<f64>]| {
+        let all: Vec<f64> = table.iter().flatten().copied().collect();
+        let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let hi = if hi > lo { hi } else { lo + 1.0 };
+        let mut t = format!(
+            "[Output{k}]\nName='{name}'\nRange=[{} {}]\nNumMFs={}\n",
+            m_num(lo),
+            m_num(hi),
+            all.len()
+        );
+        for (r, x) in all.iter().enumerate() {
+            t.push_str(&format!(
+                "MF{}='r{}_{}':'constant',[{}]\n",
+                r + 1,
+                r / nv + 1,
+                r % nv + 1,
+                m_num(*x)
+            ));
+        }
+        t.push('\n');
+        t
+    };
+    s.push_str(&output(1, "kp_kg", &kp));
+    s.push_str(&output(2, "ki_N_s_per_m", &ki));
+    s.push_str("[Rules]\n");
+    for j in 0..na {
+        for k in 0..nv {
+            let r = j * nv + k + 1;
+            s.push_str(&format!("{} {}, {r} {r} (1) : 1\n", j + 1, k + 1));
+        }
+    }
+    Ok(s)
+}
