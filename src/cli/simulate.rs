@@ -183,7 +183,7 @@ fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
     }
     if let Some(d) = a.duration {
         let t0 = cfg.simulation.window_s[0];
-        if d <= t0 {
+        if d.is_finite() && d > 0.0 && d <= t0 {
             return Err(input(anyhow::anyhow!(
                 "--duration {d} s ends before the metric window begins: RMS and peak are taken \
                  from t = {t0} s (simulation.window_s, after the start-up transient) to the end; \
