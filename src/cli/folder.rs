@@ -79,6 +79,10 @@ pub fn is_run_file(name: &str) -> bool {
         "sweep.csv",
         "convergence.png",
         "reductions.png",
+        "convergence.svg",
+        "reductions.svg",
+        super::html_report::REPORT,
+        "sensitivity.json",
     ];
     if FIXED.contains(&name) {
         return true;

@@ -13,6 +13,7 @@ mod export;
 mod external;
 mod fit;
 mod folder;
+mod html_report;
 mod plots;
 mod report;
 mod simulate;
@@ -131,6 +132,9 @@ enum Command {
         after_long_help = "Examples:\n  mrtune zn"
     )]
     Zn(zn::Args),
+    /// Rewrite a finished run's report.html: baselines, sensitivity and every plot, from its files.
+    #[command(after_long_help = "Examples:\n  mrtune report results/latest")]
+    Report(tune::ReportArgs),
     /// Print a shell completion script (bash, zsh, fish, elvish, powershell) to stdout.
     #[command(
         after_long_help = "Examples:\n  mrtune completions bash > ~/.local/share/bash-completion/completions/mrtune\n  mrtune completions zsh > ~/.zfunc/_mrtune"
@@ -193,6 +197,7 @@ pub fn main() -> ExitCode {
         Command::Zn(a) => zn::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Status(a) => status::run(a),
+        Command::Report(a) => tune::report_cmd(a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             let mut cmd = Cli::command();

@@ -4,6 +4,7 @@ use std::path::Path;
 use std::sync::Once;
 
 use anyhow::{anyhow, Result};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use rayon::prelude::*;
@@ -28,10 +29,31 @@ fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("{e}")
 }
 
+/// Draws with `$draw(root, args…)` into `$path`: SVG when it ends in `.svg`, else PNG.
+macro_rules! to_file {
+    ($path:expr, $size:expr, $draw:ident ( $($arg:expr),* )) => {{
+        let path: &Path = $path;
+        if path.extension().is_some_and(|e| e == "svg") {
+            $draw(SVGBackend::new(path, $size).into_drawing_area(), $($arg),*)
+        } else {
+            $draw(BitMapBackend::new(path, $size).into_drawing_area(), $($arg),*)
+        }
+    }};
+}
+
 /// Best cost and generation mean against generation.
 pub fn convergence(path: &Path, history: &[GenerationStats]) -> Result<()> {
+    to_file!(path, (900, 500), convergence_on(history))
+}
+
+fn convergence_on<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    history: &[GenerationStats],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     ensure_font();
-    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let pts: Vec<(f64, f64, f64)> = history
         .iter()
@@ -104,10 +126,22 @@ pub fn time_history(
     passive: &[[f64; 3]],
     tuned: &[[f64; 3]],
 ) -> Result<()> {
+    to_file!(path, (1000, 900), time_history_on(title, t, passive, tuned))
+}
+
+fn time_history_on<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    t: &[f64],
+    passive: &[[f64; 3]],
+    tuned: &[[f64; 3]],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     ensure_font();
     let passive_style = RGBColor(120, 120, 120).stroke_width(1);
     let tuned_style = BLUE.stroke_width(2);
-    let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let (top, rest) = root.split_vertically(40);
     top.draw(&Text::new(title.to_string(), (12, 10), ("sans-serif", 22)))
@@ -172,8 +206,14 @@ pub fn time_history(
 
 /// Grouped bars of RMS and peak reductions per scenario and DOF.
 pub fn reductions(path: &Path, best: &GainSet) -> Result<()> {
+    to_file!(path, (1000, 520), reductions_on(best))
+}
+
+fn reductions_on<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, best: &GainSet) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     ensure_font();
-    let root = BitMapBackend::new(path, (1000, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let mut bars: Vec<(String, f64, f64)> = Vec::new();
     for s in &best.scenarios {
@@ -284,9 +324,12 @@ pub fn run_plots(
     best: &GainSet,
     genome: &[f64],
     history: &[GenerationStats],
+    formats: &[&str],
 ) -> Result<()> {
-    convergence(&dir.join("convergence.png"), history)?;
-    reductions(&dir.join("reductions.png"), best)?;
+    for ext in formats {
+        convergence(&dir.join(format!("convergence.{ext}")), history)?;
+        reductions(&dir.join(format!("reductions.{ext}")), best)?;
+    }
     let (c, ft) = problem.codec.decode(genome);
     problem
         .evaluator
@@ -318,13 +361,16 @@ pub fn run_plots(
             let (_, a_t) = keep(&tt);
             let n = a_p.len().min(a_t.len());
             let name = p.label.replace(['@', ' ', '/'], "_");
-            time_history(
-                &dir.join(format!("time_{name}.png")),
-                &format!("{}: passive vs tuned {}", p.label, c.name()),
-                &t[..n],
-                &a_p[..n],
-                &a_t[..n],
-            )
+            for ext in formats {
+                time_history(
+                    &dir.join(format!("time_{name}.{ext}")),
+                    &format!("{}: passive vs tuned {}", p.label, c.name()),
+                    &t[..n],
+                    &a_p[..n],
+                    &a_t[..n],
+                )?;
+            }
+            Ok(())
         })
         .collect::<Result<Vec<()>>>()?;
     Ok(())

@@ -4,6 +4,7 @@ use std::path::Path;
 
 use mrtune::ga::{GaResult, GeneKind, GeneSet};
 use mrtune::objective::run::GainSet;
+use mrtune::objective::Score;
 
 fn pct(x: f64) -> String {
     if x.is_finite() {
@@ -20,6 +21,7 @@ pub fn summary_markdown(
     r: &GaResult,
     dir: &Path,
     genes: &GeneSet,
+    comparison: Option<(&[(String, Score)], &Score)>,
 ) -> String {
     let mut s = String::new();
     s.push_str(&format!(
@@ -66,12 +68,14 @@ pub fn summary_markdown(
     for p in &best.parameters {
         let gene = genes.genes.iter().find(|g| g.name == p.name);
         let (range, flag) = match gene.map(|g| (g, g.kind)) {
-            Some((g, GeneKind::Real { lo, hi, .. })) if p.tuned => {
-                (format!("[{lo}, {hi}]"), bound_flag(g.to_unit(p.value)))
-            }
-            Some((g, GeneKind::Integer { lo, hi })) if p.tuned => {
-                (format!("[{lo}, {hi}]"), bound_flag(g.to_unit(p.value)))
-            }
+            Some((g, GeneKind::Real { lo, hi, .. })) if p.tuned => (
+                format!("[{lo}, {hi}]"),
+                super::html_report::bound_flag(g.to_unit(p.value)),
+            ),
+            Some((g, GeneKind::Integer { lo, hi })) if p.tuned => (
+                format!("[{lo}, {hi}]"),
+                super::html_report::bound_flag(g.to_unit(p.value)),
+            ),
             _ => ("–".to_string(), ""),
         };
         if !flag.is_empty() {
@@ -145,16 +149,34 @@ pub fn summary_markdown(
     s.push_str(
         "\nRMS F_T is the force the mounts pass to the base (spec §4.6), as % reduction against the passive mount; negative means more force reaches the chassis.\n",
     );
-    s
-}
-
-/// "lower"/"upper" when a gene's unit coordinate is within 0.1 % of its range of a bound.
-fn bound_flag(u: f64) -> &'static str {
-    if u <= 1e-3 {
-        "lower"
-    } else if u >= 1.0 - 1e-3 {
-        "upper"
-    } else {
-        ""
+    if let Some((baselines, tuned)) = comparison {
+        s.push_str(
+            "\n## Against every baseline on the same objective\n\n| controller | J |\n|---|---:|\n",
+        );
+        let mut rows: Vec<(String, f64)> =
+            baselines.iter().map(|(n, x)| (n.clone(), x.cost)).collect();
+        rows.push((format!("**tuned {}**", best.controller.label()), tuned.cost));
+        rows.sort_by(|a, b| a.1.total_cmp(&b.1));
+        for (n, j) in &rows {
+            s.push_str(&format!("| {n} | {j:.4} |\n"));
+        }
+        let beaten = super::html_report::beaten_by(tuned.cost, baselines);
+        if beaten.is_empty() {
+            s.push_str("\nThe tuned controller beats every baseline on this objective.\n");
+        } else {
+            s.push_str(&format!(
+                "\n**{} baseline(s) beat the tuned controller on this objective:** {}. The objective may reward something other than what the controller is meant to do (README, \"The study\").\n",
+                beaten.len(),
+                beaten
+                    .iter()
+                    .map(|(n, x)| format!("{n} (J {:.4})", x.cost))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        s.push_str(
+            "\nSee `report.html` for the metrics, the sensitivity of each gene and every plot.\n",
+        );
     }
+    s
 }

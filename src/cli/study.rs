@@ -64,50 +64,7 @@ pub fn run(a: Args) -> CliResult {
     };
     let ev = Evaluator::new(&rig, &objective).map_err(input)?;
     let ft = rig.force_tracking;
-    let i_max = rig.damper.i_max_a;
-    let mut named: Vec<(String, ControllerConfig)> = vec![
-        ("passive-off (0 A)".into(), ControllerConfig::PassiveOff),
-        ("passive-on (I_max)".into(), ControllerConfig::PassiveOn),
-        (
-            "skyhook (c_sky 2000)".into(),
-            ControllerConfig::Skyhook(SkyhookConfig::default()),
-        ),
-        (
-            "balance logic (on-off)".into(),
-            ControllerConfig::Balance(BalanceConfig::default()),
-        ),
-        (
-            "scheduled (spec §4.6 causal scheduler)".into(),
-            ControllerConfig::Scheduled(ScheduledConfig {
-                breakpoints: vec![1.0, 1.0],
-                values: vec![i_max, 0.0],
-                ..ScheduledConfig::default()
-            }),
-        ),
-        (
-            "PID (untuned defaults)".into(),
-            ControllerConfig::Pid(PidConfig::default()),
-        ),
-        (
-            "fuzzy-PID (untuned defaults)".into(),
-            ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
-        ),
-    ];
-    if let Some(zn) = super::zn::baseline_pid(&rig) {
-        named.push((zn.0, ControllerConfig::Pid(zn.1)));
-    }
-    let mut rows: Vec<(String, Score)> = named
-        .par_iter()
-        .map(|(name, c)| (name.clone(), ev.score(c, &ft)))
-        .collect();
-    let (best_i, best_c) = best_constant_current(&ev, &ft);
-    rows.insert(
-        0,
-        (
-            format!("best constant current ({best_i:.4} A)"),
-            best_c.clone(),
-        ),
-    );
+    let (mut rows, best_i, best_c) = baselines(&ev, &rig);
     let oracle = oracle_schedule(&ev, &ft);
     let mut notes = Vec::new();
     let mut tuned = Vec::new();
@@ -203,4 +160,57 @@ pub fn run(a: Args) -> CliResult {
         println!("\n{}", notes.join("\n"));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Every baseline on one rig and objective, scored in parallel: the best constant current
+/// first, then passive-off and -on, skyhook, balance logic, the causal scheduler, untuned PID
+/// and fuzzy PID, and a Ziegler–Nichols PID where one exists. Also returns the best constant
+/// current and its score.
+pub fn baselines(ev: &Evaluator, rig: &RigConfig) -> (Vec<(String, Score)>, f64, Score) {
+    let ft = rig.force_tracking;
+    let i_max = rig.damper.i_max_a;
+    let mut named: Vec<(String, ControllerConfig)> = vec![
+        ("passive-off (0 A)".into(), ControllerConfig::PassiveOff),
+        ("passive-on (I_max)".into(), ControllerConfig::PassiveOn),
+        (
+            "skyhook (c_sky 2000)".into(),
+            ControllerConfig::Skyhook(SkyhookConfig::default()),
+        ),
+        (
+            "balance logic (on-off)".into(),
+            ControllerConfig::Balance(BalanceConfig::default()),
+        ),
+        (
+            "scheduled (spec §4.6 causal scheduler)".into(),
+            ControllerConfig::Scheduled(ScheduledConfig {
+                breakpoints: vec![1.0, 1.0],
+                values: vec![i_max, 0.0],
+                ..ScheduledConfig::default()
+            }),
+        ),
+        (
+            "PID (untuned defaults)".into(),
+            ControllerConfig::Pid(PidConfig::default()),
+        ),
+        (
+            "fuzzy-PID (untuned defaults)".into(),
+            ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
+        ),
+    ];
+    if let Some(zn) = super::zn::baseline_pid(&rig) {
+        named.push((zn.0, ControllerConfig::Pid(zn.1)));
+    }
+    let mut rows: Vec<(String, Score)> = named
+        .par_iter()
+        .map(|(name, c)| (name.clone(), ev.score(c, &ft)))
+        .collect();
+    let (best_i, best_c) = best_constant_current(&ev, &ft);
+    rows.insert(
+        0,
+        (
+            format!("best constant current ({best_i:.4} A)"),
+            best_c.clone(),
+        ),
+    );
+    (rows, best_i, best_c)
 }

@@ -935,12 +935,34 @@ fn finish(
     let base = GainSet::from_genome(run, problem, &problem.codec.base_genome(), r);
     let json = serde_json::to_string_pretty(&best).map_err(io)?;
     write_atomic(&dir.join(BEST), format!("{json}\n").as_bytes())?;
-    let summary = super::report::summary_markdown(&best, &base, r, dir, problem.genes());
+    // the tuned controller against every baseline on the same objective, and its sensitivity
+    let (tuned, (baselines, _, _), sens) = pool.install(|| {
+        let tuned = problem.score(&r.best.genes);
+        let rows = super::study::baselines(&problem.evaluator, &run.rig);
+        let sens = mrtune::objective::sensitivity::sensitivity(problem, &r.best.genes);
+        (tuned, rows, sens)
+    });
+    let summary = super::report::summary_markdown(
+        &best,
+        &base,
+        r,
+        dir,
+        problem.genes(),
+        Some((&baselines, &tuned)),
+    );
     write_atomic(&dir.join(SUMMARY), summary.as_bytes())?;
     let _ = writeln!(std::io::stdout(), "{summary}");
+    let sens_json = serde_json::to_string_pretty(&sens).map_err(io)?;
+    write_atomic(
+        &dir.join("sensitivity.json"),
+        format!("{sens_json}\n").as_bytes(),
+    )?;
     if plots {
-        pool.install(|| super::plots::run_plots(dir, problem, &best, &r.best.genes, history))
-            .map_err(|e| io(e.context("rendering plots")))?;
+        let formats = run.output.formats.extensions();
+        pool.install(|| {
+            super::plots::run_plots(dir, problem, &best, &r.best.genes, history, &formats)
+        })
+        .map_err(|e| io(e.context("rendering plots")))?;
         let w = &run.objective.weights;
         if w.transmitted_rms > 0.0 || w.transmitted_peak > 0.0 {
             // an isolation objective: the transmissibility picture of the tuned controller
@@ -953,6 +975,17 @@ fn finish(
                 .map_err(|e| io(e.context("rendering the sweep")))?;
         }
     }
+    let page = super::html_report::render(&super::html_report::ReportInput {
+        dir,
+        best: &best,
+        base_cost: base.objective.cost,
+        genes: problem.genes(),
+        tuned: &tuned,
+        baselines: &baselines,
+        sensitivity: Some(&sens),
+    })
+    .map_err(|e| io(e.context("rendering report.html")))?;
+    write_atomic(&dir.join(super::html_report::REPORT), page.as_bytes())?;
     Ok(())
 }
 
@@ -1005,4 +1038,67 @@ fn finish_external(
             .map_err(|e| io(e.context("rendering plots")))?;
     }
     Ok(())
+}
+
+/// `mrtune report DIR`: rewrites `report.html` (and `sensitivity.json`) of a finished run from
+/// its files: `config.resolved.toml` rebuilds the problem, `best.json` holds the genes, and the
+/// SVG plots already in the folder are inlined. Refused while the run is live.
+pub fn report_cmd(a: ReportArgs) -> CliResult {
+    let dir = &a.dir;
+    let _lock = super::folder::FolderLock::acquire(dir)?;
+    let resolved = read_resolved(&dir.join(RESOLVED))?;
+    let Resolved::Model(run) = resolved else {
+        return Err(input(anyhow!(
+            "{}: a run with an external objective has no simulated baselines to report against",
+            dir.display()
+        )));
+    };
+    let best = super::verify::load(&dir.join(BEST))?;
+    let problem = run
+        .problem()
+        .context("cannot set up the objective")
+        .map_err(input)?;
+    let genome = problem
+        .codec
+        .encode(&best.controller_config, &best.force_tracking);
+    let threads = check_threads(a.threads)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(io)?;
+    let (tuned, (baselines, _, _), sens) = pool.install(|| {
+        (
+            problem.score(&genome),
+            super::study::baselines(&problem.evaluator, &run.rig),
+            mrtune::objective::sensitivity::sensitivity(&problem, &genome),
+        )
+    });
+    let base = problem.score(&problem.codec.base_genome());
+    let page = super::html_report::render(&super::html_report::ReportInput {
+        dir,
+        best: &best,
+        base_cost: base.cost,
+        genes: problem.genes(),
+        tuned: &tuned,
+        baselines: &baselines,
+        sensitivity: Some(&sens),
+    })
+    .map_err(|e| io(e.context("rendering report.html")))?;
+    let sens_json = serde_json::to_string_pretty(&sens).map_err(io)?;
+    write_atomic(
+        &dir.join("sensitivity.json"),
+        format!("{sens_json}\n").as_bytes(),
+    )?;
+    write_atomic(&dir.join(super::html_report::REPORT), page.as_bytes())?;
+    println!("wrote {}", dir.join(super::html_report::REPORT).display());
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(clap::Args, Debug)]
+pub struct ReportArgs {
+    /// A finished run's results folder.
+    dir: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
 }

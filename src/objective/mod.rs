@@ -16,6 +16,7 @@
 
 pub mod codec;
 pub mod run;
+pub mod sensitivity;
 
 use serde::{Deserialize, Serialize};
 

@@ -28,9 +28,76 @@ pub struct OutputConfig {
     /// Write the checkpoint every this many generations (and on stop).
     #[serde(default = "five")]
     pub checkpoint_every: u64,
-    /// Render PNG plots at the end.
+    /// Render plots at the end.
     #[serde(default = "yes")]
     pub plots: bool,
+    /// The plots' file formats (each plot is written once per format; `report.html` inlines
+    /// the SVGs).
+    #[serde(default, skip_serializing_if = "PlotFormats::is_default")]
+    pub formats: PlotFormats,
+}
+
+/// Which files each plot is written as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "Vec<String>", into = "Vec<String>")]
+pub struct PlotFormats {
+    pub png: bool,
+    pub svg: bool,
+}
+
+impl Default for PlotFormats {
+    fn default() -> Self {
+        PlotFormats {
+            png: true,
+            svg: true,
+        }
+    }
+}
+
+impl PlotFormats {
+    fn is_default(&self) -> bool {
+        *self == PlotFormats::default()
+    }
+
+    /// The file extensions, in order.
+    pub fn extensions(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if self.png {
+            v.push("png");
+        }
+        if self.svg {
+            v.push("svg");
+        }
+        v
+    }
+}
+
+impl TryFrom<Vec<String>> for PlotFormats {
+    type Error = String;
+    fn try_from(v: Vec<String>) -> Result<Self, String> {
+        let mut f = PlotFormats {
+            png: false,
+            svg: false,
+        };
+        for x in &v {
+            match x.as_str() {
+                "png" => f.png = true,
+                "svg" => f.svg = true,
+                o => {
+                    return Err(format!(
+                        "unknown plot format `{o}` (use \"png\" and/or \"svg\")"
+                    ))
+                }
+            }
+        }
+        Ok(f)
+    }
+}
+
+impl From<PlotFormats> for Vec<String> {
+    fn from(f: PlotFormats) -> Self {
+        f.extensions().into_iter().map(String::from).collect()
+    }
 }
 
 fn five() -> u64 {
@@ -57,6 +124,7 @@ impl OutputConfig {
 impl Default for OutputConfig {
     fn default() -> Self {
         OutputConfig {
+            formats: PlotFormats::default(),
             checkpoint_every: 5,
             plots: true,
         }

@@ -540,3 +540,68 @@ fn status_reports_a_running_and_a_finished_run() {
     let o = run(&["status", tmp.path().to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "not a results folder");
 }
+
+/// Every results folder gets a self-contained `report.html`: its sections, the tuned row
+/// against every baseline, the sensitivity rows (4 per tuned gene), every SVG plot inline,
+/// balanced tags and no reference to anything outside the page. `mrtune report DIR` rewrites
+/// the same bytes from the folder's files. `summary.md` carries the baseline comparison.
+#[test]
+fn report_html_is_complete_self_contained_and_reproducible() {
+    let t = tempfile::tempdir().unwrap();
+    let cfg = quick(t.path(), "q.toml", |s| s);
+    let out = t.path().join("out");
+    let o = tune(&cfg, &out, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let page = read(&out.join("report.html"));
+    for id in ["run", "gains", "baselines", "sensitivity", "plots"] {
+        assert!(
+            page.contains(&format!("<section id=\"{id}\">")),
+            "section {id}"
+        );
+    }
+    assert!(page.contains("class=\"tuned\""));
+    assert!(page.contains("passive-on (I_max)") && page.contains("best constant current"));
+    let svgs = std::fs::read_dir(&out)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .ends_with(".svg")
+        })
+        .count();
+    assert!(svgs >= 4, "{svgs} SVG plots");
+    // the plots plus the tornado
+    assert_eq!(page.matches("<svg").count(), svgs + 1);
+    let sens: serde_json::Value =
+        serde_json::from_str(&read(&out.join("sensitivity.json"))).unwrap();
+    let best: serde_json::Value = serde_json::from_str(&read(&out.join("best.json"))).unwrap();
+    let tuned = best["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["tuned"] == true)
+        .count();
+    assert_eq!(sens["rows"].as_array().unwrap().len(), 4 * tuned);
+    for tag in ["section", "table", "tr", "figure", "svg", "ul", "p"] {
+        let open =
+            page.matches(&format!("<{tag}>")).count() + page.matches(&format!("<{tag} ")).count();
+        let close = page.matches(&format!("</{tag}>")).count();
+        assert_eq!(open, close, "<{tag}> balanced");
+    }
+    for attr in ["src=", "href=", "<link", "<script", "url("] {
+        assert!(!page.contains(attr), "external reference `{attr}`");
+    }
+    let summary = read(&out.join("summary.md"));
+    assert!(summary.contains("## Against every baseline on the same objective"));
+    assert!(summary.contains("| range | on a bound |"));
+    std::fs::remove_file(out.join("report.html")).unwrap();
+    let o = run(&["report", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        read(&out.join("report.html")),
+        page,
+        "report DIR rewrites the same page"
+    );
+}
