@@ -155,7 +155,7 @@ pub struct ReportInput<'a> {
 }
 
 /// The baseline rows that beat the tuned controller on J (lower is better).
-pub fn beaten_by<'a>(tuned: f64, baselines: &'a [(String, Score)]) -> Vec<&'a (String, Score)> {
+pub fn beaten_by(tuned: f64, baselines: &[(String, Score)]) -> Vec<&(String, Score)> {
     baselines.iter().filter(|(_, s)| s.cost < tuned).collect()
 }
 
@@ -164,19 +164,19 @@ pub fn render(r: &ReportInput) -> Result<String> {
     let b = r.best;
     let mut h = String::new();
     let title = format!("mrtune: {} on {}", b.controller.label(), b.objective.name);
-    write!(
+    writeln!(
         h,
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}}\ntable{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}\nth{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}\ntr.tuned td{{font-weight:bold;background:#eef6ee}}.warn{{color:#a40}}\nsvg{{max-width:100%;height:auto}}figure{{margin:1em 0}}\n</style>\n</head>\n<body>\n",
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}}\ntable{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}\nth{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}\ntr.tuned td{{font-weight:bold;background:#eef6ee}}.warn{{color:#a40}}\nsvg{{max-width:100%;height:auto}}figure{{margin:1em 0}}\n</style>\n</head>\n<body>",
         esc(&title)
     )?;
-    write!(
+    writeln!(
         h,
-        "<h1>{}</h1>\n<section id=\"run\">\n<h2>Run</h2>\n<ul>\n",
+        "<h1>{}</h1>\n<section id=\"run\">\n<h2>Run</h2>\n<ul>",
         esc(&title)
     )?;
-    write!(
+    writeln!(
         h,
-        "<li>algorithm <code>{}</code>, seed {}, {} generations, {} evaluations, stopped: {}</li>\n<li>objective J = {} ({}), untuned base J = {}</li>\n<li>mrtune {}, config hash <code>{}</code>; re-check with <code>mrtune verify {}</code></li>\n</ul>\n</section>\n",
+        "<li>algorithm <code>{}</code>, seed {}, {} generations, {} evaluations, stopped: {}</li>\n<li>objective J = {} ({}), untuned base J = {}</li>\n<li>mrtune {}, config hash <code>{}</code>; re-check with <code>mrtune verify {}</code></li>\n</ul>\n</section>",
         esc(b.optimizer.name()),
         b.seed,
         b.generations,
@@ -206,9 +206,9 @@ pub fn render(r: &ReportInput) -> Result<String> {
         if !flag.is_empty() {
             flagged.push(p.name.clone());
         }
-        write!(
+        writeln!(
             h,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"warn\">{}</td></tr>\n",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td class=\"warn\">{}</td></tr>",
             esc(&p.name),
             f(p.value, 6),
             esc(&p.unit),
@@ -219,9 +219,9 @@ pub fn render(r: &ReportInput) -> Result<String> {
     }
     h.push_str("</table>\n");
     if !flagged.is_empty() {
-        write!(
+        writeln!(
             h,
-            "<p class=\"warn\">{} tuned gene(s) sit on a bound of the search range ({}): the best controller may lie outside it. Widen the range under <code>[genome]</code> where the bound is only an assumption.</p>\n",
+            "<p class=\"warn\">{} tuned gene(s) sit on a bound of the search range ({}): the best controller may lie outside it. Widen the range under <code>[genome]</code> where the bound is only an assumption.</p>",
             flagged.len(),
             esc(&flagged.join(", "))
         )?;
@@ -238,9 +238,9 @@ pub fn render(r: &ReportInput) -> Result<String> {
     rows.sort_by(|a, b| a.1.cost.total_cmp(&b.1.cost));
     for (name, s, tuned) in &rows {
         let (m, ft, i) = means(s);
-        write!(
+        writeln!(
             h,
-            "<tr{}><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+            "<tr{}><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             if *tuned { " class=\"tuned\"" } else { "" },
             esc(name),
             f(s.cost, 4),
@@ -256,9 +256,9 @@ pub fn render(r: &ReportInput) -> Result<String> {
     if beaten.is_empty() {
         h.push_str("<p>The tuned controller beats every baseline on this objective.</p>\n");
     } else {
-        write!(
+        writeln!(
             h,
-            "<p class=\"warn\">{} baseline(s) beat the tuned controller on this objective: {}.</p>\n",
+            "<p class=\"warn\">{} baseline(s) beat the tuned controller on this objective: {}.</p>",
             beaten.len(),
             esc(&beaten
                 .iter()
@@ -276,9 +276,9 @@ pub fn render(r: &ReportInput) -> Result<String> {
         let n = &s.nominal;
         for row in &s.rows {
             let m = &row.metrics;
-            write!(
+            writeln!(
                 h,
-                "<tr><td>{}</td><td>{:+.0} %</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
+                "<tr><td>{}</td><td>{:+.0} %</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 esc(&row.gene),
                 100.0 * row.step,
                 if row.moved { f(row.value, 6) } else { "on the bound".into() },
@@ -312,9 +312,9 @@ pub fn render(r: &ReportInput) -> Result<String> {
         h.push_str("<p>No SVG plots in this folder (<code>[output] plots = false</code>, or <code>formats</code> without \"svg\").</p>\n");
     }
     for (n, t) in &svgs {
-        write!(
+        writeln!(
             h,
-            "<figure id=\"{}\">\n{}\n<figcaption>{}</figcaption>\n</figure>\n",
+            "<figure id=\"{}\">\n{}\n<figcaption>{}</figcaption>\n</figure>",
             esc(n),
             t,
             esc(n)

@@ -197,14 +197,14 @@ pub fn baselines(ev: &Evaluator, rig: &RigConfig) -> (Vec<(String, Score)>, f64,
             ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
         ),
     ];
-    if let Some(zn) = super::zn::baseline_pid(&rig) {
+    if let Some(zn) = super::zn::baseline_pid(rig) {
         named.push((zn.0, ControllerConfig::Pid(zn.1)));
     }
     let mut rows: Vec<(String, Score)> = named
         .par_iter()
         .map(|(name, c)| (name.clone(), ev.score(c, &ft)))
         .collect();
-    let (best_i, best_c) = best_constant_current(&ev, &ft);
+    let (best_i, best_c) = best_constant_current(ev, &ft);
     rows.insert(
         0,
         (
