@@ -26,7 +26,7 @@ pub struct CharacterizeArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Output folder for dataset.csv and dataset.meta.json.
-    #[arg(long, default_value = "objectives/data")]
+    #[arg(long, default_value = "data")]
     out: PathBuf,
     /// Overwrite an existing dataset.
     #[arg(long)]

@@ -680,6 +680,10 @@ pub fn run(a: Args) -> CliResult {
                         "note: this run was stopped by its wall-clock budget; pass --max-time to continue it"
                     );
                 }
+            } else if let Some(reason) = engine.state.finished {
+                say!(
+                    "note: this run already finished ({reason}); --resume only continues an interrupted or time-limited run, so the results are rewritten unchanged. To search longer, start a new run with a larger limit under [ga.termination]."
+                );
             }
             engine
         } else {

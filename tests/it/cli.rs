@@ -283,3 +283,30 @@ fn completions_man_page_and_help_examples() {
         );
     }
 }
+
+/// `configs/characterize.toml` is the documented default of `characterize`: the same dataset,
+/// byte for byte, and the default output folder is `data`, not the source tree.
+#[test]
+fn the_characterize_template_is_the_default() {
+    let t = tempfile::tempdir().unwrap();
+    let (a, b) = (t.path().join("a"), t.path().join("b"));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let o = run(&["characterize", "--out", a.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let tpl = root.join("configs/characterize.toml");
+    let o = run(&[
+        "characterize",
+        "--config",
+        tpl.to_str().unwrap(),
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read(a.join("dataset.csv")).unwrap(),
+        std::fs::read(b.join("dataset.csv")).unwrap()
+    );
+    let o = mrtune().current_dir(t.path()).args(["characterize"]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(t.path().join("data/dataset.csv").exists());
+}
