@@ -28,7 +28,7 @@ fn main() {
     let jp = joint_ls_rms(&s, true, vl);
     let jn = joint_ls_rms(&s, false, vl);
     let t = std::time::Instant::now();
-    let g = fit_polynomial_ga(&s, 1, &mut Quiet);
+    let g = fit_polynomial_ga(&s, 1, 80, 400, &mut Quiet);
     println!(
         "GA poly: best rms {:?} vs joint LS {jp:.4} {jn:.4}; evals {} in {:?}",
         g.best_rms,

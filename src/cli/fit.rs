@@ -113,12 +113,12 @@ pub struct FitArgs {
     /// Seed of a GA fit.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Population of a Bouc–Wen GA fit.
-    #[arg(long, default_value_t = 40)]
-    population: usize,
-    /// Generations of a Bouc–Wen GA fit.
-    #[arg(long, default_value_t = 60)]
-    generations: u64,
+    /// Population of a GA fit (default: 80 for the polynomial, per branch; 40 for Bouc–Wen).
+    #[arg(long)]
+    population: Option<usize>,
+    /// Generations of a GA fit (default: 400 for the polynomial, per branch; 60 for Bouc–Wen).
+    #[arg(long)]
+    generations: Option<u64>,
     /// Cut-off of the zero-phase low-pass used when velocity/acceleration must be derived [Hz].
     #[arg(long, default_value_t = 50.0)]
     cutoff_hz: f64,
@@ -130,16 +130,32 @@ pub struct FitArgs {
     force: bool,
 }
 
-struct Progress;
+/// The GA fit's log: which fit (a branch of the polynomial, or Bouc–Wen), generation,
+/// evaluations, best RMS residual and speed, every 20 generations.
+struct Progress {
+    labels: &'static [&'static str],
+    run: usize,
+}
+
+impl Progress {
+    fn new(labels: &'static [&'static str]) -> Self {
+        Progress { labels, run: 0 }
+    }
+}
+
 impl Observer for Progress {
     fn on_generation(&mut self, s: &GenerationStats, _: &Engine, t: &Timing) -> Control {
         if s.generation.is_multiple_of(20) {
+            let label = self.labels.get(self.run).copied().unwrap_or("fit");
             eprintln!(
-                "  gen {} evals {} best RMS {:.4} N ({:.0}/s)",
+                "  GA fit, {label}: generation {}, {} evaluations, best RMS residual {:.4} N ({:.0} evaluations/s)",
                 s.generation, s.evaluations, s.best_cost, t.evals_per_s
             );
         }
         Control::Continue
+    }
+    fn on_finish(&mut self, _: &mrtune::ga::GaResult) {
+        self.run += 1;
     }
 }
 
@@ -165,13 +181,14 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
     if !(a.cutoff_hz.is_finite() && a.cutoff_hz > 0.0) {
         return Err(input(anyhow!("--cutoff-hz {}: must be > 0", a.cutoff_hz)));
     }
-    if a.population < 2 {
-        return Err(input(anyhow!(
-            "--population {}: must be >= 2",
-            a.population
-        )));
+    let (population, generations) = match a.model {
+        Model::Polynomial => (a.population.unwrap_or(80), a.generations.unwrap_or(400)),
+        _ => (a.population.unwrap_or(40), a.generations.unwrap_or(60)),
+    };
+    if population < 2 {
+        return Err(input(anyhow!("--population {population}: must be >= 2")));
     }
-    if a.generations == 0 {
+    if generations == 0 {
         return Err(input(anyhow!("--generations 0: must be >= 1")));
     }
     let text = read_text(&a.data)?;
@@ -211,7 +228,16 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
             None,
         ),
         (Model::Polynomial, Method::Ga) => {
-            let f = fit_polynomial_ga(s, a.seed, &mut Progress);
+            let f = fit_polynomial_ga(
+                s,
+                a.seed,
+                population,
+                generations,
+                &mut Progress::new(&[
+                    "positive-acceleration branch",
+                    "negative-acceleration branch",
+                ]),
+            );
             (f.model, "polynomial", Some(f.seed), Some(f.evaluations))
         }
         (Model::HardPoint, _) => (
@@ -223,7 +249,13 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
             None,
         ),
         (Model::BoucWen, _) => {
-            let f = fit_bouc_wen_ga(s, a.seed, a.population, a.generations, &mut Progress);
+            let f = fit_bouc_wen_ga(
+                s,
+                a.seed,
+                population,
+                generations,
+                &mut Progress::new(&["Bouc–Wen"]),
+            );
             (f.model, "bouc-wen", Some(f.seed), Some(f.evaluations))
         }
     };
@@ -255,6 +287,18 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         )));
     }
     rep.derived_kinematics = ds.derived;
+    let v_max = s.iter().map(|x| x.v.abs()).fold(0.0, f64::max);
+    let branched = mrtune::model::damper::DamperModel::from_config(&damper.model).uses_branch();
+    for (i, w, v0, v1) in mrtune::fit::models::non_monotonic(&damper.model, &levels, v_max) {
+        eprintln!(
+            "warning: the fitted force falls with velocity at {i} A{} between v = {v0:.4} and {v1:.4} m/s; a damper's force should grow with velocity, so check the data there (or try --model hard-point)",
+            if branched {
+                if w > 0.5 { ", positive-acceleration branch" } else { ", negative-acceleration branch" }
+            } else {
+                ""
+            }
+        );
+    }
     rep.seed = seed;
     rep.evaluations = evals;
     fs::create_dir_all(&a.out)

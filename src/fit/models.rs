@@ -224,8 +224,16 @@ fn fit_ga_config(population: usize, generations: u64, polish: u64) -> GaConfig {
     }
 }
 
-/// The polynomial of [`fit_polynomial_ls`] fitted by the GA instead (per branch, 14 genes).
-pub fn fit_polynomial_ga(s: &[Sample], seed: u64, observer: &mut dyn Observer) -> GaFit {
+/// The polynomial of [`fit_polynomial_ls`] fitted by the GA instead (per branch, 14 genes):
+/// `population` × `generations` per branch, with a Nelder–Mead polish of up to 6000
+/// evaluations (the README's figure used 80 × 400).
+pub fn fit_polynomial_ga(
+    s: &[Sample],
+    seed: u64,
+    population: usize,
+    generations: u64,
+    observer: &mut dyn Observer,
+) -> GaFit {
     let v_lim = velocity_range(s);
     let fmax = s
         .iter()
@@ -268,7 +276,7 @@ pub fn fit_polynomial_ga(s: &[Sample], seed: u64, observer: &mut dyn Observer) -
             rows,
         };
         let mut e = Engine::new(
-            fit_ga_config(80, 400, 6000),
+            fit_ga_config(population, generations, 6000),
             p.genes.clone(),
             seed.wrapping_add(k as u64),
             &[],
@@ -592,4 +600,41 @@ pub fn report(
         },
         pred,
     ))
+}
+
+/// Where a fitted damper's force decreases with velocity (it should grow): for each current,
+/// acceleration branch and velocity step on [−v_max, v_max] (200 steps), the first interval
+/// with F(v + dv) < F(v) by more than 0.5 % of the force range. `(current, branch weight,
+/// v_from, v_to)`; empty when the curve is monotonic.
+pub fn non_monotonic(
+    model: &DamperModelConfig,
+    currents: &[f64],
+    v_max: f64,
+) -> Vec<(f64, f64, f64, f64)> {
+    let m = crate::model::damper::DamperModel::from_config(model);
+    if m.internal_states() > 0 {
+        return Vec::new();
+    }
+    let n = 200;
+    let mut out = Vec::new();
+    for &i in currents {
+        for w in [1.0, 0.0] {
+            let f: Vec<f64> = (0..=n)
+                .map(|k| {
+                    let v = -v_max + 2.0 * v_max * k as f64 / n as f64;
+                    m.force_at(i, 0.0, v, w, &[])
+                })
+                .collect();
+            let range = f.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                - f.iter().copied().fold(f64::INFINITY, f64::min);
+            if let Some(k) = (0..n).find(|&k| f[k + 1] < f[k] - 0.005 * range) {
+                let v0 = -v_max + 2.0 * v_max * k as f64 / n as f64;
+                out.push((i, w, v0, v0 + 2.0 * v_max / n as f64));
+            }
+            if !m.uses_branch() {
+                break;
+            }
+        }
+    }
+    out
 }

@@ -306,7 +306,11 @@ fn the_characterize_template_is_the_default() {
         std::fs::read(a.join("dataset.csv")).unwrap(),
         std::fs::read(b.join("dataset.csv")).unwrap()
     );
-    let o = mrtune().current_dir(t.path()).args(["characterize"]).output().unwrap();
+    let o = mrtune()
+        .current_dir(t.path())
+        .args(["characterize"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(t.path().join("data/dataset.csv").exists());
 }

@@ -59,7 +59,7 @@ fn least_squares_recovers_known_polynomial() {
 fn ga_polynomial_fit_reaches_least_squares_optimum() {
     let s = characterize(&RigTestConfig::default());
     let vl = velocity_range(&s);
-    let f = fit_polynomial_ga(&s, 3, &mut Quiet);
+    let f = fit_polynomial_ga(&s, 3, 80, 400, &mut Quiet);
     for (k, pos) in [true, false].into_iter().enumerate() {
         let ls = joint_ls_rms(&s, pos, vl);
         assert!(
@@ -351,4 +351,64 @@ fn characterize_fit_simulate_round_trip() {
         dir.path().join("x").to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(2));
+}
+
+/// A fitted curve that falls with velocity is found (and `fit` warns about it); the spec's
+/// polynomial, which grows with velocity on both branches, is not flagged.
+#[test]
+fn a_force_that_falls_with_velocity_is_flagged() {
+    let good = RigConfig::default().damper.model;
+    assert!(non_monotonic(&good, &[0.0, 0.75, 1.5], 0.15).is_empty());
+    let DamperModelConfig::Polynomial(p) = good else {
+        panic!("the default damper is the polynomial")
+    };
+    // b1 < 0: the force falls with velocity on the positive-acceleration branch
+    let mut bad = p.clone();
+    bad.pos_b[1] = -5.0 * p.pos_b[1].abs();
+    let found = non_monotonic(&DamperModelConfig::Polynomial(bad), &[0.0], 0.15);
+    assert!(!found.is_empty());
+    assert_eq!(found[0].0, 0.0);
+}
+
+/// `fit --method ga` of the polynomial honours --population and --generations (it ignored
+/// them and always ran 80 × 400): the labelled log shows the first generation's size and how
+/// far each branch ran.
+#[test]
+fn polynomial_ga_fit_honours_population_and_generations() {
+    let t = tempfile::tempdir().unwrap();
+    let data = t.path().join("d");
+    let o = run(&["characterize", "--out", data.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = data.join("dataset.csv");
+    let log = |extra: &[&str], out: &str| {
+        let out = t.path().join(out);
+        let mut args = vec![
+            "fit",
+            csv.to_str().unwrap(),
+            "--method",
+            "ga",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        stderr(&o)
+    };
+    let small = log(&["--population", "10", "--generations", "5"], "a");
+    for branch in ["positive", "negative"] {
+        assert!(
+            small.contains(&format!(
+                "GA fit, {branch}-acceleration branch: generation 0, 10 evaluations"
+            )),
+            "{small}"
+        );
+    }
+    assert!(!small.contains("generation 20"), "{small}");
+    let longer = log(&["--population", "12", "--generations", "25"], "b");
+    assert!(
+        longer.contains("negative-acceleration branch: generation 20,"),
+        "{longer}"
+    );
+    assert!(longer.contains("generation 0, 12 evaluations"), "{longer}");
 }
