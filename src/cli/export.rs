@@ -43,6 +43,11 @@ fn num(x: f64) -> String {
 }
 
 pub fn run(a: Args) -> CliResult {
+    if super::verify::is_external(&a.gainset) {
+        let g = super::verify::load_external(&a.gainset)?;
+        let text = render_external(&g, a.format).map_err(|e| super::input(anyhow::anyhow!(e)))?;
+        return write_out(&a, &text);
+    }
     let g = super::verify::load(&a.gainset)?;
     let text = match a.format {
         Format::Fis => {
@@ -50,6 +55,10 @@ pub fn run(a: Args) -> CliResult {
         }
         f => render(&g, f),
     };
+    write_out(&a, &text)
+}
+
+fn write_out(a: &Args, text: &str) -> CliResult {
     match &a.out {
         Some(p) => {
             ensure_new(p, a.force)?;
@@ -126,4 +135,80 @@ pub fn render(g: &GainSet, format: Format) -> String {
         Format::Fis => s = super::controller_export::fis(g).unwrap_or_else(|e| format!("{e}\n")),
     }
     s
+}
+
+/// The parameters of an external-objective gain set (there is no controller to write out).
+fn render_external(g: &super::verify::ExternalGainSet, format: Format) -> Result<String, String> {
+    let prov = format!(
+        "mrtune {} gain set of the external objective `{}` (cost = {}), seed {}, config {}",
+        g.mrtune_version,
+        g.command.join(" "),
+        num(g.cost),
+        g.seed,
+        g.config_hash
+    );
+    let ident = |n: &str| -> String {
+        n.chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+            .collect()
+    };
+    let mut s = String::new();
+    match format {
+        Format::Json => {
+            let params: serde_json::Map<String, serde_json::Value> = g
+                .parameters
+                .iter()
+                .map(|p| {
+                    (
+                        p.name.clone(),
+                        serde_json::json!({"value": p.value, "tuned": p.tuned}),
+                    )
+                })
+                .collect();
+            let v = serde_json::json!({"kind": "external", "command": g.command, "seed": g.seed,
+                "config_hash": g.config_hash, "cost": g.cost, "parameters": params});
+            s = serde_json::to_string_pretty(&v).unwrap_or_default();
+            s.push('\n');
+        }
+        Format::Toml => {
+            s.push_str(&format!(
+                "# {prov}\nkind = \"external\"\nseed = {}\n\n[parameters]\n",
+                g.seed
+            ));
+            for p in &g.parameters {
+                s.push_str(&format!("{} = {}\n", p.name, num(p.value)));
+            }
+        }
+        Format::Csv => {
+            s.push_str("name,value,tuned\n");
+            for p in &g.parameters {
+                s.push_str(&format!("{},{},{}\n", p.name, num(p.value), p.tuned));
+            }
+        }
+        Format::Matlab => {
+            s.push_str(&format!("% {prov}\ngains = struct();\n"));
+            for p in &g.parameters {
+                s.push_str(&format!("gains.{} = {};\n", ident(&p.name), num(p.value)));
+            }
+        }
+        Format::C => {
+            s.push_str(&format!(
+                "/* {prov} */\n#ifndef MRTUNE_GAINS_H\n#define MRTUNE_GAINS_H\n\n"
+            ));
+            for p in &g.parameters {
+                s.push_str(&format!(
+                    "static const double MRTUNE_{} = {};\n",
+                    ident(&p.name).to_uppercase(),
+                    num(p.value)
+                ));
+            }
+            s.push_str("\n#endif /* MRTUNE_GAINS_H */\n");
+        }
+        Format::Fis => {
+            return Err(
+                "--format fis needs a fuzzy-pid gain set, not an external objective's".into(),
+            )
+        }
+    }
+    Ok(s)
 }

@@ -48,7 +48,15 @@ pub fn run(a: Args) -> CliResult {
     let sets = a
         .gainsets
         .iter()
-        .map(|p| super::verify::load(p).map(|g| (p.clone(), g)))
+        .map(|p| {
+            if super::verify::is_external(p) {
+                return Err(input(anyhow::anyhow!(
+                    "{}: a gain set of an external objective has no controller to simulate; `study` compares mrtune's controllers (use `mrtune verify` to re-run its command)",
+                    p.display()
+                )));
+            }
+            super::verify::load(p).map(|g| (p.clone(), g))
+        })
         .collect::<Result<Vec<_>, _>>()?;
     let rig = match (&a.config, sets.first()) {
         (Some(p), _) => load_rig(p)?,

@@ -483,17 +483,17 @@ impl RunObserver<'_> {
         let red = best
             .map(|b| {
                 let r = &b.eval.report;
-                let g = |k: &str| {
-                    r.get(&format!("mean.rms_reduction_pct.{k}"))
-                        .copied()
-                        .unwrap_or(f64::NAN)
-                };
-                format!(
-                    "RMS↓ {:.1}/{:.1}/{:.1} %",
-                    g("bounce"),
-                    g("pitch"),
-                    g("roll")
-                )
+                let g = |k: &str| r.get(&format!("mean.rms_reduction_pct.{k}")).copied();
+                match (g("bounce"), g("pitch"), g("roll")) {
+                    (Some(z), Some(p), Some(q)) => format!("RMS↓ {z:.1}/{p:.1}/{q:.1} %"),
+                    // an external objective: its own metrics, the first few by name
+                    _ => r
+                        .iter()
+                        .take(3)
+                        .map(|(k, v)| format!("{k} {v:.5}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                }
             })
             .unwrap_or_default();
         // a long genome would fill the terminal: the first few genes, then a count
@@ -1015,6 +1015,7 @@ fn finish_external(
         "violation": e.violation, "feasible": e.is_feasible(), "failure": e.failure,
         "metrics": e.report, "seed": r.seed, "generations": r.generations,
         "evaluations": r.evaluations, "termination": r.reason.to_string(), "config_hash": ext.hash(),
+        "external": ext.external, "genes": genes,
     });
     write_atomic(
         &dir.join(BEST),

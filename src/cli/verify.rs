@@ -51,6 +51,21 @@ pub fn run(a: Args) -> CliResult {
     let mut errors = 0;
     let single = a.gainsets.len() == 1;
     for path in &a.gainsets {
+        if is_external(path) {
+            match verify_external(path, a.rtol) {
+                Ok(true) => {}
+                Ok(false) => regressions += 1,
+                Err(e) => {
+                    let (Failure::Input(err) | Failure::Io(err)) = &e;
+                    if !single {
+                        eprintln!("error: {err:#}");
+                    }
+                    errors += 1;
+                    bad.get_or_insert(e);
+                }
+            }
+            continue;
+        }
         let g = match load(path) {
             Ok(g) => g,
             Err(e) => {
@@ -133,4 +148,148 @@ pub fn run(a: Args) -> CliResult {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Whether a file is the `best.json` of a run with an external objective (`kind: "external"`).
+pub fn is_external(path: &std::path::Path) -> bool {
+    read_text(path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_some_and(|v| v["kind"] == "external")
+}
+
+/// The gain set of an external-objective run.
+#[derive(Debug, Clone, serde::Deserialize)]
+pub struct ExternalGainSet {
+    pub mrtune_version: String,
+    pub command: Vec<String>,
+    pub parameters: Vec<ExternalParam>,
+    pub cost: f64,
+    pub violation: f64,
+    #[serde(default)]
+    pub metrics: std::collections::BTreeMap<String, f64>,
+    pub seed: u64,
+    pub config_hash: String,
+    /// The objective as the run used it (recorded since this version; older files lack it).
+    pub external: Option<mrtune::objective::run::CommandObjective>,
+    pub genes: Option<mrtune::ga::GeneSet>,
+}
+
+#[derive(Debug, Clone, serde::Deserialize)]
+pub struct ExternalParam {
+    pub name: String,
+    pub value: f64,
+    #[serde(default)]
+    pub tuned: bool,
+}
+
+/// Reads an external-objective gain set.
+pub fn load_external(path: &std::path::Path) -> Result<ExternalGainSet, Failure> {
+    let text = read_text(path)?;
+    serde_json::from_str(&text)
+        .with_context(|| {
+            format!(
+                "{} is not a valid external-objective gain set",
+                path.display()
+            )
+        })
+        .map_err(input)
+}
+
+/// Re-runs the recorded command on the recorded genes and compares the cost, the violation
+/// and every metric. Ok(false) is a regression.
+fn verify_external(path: &std::path::Path, rtol: f64) -> Result<bool, Failure> {
+    use mrtune::ga::Problem;
+    let g = load_external(path)?;
+    let (Some(cfg), Some(genes)) = (&g.external, &g.genes) else {
+        return Err(input(anyhow!(
+            "{}: this external-objective gain set does not record its objective (made by mrtune {} before it did); run the command again through `mrtune eval`",
+            path.display(),
+            g.mrtune_version
+        )));
+    };
+    let genome: Vec<f64> = genes
+        .genes
+        .iter()
+        .map(|gene| {
+            g.parameters
+                .iter()
+                .find(|p| p.name == gene.name)
+                .map(|p| p.value)
+                .ok_or_else(|| {
+                    input(anyhow!(
+                        "{}: no value for gene `{}`",
+                        path.display(),
+                        gene.name
+                    ))
+                })
+        })
+        .collect::<Result<_, _>>()?;
+    let cwd = std::path::PathBuf::from(cfg.cwd.clone().unwrap_or_else(|| ".".into()));
+    let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let problem = super::external::CommandProblem::new(genes.clone(), cfg, cwd, 1, cancel)
+        .with_context(|| {
+            format!(
+                "{}: cannot start `{}`",
+                path.display(),
+                cfg.command.join(" ")
+            )
+        })
+        .map_err(input)?;
+    let e = problem.evaluate(&genome);
+    if let Some(f) = &e.failure {
+        return Err(input(anyhow!(
+            "{}: the command failed on the recorded genes: {f}",
+            path.display()
+        )));
+    }
+    let rel = |a: f64, b: f64| {
+        if a == b {
+            0.0
+        } else {
+            (a - b).abs() / a.abs().max(b.abs()).max(1e-300)
+        }
+    };
+    let mut rows = vec![
+        ("cost".to_string(), g.cost, e.cost),
+        ("violation".into(), g.violation, e.violation),
+    ];
+    for (k, v) in &g.metrics {
+        rows.push((
+            format!("metrics.{k}"),
+            *v,
+            e.report.get(k).copied().unwrap_or(f64::NAN),
+        ));
+    }
+    let worst = rows.iter().map(|r| rel(r.1, r.2)).fold(0.0, f64::max);
+    let failed: Vec<_> = rows
+        .iter()
+        .filter(|r| {
+            let d = rel(r.1, r.2);
+            d.is_nan() || d > rtol
+        })
+        .collect();
+    if failed.is_empty() {
+        println!(
+            "ok    {}  (external `{}`, {} values, largest relative difference {worst:.3e} <= {rtol:.1e})",
+            path.display(),
+            cfg.command.join(" "),
+            rows.len()
+        );
+        Ok(true)
+    } else {
+        println!(
+            "FAIL  {}  ({} of {} values beyond rtol {rtol:.1e})",
+            path.display(),
+            failed.len(),
+            rows.len()
+        );
+        for (what, rec, now) in failed {
+            println!(
+                "      {what:<40} {rec:>22.15e} {now:>22.15e} {:>10.3e}",
+                rel(*rec, *now)
+            );
+        }
+        Ok(false)
+    }
 }

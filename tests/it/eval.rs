@@ -284,3 +284,54 @@ fn external_objective_rejects_model_keys_and_missing_program() {
     );
     assert!(!tmp.path().join("y").exists());
 }
+
+/// A gain set of an external objective works with the tools: `verify` re-runs its command on
+/// the recorded genes (and catches a tampered cost), `export` writes its parameters, `status`
+/// reads the folder, `study` refuses it with a reason, and the progress line shows the
+/// worker's metrics instead of NaN reductions.
+#[test]
+fn external_gain_sets_work_with_verify_export_status_and_study() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = external_config(tmp.path(), "ok", 8, 10.0);
+    let out = tmp.path().join("a");
+    let o = run(&[
+        "tune",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let log = String::from_utf8_lossy(&o.stdout).into_owned() + &stderr(&o);
+    assert!(!log.contains("NaN"), "{log}");
+    let best = out.join("best.json");
+    let o = run(&["verify", best.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with("ok "));
+    for (format, needle) in [
+        ("csv", "x0,"),
+        ("c", "MRTUNE_X0 = "),
+        ("json", "\"x1\""),
+        ("matlab", "gains.x0 = "),
+    ] {
+        let o = run(&["export", best.to_str().unwrap(), "--format", format]);
+        assert!(o.status.success(), "{format}: {}", stderr(&o));
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains(needle),
+            "{format}"
+        );
+    }
+    let o = run(&["status", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&["study", best.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("external objective"));
+    // a tampered cost is a regression
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&best).unwrap()).unwrap();
+    v["cost"] = serde_json::json!(v["cost"].as_f64().unwrap() * 1.01);
+    let bad = tmp.path().join("bad.json");
+    std::fs::write(&bad, v.to_string()).unwrap();
+    let o = run(&["verify", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("FAIL"));
+}
