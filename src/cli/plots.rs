@@ -32,6 +32,7 @@ fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
 /// Draws with `$draw(root, args…)` into `$path`: SVG when it ends in `.svg`, else PNG.
 macro_rules! to_file {
     ($path:expr, $size:expr, $draw:ident ( $($arg:expr),* )) => {{
+        ensure_font();
         let path: &Path = $path;
         if path.extension().is_some_and(|e| e == "svg") {
             $draw(SVGBackend::new(path, $size).into_drawing_area(), $($arg),*)
@@ -53,67 +54,102 @@ fn convergence_on<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    ensure_font();
     root.fill(&WHITE).map_err(err)?;
     let pts: Vec<(f64, f64, f64)> = history
         .iter()
-        .map(|h| (h.generation as f64, h.best_cost, h.mean))
+        .map(|h| (h.evaluations as f64, h.best_cost, h.mean))
         .filter(|(_, b, _)| b.is_finite())
         .collect();
     if pts.is_empty() {
         return Ok(());
     }
     let xmax = pts.last().map_or(1.0, |p| p.0).max(1.0);
-    let ys: Vec<f64> = pts
+    let best_final = pts.last().map_or(0.0, |p| p.1);
+    // a relative axis: the gap to the final best on a log scale, so that the last digits of
+    // convergence stay visible next to the first generations' large costs
+    let gaps: Vec<f64> = pts
         .iter()
-        .flat_map(|p| [p.1, p.2])
-        .filter(|v| v.is_finite())
+        .flat_map(|p| [p.1 - best_final, p.2 - best_final])
+        .filter(|g| g.is_finite() && *g > 0.0)
         .collect();
-    let (ymin, ymax) = ys
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
-    let pad = ((ymax - ymin) * 0.05).max(1e-9);
+    let min_gap = gaps.iter().copied().fold(f64::INFINITY, f64::min);
+    let floor = if min_gap.is_finite() {
+        (min_gap / 10.0).max(1e-12 * best_final.abs().max(1.0))
+    } else {
+        1e-12 * best_final.abs().max(1.0)
+    };
+    // the mean of early generations (penalised candidates) would squeeze the rest: clip the
+    // axis at the 90th percentile of the gaps
+    let mut sorted = gaps.clone();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let top = sorted
+        .get(((sorted.len() as f64) * 0.9) as usize)
+        .copied()
+        .unwrap_or(floor * 10.0)
+        .max(pts[0].1 - best_final)
+        .max(floor * 10.0);
+    let g = |x: f64| (x - best_final).clamp(floor, top);
+    let pts: Vec<(f64, f64, f64)> = pts.iter().map(|p| (p.0, g(p.1), g(p.2))).collect();
     let mut chart = ChartBuilder::on(&root)
-        .caption("Convergence", ("sans-serif", 24))
+        .caption(
+            format!("Convergence (final best J = {best_final:.6})"),
+            ("sans-serif", 22),
+        )
         .margin(12)
         .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..xmax, (ymin - pad)..(ymax + pad))
+        .y_label_area_size(80)
+        .build_cartesian_2d(0.0..xmax, (floor * 0.7..top * 1.4).log_scale())
         .map_err(err)?;
     chart
         .configure_mesh()
-        .x_desc("generation")
-        .y_desc("cost J")
+        .x_desc("evaluations")
+        .y_desc("J − final best J (log)")
         .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.0e}"))
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(err)?;
-    chart
-        .draw_series(LineSeries::new(
-            pts.iter().map(|p| (p.0, p.1)),
-            BLUE.stroke_width(2),
-        ))
-        .map_err(err)?
-        .label("best so far")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-    chart
-        .draw_series(LineSeries::new(
-            pts.iter().filter(|p| p.2.is_finite()).map(|p| (p.0, p.2)),
-            RED.mix(0.6),
-        ))
-        .map_err(err)?
-        .label("generation mean (feasible)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    draw_convergence_series(&mut chart, &pts, top)?;
     chart
         .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
         .border_style(BLACK)
         .background_style(WHITE.mix(0.8))
         .label_font(("sans-serif", 14))
         .draw()
         .map_err(err)?;
     root.present().map_err(err)
+}
+
+/// The best-so-far line and the generation means (clipped at `top`) of a convergence chart.
+fn draw_convergence_series<DB: DrawingBackend, Y>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, Y>>,
+    pts: &[(f64, f64, f64)],
+    top: f64,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+    Y: Ranged<ValueType = f64>,
+{
+    chart
+        .draw_series(LineSeries::new(
+            pts.iter().map(|p| (p.0, p.1)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(err)?
+        .label("best so far (at the floor: the final best)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    chart
+        .draw_series(LineSeries::new(
+            pts.iter()
+                .filter(|p| p.2.is_finite())
+                .map(|p| (p.0, p.2.min(top))),
+            RED.mix(0.6),
+        ))
+        .map_err(err)?
+        .label("generation mean (feasible; clipped at the top)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    Ok(())
 }
 
 /// Passive against tuned accelerations over the last 0.4 s of the window, one panel per DOF,
