@@ -152,30 +152,42 @@ where
     Ok(())
 }
 
-/// Passive against tuned accelerations over the last 0.4 s of the window, one panel per DOF,
-/// with the legend in the title bar (the signals fill every panel, so a legend inside one
-/// would hide data).
-pub fn time_history(
-    path: &Path,
-    title: &str,
-    t: &[f64],
-    passive: &[[f64; 3]],
-    tuned: &[[f64; 3]],
-) -> Result<()> {
-    to_file!(path, (1000, 900), time_history_on(title, t, passive, tuned))
+/// One panel of a time plot: a quantity of the passive mount (when it has one) and of the
+/// tuned controller.
+pub struct Panel {
+    pub name: &'static str,
+    pub passive: Option<Vec<f64>>,
+    pub tuned: Vec<f64>,
+}
+
+/// Tick text without a "-0.0".
+fn tick(y: f64) -> String {
+    let s = format!("{y:.2}");
+    let s = s.trim_end_matches('0').trim_end_matches('.').to_string();
+    if s == "-0" || s.is_empty() {
+        "0".into()
+    } else {
+        s
+    }
+}
+
+/// Passive against tuned over the last 0.4 s of the window, one panel per quantity (the three
+/// accelerations, the mean coil current and the total transmitted force), with the legend in
+/// the title bar (the signals fill every panel, so a legend inside one would hide data).
+pub fn time_history(path: &Path, title: &str, t: &[f64], panels: &[Panel]) -> Result<()> {
+    let h = 60 + 210 * panels.len() as u32;
+    to_file!(path, (1000, h), time_history_on(title, t, panels))
 }
 
 fn time_history_on<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     title: &str,
     t: &[f64],
-    passive: &[[f64; 3]],
-    tuned: &[[f64; 3]],
+    panels: &[Panel],
 ) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
-    ensure_font();
     let passive_style = RGBColor(120, 120, 120).stroke_width(1);
     let tuned_style = BLUE.stroke_width(2);
     root.fill(&WHITE).map_err(err)?;
@@ -192,46 +204,48 @@ where
         top.draw(&Text::new(name, (x + 38, 13), ("sans-serif", 16)))
             .map_err(err)?;
     }
-    let panels = rest.split_evenly((3, 1));
-    let names = [
-        "bounce acceleration [m/s²]",
-        "pitch acceleration [rad/s²]",
-        "roll acceleration [rad/s²]",
-    ];
+    let areas = rest.split_evenly((panels.len().max(1), 1));
     let (t0, t1) = (
         t.first().copied().unwrap_or(0.0),
         t.last().copied().unwrap_or(1.0),
     );
     // about two points per pixel column: finer adds nothing but jagged joins
     let stride = (t.len() / 1800).max(1);
-    for (d, area) in panels.iter().enumerate() {
-        let m = passive
-            .iter()
-            .chain(tuned)
-            .map(|a| a[d].abs())
-            .fold(0.0_f64, f64::max)
-            .max(1e-9)
-            * 1.1;
+    for (k, (panel, area)) in panels.iter().zip(areas.iter()).enumerate() {
+        let all = panel.tuned.iter().chain(panel.passive.iter().flatten());
+        let (lo, hi) = all.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+            (a.min(x), b.max(x))
+        });
+        let (lo, hi) = if lo.is_finite() && hi > lo {
+            let pad = 0.08 * (hi - lo);
+            (lo - pad, hi + pad)
+        } else {
+            (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0)
+        };
+        let last = k + 1 == panels.len();
         let mut chart = ChartBuilder::on(area)
             .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(t0..t1, -m..m)
+            .x_label_area_size(if last { 42 } else { 22 })
+            .y_label_area_size(64)
+            .build_cartesian_2d(t0..t1, lo..hi)
             .map_err(err)?;
-        chart
-            .configure_mesh()
-            .y_desc(names[d])
-            .x_desc("time [s]")
-            .label_style(("sans-serif", 13))
-            .draw()
-            .map_err(err)?;
-        for (series, style) in [(passive, passive_style), (tuned, tuned_style)] {
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(panel.name)
+            .y_label_formatter(&|y| tick(*y))
+            .x_label_formatter(&|x| format!("{x:.2}"))
+            .label_style(("sans-serif", 13));
+        if last {
+            mesh.x_desc("time [s]");
+        }
+        mesh.draw().map_err(err)?;
+        for (series, style) in [
+            (panel.passive.as_ref(), passive_style),
+            (Some(&panel.tuned), tuned_style),
+        ] {
+            let Some(series) = series else { continue };
             chart
                 .draw_series(LineSeries::new(
-                    t.iter()
-                        .zip(series)
-                        .step_by(stride)
-                        .map(|(x, a)| (*x, a[d])),
+                    t.iter().zip(series).step_by(stride).map(|(x, a)| (*x, *a)),
                     style,
                 ))
                 .map_err(err)?;
@@ -374,12 +388,10 @@ pub fn run_plots(
         .map(|p| -> Result<()> {
             let win = p.sim.sim.window_s;
             let from = (win[1] - 0.4).max(win[0]);
-            let keep = |tr: &MemoryTrace| -> (Vec<f64>, Vec<[f64; 3]>) {
-                tr.t.iter()
-                    .zip(&tr.acc)
-                    .filter(|(t, _)| **t > from && **t <= win[1])
-                    .map(|(t, a)| (*t, *a))
-                    .unzip()
+            let idx = |tr: &MemoryTrace| -> Vec<usize> {
+                (0..tr.t.len())
+                    .filter(|&k| tr.t[k] > from && tr.t[k] <= win[1])
+                    .collect()
             };
             let pas = p.sim.passive();
             let mut tp = MemoryTrace::default();
@@ -393,17 +405,58 @@ pub fn run_plots(
             };
             let mut tt = MemoryTrace::default();
             let _ = sim.run_traced(&p.scenario, &mut sim.workspace(), &mut tt);
-            let (t, a_p) = keep(&tp);
-            let (_, a_t) = keep(&tt);
-            let n = a_p.len().min(a_t.len());
+            let (kp, kt) = (idx(&tp), idx(&tt));
+            let n = kp.len().min(kt.len());
+            let (kp, kt) = (&kp[..n], &kt[..n]);
+            let t: Vec<f64> = kp.iter().map(|&k| tp.t[k]).collect();
+            let acc = |tr: &MemoryTrace, ks: &[usize], d: usize| -> Vec<f64> {
+                ks.iter().map(|&k| tr.acc[k][d]).collect()
+            };
+            let mean_i = |tr: &MemoryTrace, ks: &[usize]| -> Vec<f64> {
+                ks.iter()
+                    .map(|&k| {
+                        let i = &tr.i[k];
+                        i.iter().sum::<f64>() / i.len().max(1) as f64
+                    })
+                    .collect()
+            };
+            let ft = |tr: &MemoryTrace, ks: &[usize]| -> Vec<f64> {
+                ks.iter().map(|&k| tr.ft_total[k]).collect()
+            };
+            let panels = [
+                Panel {
+                    name: "bounce acceleration [m/s²]",
+                    passive: Some(acc(&tp, kp, 0)),
+                    tuned: acc(&tt, kt, 0),
+                },
+                Panel {
+                    name: "pitch acceleration [rad/s²]",
+                    passive: Some(acc(&tp, kp, 1)),
+                    tuned: acc(&tt, kt, 1),
+                },
+                Panel {
+                    name: "roll acceleration [rad/s²]",
+                    passive: Some(acc(&tp, kp, 2)),
+                    tuned: acc(&tt, kt, 2),
+                },
+                Panel {
+                    name: "mean coil current [A]",
+                    passive: None,
+                    tuned: mean_i(&tt, kt),
+                },
+                Panel {
+                    name: "transmitted force F_T [N]",
+                    passive: Some(ft(&tp, kp)),
+                    tuned: ft(&tt, kt),
+                },
+            ];
             let name = p.label.replace(['@', ' ', '/'], "_");
             for ext in formats {
                 time_history(
                     &dir.join(format!("time_{name}.{ext}")),
                     &format!("{}: passive vs tuned {}", p.label, c.name()),
-                    &t[..n],
-                    &a_p[..n],
-                    &a_t[..n],
+                    &t,
+                    &panels,
                 )?;
             }
             Ok(())
