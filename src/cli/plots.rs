@@ -254,23 +254,49 @@ where
     root.present().map_err(err)
 }
 
-/// Grouped bars of RMS and peak reductions per scenario and DOF.
+/// Scenarios per row of the reductions plot (12 bar pairs stay legible with their values).
+const SCENARIOS_PER_ROW: usize = 4;
+
+/// Grouped bars of RMS and peak reductions per scenario and DOF, in rows of four scenarios
+/// (the robust objective's 14 scenarios make four rows instead of one illegible one).
 pub fn reductions(path: &Path, best: &GainSet) -> Result<()> {
-    to_file!(path, (1000, 520), reductions_on(best))
+    let rows = best.scenarios.len().div_ceil(SCENARIOS_PER_ROW).max(1) as u32;
+    to_file!(path, (1000, 40 + 480 * rows), reductions_on(best))
 }
 
 fn reductions_on<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, best: &GainSet) -> Result<()>
 where
     DB::ErrorType: 'static,
 {
-    ensure_font();
     root.fill(&WHITE).map_err(err)?;
+    let (top, rest) = root.split_vertically(40);
+    top.draw(&Text::new(
+        "Reduction against the passive mount (%)",
+        (12, 8),
+        ("sans-serif", 22),
+    ))
+    .map_err(err)?;
+    let chunks: Vec<_> = best.scenarios.chunks(SCENARIOS_PER_ROW).collect();
+    let areas = rest.split_evenly((chunks.len().max(1), 1));
+    for (chunk, area) in chunks.iter().zip(areas.iter()) {
+        reductions_row(area, chunk)?;
+    }
+    root.present().map_err(err)
+}
+
+fn reductions_row<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    scenarios: &[mrtune::sim::report::ScenarioReport],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     let mut bars: Vec<(String, f64, f64)> = Vec::new();
-    for s in &best.scenarios {
+    for s in scenarios {
         let r = s.rms_reduction_pct.to_array();
         let p = s.peak_reduction_pct.to_array();
         for (d, n) in ["z", "θ", "φ"].iter().enumerate() {
-            bars.push((format!("{} {n}", s.label), r[d], p[d]));
+            bars.push((n.to_string(), r[d], p[d]));
         }
     }
     let lo = bars
@@ -279,17 +305,14 @@ where
         .filter(|v| v.is_finite())
         .fold(0.0_f64, f64::min);
     let n = bars.len().max(1);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Reduction against the passive mount (%)",
-            ("sans-serif", 22),
-        )
+    let mut chart = ChartBuilder::on(root)
         .margin(12)
         .x_label_area_size(50)
         .y_label_area_size(50)
-        .build_cartesian_2d(0.0..n as f64, (lo.min(0.0) - 8.0)..115.0)
+        .build_cartesian_2d(0.0..n as f64, (lo.min(0.0) - 13.0)..115.0)
         .map_err(err)?;
     let y0 = lo.min(0.0) - 1.5;
+    let y1 = lo.min(0.0) - 7.0;
     chart
         .configure_mesh()
         .disable_x_mesh()
@@ -303,7 +326,7 @@ where
     let centred = |size: u32, v: VPos| {
         ("sans-serif", size)
             .into_font()
-            .into_text_style(&root)
+            .into_text_style(root)
             .pos(Pos::new(HPos::Center, v))
     };
     chart
@@ -312,6 +335,16 @@ where
                 .enumerate()
                 .map(|(i, b)| Text::new(b.0.clone(), (i as f64 + 0.5, y0), centred(13, VPos::Top))),
         )
+        .map_err(err)?;
+    // the scenario's name under its three DOFs
+    chart
+        .draw_series(scenarios.iter().enumerate().map(|(k, sc)| {
+            Text::new(
+                sc.label.clone(),
+                (3.0 * k as f64 + 1.5, y1),
+                centred(14, VPos::Top),
+            )
+        }))
         .map_err(err)?;
     let value = |x: f64, v: f64| {
         let (y, anchor) = if v >= 0.0 {
@@ -364,7 +397,7 @@ where
         .label_font(("sans-serif", 13))
         .draw()
         .map_err(err)?;
-    root.present().map_err(err)
+    Ok(())
 }
 
 /// All plots of a finished tuning run.
