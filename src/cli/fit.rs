@@ -342,8 +342,8 @@ fn err_at<E: std::fmt::Display>(path: &Path, e: E) -> anyhow::Error {
     anyhow!("cannot write {}: {e}", path.display())
 }
 
-/// Force–velocity and force–displacement loops (measured thin, fitted thick, one colour per
-/// current) and peak force against current.
+/// Force–velocity and force–displacement loops (fitted lines under measured dots, one colour
+/// per current), the residuals against velocity, and peak force against current.
 fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
     ensure_font();
     let levels = current_levels(s);
@@ -374,7 +374,7 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
         root.fill(&WHITE).map_err(|e| err_at(&path, e))?;
         let mut chart = ChartBuilder::on(&root)
             .caption(
-                format!("{title}: measured (thin) vs fitted (thick)"),
+                format!("{title}: measured (dots) and fitted (lines)"),
                 ("sans-serif", 22),
             )
             .margin(12)
@@ -394,22 +394,25 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
             let idx: Vec<usize> = (0..s.len())
                 .filter(|&j| same_level(s[j].current, l))
                 .collect();
-            chart
-                .draw_series(LineSeries::new(
-                    idx.iter().map(|&j| (xs(&s[j]), s[j].force)),
-                    col.mix(0.5),
-                ))
-                .map_err(|e| err_at(&path, e))?;
+            // the fitted loop as a line underneath, the measured samples as dots on top
             chart
                 .draw_series(LineSeries::new(
                     idx.iter().map(|&j| (xs(&s[j]), pred[j])),
-                    col.stroke_width(2),
+                    col.stroke_width(1),
                 ))
                 .map_err(|e| err_at(&path, e))?
                 .label(format!("{l} A"))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
                 });
+            let stride = (idx.len() / 400).max(1);
+            chart
+                .draw_series(
+                    idx.iter()
+                        .step_by(stride)
+                        .map(|&j| Circle::new((xs(&s[j]), s[j].force), 2, col.mix(0.55).filled())),
+                )
+                .map_err(|e| err_at(&path, e))?;
         }
         chart
             .configure_series_labels()
@@ -421,6 +424,58 @@ fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
             .map_err(|e| err_at(&path, e))?;
         root.present().map_err(|e| err_at(&path, e))?;
     }
+    // residuals: measured − fitted against velocity, one colour per current
+    let path = dir.join("residuals.png");
+    let root = BitMapBackend::new(&path, (1000, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err_at(&path, e))?;
+    let vm = s.iter().map(|x| x.v.abs()).fold(0.0, f64::max).max(1e-9) * 1.05;
+    let rm = s
+        .iter()
+        .zip(pred)
+        .map(|(x, p)| (x.force - p).abs())
+        .filter(|r| r.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-9)
+        * 1.1;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("Residuals: measured − fitted force", ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-vm..vm, -rm..rm)
+        .map_err(|e| err_at(&path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("velocity [m/s]")
+        .y_desc("residual [N]")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| err_at(&path, e))?;
+    for (k, &l) in levels.iter().enumerate() {
+        let col = Palette99::pick(k).to_rgba();
+        let idx: Vec<usize> = (0..s.len())
+            .filter(|&j| same_level(s[j].current, l))
+            .collect();
+        let stride = (idx.len() / 600).max(1);
+        chart
+            .draw_series(
+                idx.iter().step_by(stride).map(|&j| {
+                    Circle::new((s[j].v, s[j].force - pred[j]), 2, col.mix(0.6).filled())
+                }),
+            )
+            .map_err(|e| err_at(&path, e))?
+            .label(format!("{l} A"))
+            .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(|e| err_at(&path, e))?;
+    root.present().map_err(|e| err_at(&path, e))?;
     let path = dir.join("force_current.png");
     let root = BitMapBackend::new(&path, (800, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err_at(&path, e))?;
