@@ -14,6 +14,7 @@ mod external;
 mod fit;
 mod folder;
 mod html_report;
+mod mat;
 mod plots;
 mod report;
 mod simulate;

@@ -83,6 +83,10 @@ pub struct Args {
     /// against the controller), one PNG per scenario: FILE.png, or FILE_<f>Hz.png for several.
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Write a MATLAB MAT-file (v7, compressed; MATLAB and scipy.io.loadmat read it) with every
+    /// scenario's time series and metrics, for the controller and the passive mount.
+    #[arg(long)]
+    mat: Option<PathBuf>,
     /// Overwrite an existing trace file.
     #[arg(long)]
     force: bool,
@@ -315,6 +319,22 @@ pub fn run(a: Args) -> CliResult {
             .flush()
             .with_context(|| format!("writing {}", path.display()))
             .map_err(io)?;
+    }
+
+    if let Some(path) = &a.mat {
+        ensure_new(path, a.force)?;
+        let mut traces = Vec::new();
+        for sc in &scenarios {
+            let pas = sim.passive();
+            let mut tp = MemoryTrace::default();
+            let _ = pas.run_traced(sc, &mut pas.workspace(), &mut tp);
+            let mut tc = MemoryTrace::default();
+            let _ = sim.run_traced(sc, &mut sim.workspace(), &mut tc);
+            traces.push((tc, tp));
+        }
+        super::mat::write(path, name, &reports, &traces)
+            .map_err(|e| io(e.context(format!("writing {}", path.display()))))?;
+        eprintln!("wrote {}", path.display());
     }
 
     if let Some(p) = &a.plot {

@@ -322,3 +322,38 @@ fn the_matlab_script_holds_every_value_exactly() {
         assert!(m.contains(key), "{key}");
     }
 }
+
+/// `simulate --mat` writes a MAT-file whose metrics read back to the gain set's bits (here with
+/// matrw; the README's scipy.io.loadmat check reads the same file), with every trace.
+#[test]
+fn simulate_mat_reads_back_with_the_recorded_metrics() {
+    use matrw::OwnedIndex;
+    let (path, g) = golden("pid.json");
+    let t = tempfile::tempdir().unwrap();
+    let mat = t.path().join("s.mat");
+    let o = run(&["simulate", "--gains", &path, "--mat", mat.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m = matrw::load_matfile(mat.to_str().unwrap()).expect("a valid MAT-file");
+    for (k, sc) in g.scenarios.iter().enumerate() {
+        let s = &m[format!("scenario_{}", k + 1).as_str()];
+        let rms = sc.rms.to_array();
+        for d in 0..3 {
+            assert_eq!(
+                s["rms"].elem(d).to_f64().unwrap().to_bits(),
+                rms[d].to_bits()
+            );
+        }
+        assert_eq!(s["frequency_hz"].to_f64(), Some(sc.frequency_hz));
+        assert!(
+            s["t_s"].elem(1000).to_f64().is_some(),
+            "the time series is there"
+        );
+        assert!(
+            s["current_a"].elem([10, 3]).to_f64().is_some(),
+            "a current column per damper"
+        );
+    }
+    // never overwrites without --force
+    let o = run(&["simulate", "--gains", &path, "--mat", mat.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+}
