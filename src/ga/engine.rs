@@ -1152,9 +1152,16 @@ impl Engine {
                     },
                 };
                 if stats.reseeded {
-                    observer.on_event(&Event::Reseeded {
-                        generation: stats.generation,
-                        count: self.state.reseeded_count,
+                    observer.on_event(&if self.state.local.is_some() {
+                        Event::LocalRestarted {
+                            generation: stats.generation,
+                            lambda: self.state.reseeded_count,
+                        }
+                    } else {
+                        Event::Reseeded {
+                            generation: stats.generation,
+                            count: self.state.reseeded_count,
+                        }
                     });
                 }
                 if observer.on_generation(&stats, self, &timing) == Control::Stop {

@@ -82,8 +82,13 @@ fn the_local_share_is_reserved_and_restarts_are_reported() {
     let budget = budget.expect("the local phase ran");
     assert!((4_700..=4_800).contains(&budget), "local budget {budget}");
     assert_eq!(r.evaluations, 6_000);
-    // Rastrigin's local minima make the local CMA-ES converge and restart
+    // Rastrigin's local minima make the local CMA-ES converge and restart, and the observer
+    // hears it as a local restart (not as a GA re-seed)
     assert!(e.state.history.iter().any(|h| h.reseeded));
+    assert!(ev
+        .0
+        .iter()
+        .any(|e| matches!(e, Event::LocalRestarted { lambda, .. } if *lambda >= 16)));
     assert!(e.state.polished);
 }
 
