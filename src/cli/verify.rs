@@ -50,42 +50,35 @@ pub fn run(a: Args) -> CliResult {
     let mut bad: Option<Failure> = None;
     let mut errors = 0;
     let single = a.gainsets.len() == 1;
+    // a file that cannot be checked: reported (with several files, at once) and counted
+    let mut fail = |e: Failure, errors: &mut usize| {
+        let (Failure::Input(err) | Failure::Io(err)) = &e;
+        if !single {
+            eprintln!("error: {err:#}");
+        }
+        *errors += 1;
+        bad.get_or_insert(e);
+    };
     for path in &a.gainsets {
         if is_external(path) {
             match verify_external(path, a.rtol) {
                 Ok(true) => {}
                 Ok(false) => regressions += 1,
-                Err(e) => {
-                    let (Failure::Input(err) | Failure::Io(err)) = &e;
-                    if !single {
-                        eprintln!("error: {err:#}");
-                    }
-                    errors += 1;
-                    bad.get_or_insert(e);
-                }
+                Err(e) => fail(e, &mut errors),
             }
             continue;
         }
         let g = match load(path) {
             Ok(g) => g,
             Err(e) => {
-                let (Failure::Input(err) | Failure::Io(err)) = &e;
-                if !single {
-                    eprintln!("error: {err:#}");
-                }
-                errors += 1;
-                bad.get_or_insert(e);
+                fail(e, &mut errors);
                 continue;
             }
         };
         let now = match g.rescore() {
             Ok(n) => n,
             Err(e) => {
-                if !single {
-                    eprintln!("error: {}: {e}", path.display());
-                }
-                errors += 1;
-                bad.get_or_insert(input(anyhow!("{}: {e}", path.display())));
+                fail(input(anyhow!("{}: {e}", path.display())), &mut errors);
                 continue;
             }
         };

@@ -160,7 +160,8 @@ fn seed_genomes_warm_start() {
     assert_eq!(r.best.eval.cost, 0.0);
 }
 
-fn history_bits(e: &Engine) -> Vec<u64> {
+/// Every deterministic number of a run's history, as bits (shared with `ga_local`).
+pub fn history_bits(e: &Engine) -> Vec<u64> {
     let mut v = Vec::new();
     for h in &e.state.history {
         for x in [

@@ -146,23 +146,10 @@ impl Observer for Snap {
     }
 }
 
+/// The history's bits, with each generation's restart flag.
 fn bits(e: &Engine) -> Vec<u64> {
-    let mut v = Vec::new();
-    for h in &e.state.history {
-        for x in [
-            h.best_cost,
-            h.gen_best,
-            h.mean,
-            h.median,
-            h.worst,
-            h.diversity,
-        ] {
-            v.push(x.to_bits());
-        }
-        v.push(h.evaluations);
-        v.push(h.cache_hits);
-        v.push(h.reseeded as u64);
-    }
+    let mut v = super::ga::history_bits(e);
+    v.extend(e.state.history.iter().map(|h| h.reseeded as u64));
     v
 }
 
