@@ -244,6 +244,10 @@ pub struct GaConfig {
     /// (evaluation, cache, history, termination, polish, checkpoints) is shared by all.
     #[serde(default, skip_serializing_if = "Algorithm::is_ga")]
     pub algorithm: Algorithm,
+    /// Independent runs of the global phase, each from a fresh population, sharing the budget;
+    /// the best of all is kept and the local phase polishes it ([`super::restarts`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub restarts: Option<super::restarts::Restarts>,
 }
 
 /// Which algorithm proposes the genomes of each generation.
@@ -302,6 +306,7 @@ impl Default for GaConfig {
             },
             cache_capacity: default_cache(),
             algorithm: Algorithm::Ga,
+            restarts: None,
         }
     }
 }
@@ -416,6 +421,11 @@ impl GaConfig {
                 );
             }
         }
+        if let Some(r) = self.restarts {
+            if r.runs == 0 {
+                return bad("restarts.runs", "must be >= 1".into());
+            }
+        }
         let t = &self.termination;
         if t.max_generations.is_none() && t.max_evaluations.is_none() && t.max_time_s.is_none() {
             return bad(
@@ -527,6 +537,13 @@ pub struct GaState {
     /// The local phase, once it has started.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub local: Option<super::local::LocalPhase>,
+    /// With restarts: the current run (0-based), and where it began.
+    #[serde(default)]
+    pub run: u32,
+    #[serde(default)]
+    pub run_start_evaluations: u64,
+    #[serde(default)]
+    pub run_start_generation: u64,
 }
 
 /// What happened, for observers.
@@ -538,6 +555,12 @@ pub enum Event {
     },
     PolishStarted {
         evaluations: u64,
+    },
+    /// A new independent run of the global phase began (`run` of `runs`, 1-based).
+    Restarted {
+        generation: u64,
+        run: u32,
+        runs: u32,
     },
     /// The local CMA-ES phase began (budget in evaluations).
     LocalStarted {
@@ -564,6 +587,10 @@ impl std::fmt::Display for Event {
             Event::PolishStarted { evaluations } => {
                 write!(f, "polishing the best with Nelder–Mead (up to {evaluations} evaluations)")
             }
+            Event::Restarted { generation, run, runs } => write!(
+                f,
+                "generation {generation}: run {run} of {runs} starts from a fresh population (the best so far is kept)"
+            ),
             Event::LocalStarted { evaluations } => {
                 write!(f, "local CMA-ES phase from the best (up to {evaluations} evaluations)")
             }
@@ -703,37 +730,7 @@ impl Engine {
         }
         let rest = n - genomes.len();
         let mut rng = stream(seed, 0, 0, P_INIT);
-        let mut units = vec![vec![0.0; free.len()]; rest];
-        match config.init {
-            Init::Uniform => {
-                for u in units.iter_mut() {
-                    for v in u.iter_mut() {
-                        *v = rng.gen();
-                    }
-                }
-            }
-            Init::LatinHypercube => {
-                for j in 0..free.len() {
-                    let mut perm: Vec<usize> = (0..rest).collect();
-                    // Fisher–Yates with the engine's stream
-                    for i in (1..rest).rev() {
-                        let k = rng.gen_range(0..=i);
-                        perm.swap(i, k);
-                    }
-                    for (i, u) in units.iter_mut().enumerate() {
-                        u[j] = (perm[i] as f64 + rng.gen::<f64>()) / rest as f64;
-                    }
-                }
-            }
-        }
-        for u in units {
-            let mut g: Vec<f64> = genes.genes.iter().map(|g| g.midpoint()).collect();
-            for (j, &gi) in free.iter().enumerate() {
-                g[gi] = genes.genes[gi].from_unit(u[j]);
-            }
-            genes.repair(&mut g);
-            genomes.push(g);
-        }
+        genomes.extend(draw_population(&genes, &free, config.init, rest, &mut rng));
         Ok(Engine {
             config,
             genes,
@@ -762,6 +759,9 @@ impl Engine {
                 algo: AlgoState::None,
                 last_reseed: 0,
                 local: None,
+                run: 0,
+                run_start_evaluations: 0,
+                run_start_generation: 0,
             },
         })
     }
@@ -1065,7 +1065,8 @@ impl Engine {
             }
         }
         if let Some(m) = t.max_generations {
-            if st.generation + 1 >= m {
+            // with restarts, each run has its own generation limit
+            if st.generation - st.run_start_generation + 1 >= m {
                 return Some(TerminationReason::MaxGenerations);
             }
         }
@@ -1086,6 +1087,13 @@ impl Engine {
             };
             if st.evaluations + reserve >= m {
                 return Some(TerminationReason::MaxEvaluations);
+            }
+            // with restarts, every run but the last stops at its share of the global budget
+            if let Some(r) = self.config.restarts {
+                let share = m.saturating_sub(reserve) / r.runs.max(1) as u64;
+                if st.run + 1 < r.runs && st.evaluations - st.run_start_evaluations >= share {
+                    return Some(TerminationReason::MaxEvaluations);
+                }
             }
         }
         if let Some(w) = t.stall_generations {
@@ -1171,7 +1179,7 @@ impl Engine {
             if let Some(r) = self.check_termination() {
                 if self.state.local.is_some() {
                     self.state.polished = true;
-                } else if self.start_local(r, observer) {
+                } else if self.restart_run(r, observer) || self.start_local(r, observer) {
                     continue;
                 }
                 break r;
@@ -1213,6 +1221,51 @@ impl Engine {
             seed: self.state.seed,
         }
     }
+}
+
+/// `n` genomes drawn uniformly or by Latin hypercube over the free genes (the others at their
+/// midpoints), repaired.
+pub(super) fn draw_population(
+    genes: &GeneSet,
+    free: &[usize],
+    init: Init,
+    n: usize,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Vec<f64>> {
+    let mut units = vec![vec![0.0; free.len()]; n];
+    match init {
+        Init::Uniform => {
+            for u in units.iter_mut() {
+                for v in u.iter_mut() {
+                    *v = rng.gen();
+                }
+            }
+        }
+        Init::LatinHypercube => {
+            for j in 0..free.len() {
+                let mut perm: Vec<usize> = (0..n).collect();
+                // Fisher–Yates with the engine's stream
+                for i in (1..n).rev() {
+                    let k = rng.gen_range(0..=i);
+                    perm.swap(i, k);
+                }
+                for (i, u) in units.iter_mut().enumerate() {
+                    u[j] = (perm[i] as f64 + rng.gen::<f64>()) / n as f64;
+                }
+            }
+        }
+    }
+    units
+        .into_iter()
+        .map(|u| {
+            let mut g: Vec<f64> = genes.genes.iter().map(|g| g.midpoint()).collect();
+            for (j, &gi) in free.iter().enumerate() {
+                g[gi] = genes.genes[gi].from_unit(u[j]);
+            }
+            genes.repair(&mut g);
+            g
+        })
+        .collect()
 }
 
 fn diversity(genes: &GeneSet, free: &[usize], pop: &[Vec<f64>]) -> f64 {

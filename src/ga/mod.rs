@@ -15,6 +15,7 @@ pub mod genes;
 pub mod genetic;
 pub mod local;
 pub mod operators;
+pub mod restarts;
 pub mod samples;
 pub mod shade;
 

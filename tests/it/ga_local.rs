@@ -225,3 +225,89 @@ fn bad_local_and_stall_settings_are_refused() {
     };
     assert!(cfg.validate().unwrap_err().to_string().contains("sigma0"));
 }
+
+/// Restarts: three independent runs share the budget (each of the first two stops at its
+/// third), the best of all is kept, and the run is thread-independent and resumes
+/// bit-identical across a restart.
+#[test]
+fn restarts_share_the_budget_keep_the_best_and_resume_exactly() {
+    let cfg = GaConfig {
+        algorithm: Algorithm::Shade(Default::default()),
+        restarts: Some(restarts::Restarts { runs: 3 }),
+        termination: Termination {
+            max_evaluations: Some(3_000),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let f = Function::Rastrigin;
+    let run = |threads: usize, snap_at: Option<u64>| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let p = TestProblem::new(f, 5);
+            let mut e = Engine::new(cfg.clone(), p.genes().clone(), 7, &[]).unwrap();
+            let mut ev = Events::default();
+            let mut snap = Snap(snap_at, None);
+            struct Both<'a>(&'a mut Events, &'a mut Snap);
+            impl Observer for Both<'_> {
+                fn on_generation(
+                    &mut self,
+                    s: &GenerationStats,
+                    e: &Engine,
+                    t: &Timing,
+                ) -> Control {
+                    self.1.on_generation(s, e, t)
+                }
+                fn on_event(&mut self, e: &Event) {
+                    self.0.on_event(e)
+                }
+            }
+            let r = e.run(&p, &mut Both(&mut ev, &mut snap), None);
+            (e, r, ev, snap.1)
+        })
+    };
+    let (full, r, ev, _) = run(1, None);
+    let starts: Vec<u64> =
+        ev.0.iter()
+            .filter_map(|e| match e {
+                Event::Restarted { generation, .. } => Some(*generation),
+                _ => None,
+            })
+            .collect();
+    assert_eq!(starts.len(), 2, "two restarts for three runs");
+    assert!(r.evaluations <= 3_000 + 20, "{}", r.evaluations);
+    // each of the first two runs stopped near its third of the budget
+    let at = |g: u64| full.state.history[g as usize - 1].evaluations;
+    assert!((1_000..1_100).contains(&at(starts[0])), "{}", at(starts[0]));
+    assert!((2_000..2_100).contains(&at(starts[1])), "{}", at(starts[1]));
+    // the best is the best of every generation of every run
+    let min = full
+        .state
+        .history
+        .iter()
+        .map(|h| h.gen_best)
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(r.best.eval.cost, min);
+    for t in [2, 8] {
+        let (other, ..) = run(t, None);
+        assert_eq!(bits(&full), bits(&other), "{t} threads");
+    }
+    let p = TestProblem::new(f, 5);
+    for k in [starts[0] - 1, starts[0], starts[1] + 1] {
+        let (.., bytes) = run(1, Some(k));
+        let mut resumed = checkpoint::from_bytes(&bytes.expect("snapshot"), "fp").unwrap();
+        resumed.run(&p, &mut Quiet, None);
+        assert_eq!(bits(&full), bits(&resumed), "resumed at {k}");
+        assert_eq!(full.best(), resumed.best());
+    }
+    let mut bad = cfg.clone();
+    bad.restarts = Some(restarts::Restarts { runs: 0 });
+    assert!(bad
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("restarts.runs"));
+}
