@@ -1064,14 +1064,16 @@ impl Engine {
                 return Some(TerminationReason::TargetCost);
             }
         }
+        // the local phase has its own budget: the global phase's generation limit and stall
+        // rule no longer apply
+        if let Some(lp) = &st.local {
+            return self.check_local_termination(lp);
+        }
         if let Some(m) = t.max_generations {
             // with restarts, each run has its own generation limit
             if st.generation - st.run_start_generation + 1 >= m {
                 return Some(TerminationReason::MaxGenerations);
             }
-        }
-        if let Some(lp) = &st.local {
-            return self.check_local_termination(lp);
         }
         if let Some(m) = t.max_evaluations {
             // the polish's budget is reserved out of the evaluation budget, so that a run

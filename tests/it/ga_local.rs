@@ -311,3 +311,32 @@ fn restarts_share_the_budget_keep_the_best_and_resume_exactly() {
         .to_string()
         .contains("restarts.runs"));
 }
+
+/// Regression: a run bounded by generations with a local phase of its own budget ran the
+/// local phase for one generation only, because the generation limit still applied to it.
+#[test]
+fn a_generation_bounded_run_gets_its_whole_local_budget() {
+    let p = TestProblem::new(Function::RotatedEllipsoid, 5);
+    let cfg = GaConfig {
+        polish: Some(Polish::Cmaes {
+            share: None,
+            max_evaluations: Some(2_000),
+            sigma: 0.05,
+        }),
+        termination: Termination {
+            max_generations: Some(30),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut e = Engine::new(cfg, p.genes().clone(), 1, &[]).unwrap();
+    let r = e.run(&p, &mut Quiet, None);
+    let global = e.state.history[29].evaluations;
+    assert_eq!(r.reason, TerminationReason::MaxGenerations);
+    assert!(
+        r.evaluations >= global + 1_990,
+        "{} after {global}",
+        r.evaluations
+    );
+    assert!(r.evaluations <= global + 2_000);
+}
