@@ -217,10 +217,18 @@ impl CmaState {
         });
         let old = self.mean.clone();
         let mu = self.mu.min(lambda);
+        // a generation cut short (the local phase's last, when cache hits left budget over)
+        // has fewer than μ samples: renormalise its weights so the mean stays a mean
+        let wsum: f64 = self.weights.iter().take(mu).sum();
+        let scale = if lambda < self.lambda && wsum > 0.0 {
+            1.0 / wsum
+        } else {
+            1.0
+        };
         let mut mean = vec![0.0; n];
         for (w, &k) in self.weights.iter().zip(&idx).take(mu) {
             for i in 0..n {
-                mean[i] += w * self.pending[k][i];
+                mean[i] += w * scale * self.pending[k][i];
             }
         }
         // y_w = (m' − m)/σ ; C^{-1/2} y_w = B D^{-1} Bᵀ y_w
@@ -264,7 +272,7 @@ impl CmaState {
                 for (w, &k) in self.weights.iter().zip(&idx).take(mu) {
                     let yi = (self.pending[k][i] - old[i]) / self.sigma;
                     let yj = (self.pending[k][j] - old[j]) / self.sigma;
-                    rmu += w * yi * yj;
+                    rmu += w * scale * yi * yj;
                 }
                 let v = (1.0 - self.c1 - self.cmu + dh) * self.c[i * n + j]
                     + self.c1 * self.pc[i] * self.pc[j]

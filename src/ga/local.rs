@@ -177,6 +177,8 @@ impl Engine {
         let Some(mut lp) = self.state.local.take() else {
             return;
         };
+        // the flag marks the generation a restart starts; a previous one's must not linger
+        self.state.reseeded = false;
         let sigma = match self.config.polish {
             Some(Polish::Cmaes { sigma, .. }) => sigma,
             _ => lp.cma.sigma,

@@ -340,3 +340,24 @@ fn a_generation_bounded_run_gets_its_whole_local_budget() {
     );
     assert!(r.evaluations <= global + 2_000);
 }
+
+/// Regression: once the local phase had restarted, every later generation was marked as a
+/// restart too (the flag lingered). Only the first generation of each restart is marked.
+#[test]
+fn only_the_first_generation_of_a_local_restart_is_marked() {
+    let p = TestProblem::new(Function::Rastrigin, 5);
+    let mut e = Engine::new(improved(6_000), p.genes().clone(), 2, &[]).unwrap();
+    let mut ev = Events::default();
+    e.run(&p, &mut ev, None);
+    let restarts =
+        ev.0.iter()
+            .filter(|e| matches!(e, Event::LocalRestarted { .. }))
+            .count();
+    let marked = e.state.history.iter().filter(|h| h.reseeded).count();
+    let global_reseeds =
+        ev.0.iter()
+            .filter(|e| matches!(e, Event::Reseeded { .. }))
+            .count();
+    assert!(restarts >= 1);
+    assert_eq!(marked, restarts + global_reseeds);
+}
