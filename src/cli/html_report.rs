@@ -11,7 +11,7 @@ use plotters::prelude::*;
 
 use mrtune::ga::{GeneKind, GeneSet};
 use mrtune::objective::run::GainSet;
-use mrtune::objective::sensitivity::Sensitivity;
+use mrtune::objective::sensitivity::{MetricMeans, Sensitivity};
 use mrtune::objective::Score;
 
 /// The name of the page in a results folder.
@@ -32,21 +32,6 @@ fn f(x: f64, digits: usize) -> String {
     } else {
         "∞".into()
     }
-}
-
-/// Scenario means of a score: RMS reductions (bounce, pitch, roll), F_T RMS reduction, mean I.
-fn means(s: &Score) -> ([f64; 3], f64, f64) {
-    let n = s.reports.len().max(1) as f64;
-    let (mut r, mut ft, mut i) = ([0.0; 3], 0.0, 0.0);
-    for x in &s.reports {
-        let a = x.rms_reduction_pct.to_array();
-        for k in 0..3 {
-            r[k] += a[k] / n;
-        }
-        ft += x.transmitted_force_rms_reduction_pct / n;
-        i += x.mean_current_a / n;
-    }
-    (r, ft, i)
 }
 
 /// The tornado plot of the sensitivity: per gene, ΔJ at −10 % and +10 % of its range (bars)
@@ -193,16 +178,7 @@ pub fn render(r: &ReportInput) -> Result<String> {
     h.push_str("<section id=\"gains\">\n<h2>Tuned gains</h2>\n<table>\n<tr><th>parameter</th><th>value</th><th>unit</th><th>tuned</th><th>range</th><th>on a bound</th></tr>\n");
     let mut flagged = Vec::new();
     for p in &b.parameters {
-        let g = r.genes.genes.iter().find(|g| g.name == p.name);
-        let (range, flag) = match g.map(|g| (g, g.kind)) {
-            Some((g, GeneKind::Real { lo, hi, .. })) if p.tuned => {
-                (format!("[{lo}, {hi}]"), bound_flag(g.to_unit(p.value)))
-            }
-            Some((g, GeneKind::Integer { lo, hi })) if p.tuned => {
-                (format!("[{lo}, {hi}]"), bound_flag(g.to_unit(p.value)))
-            }
-            _ => ("–".into(), ""),
-        };
+        let (range, flag) = gene_range(r.genes, p);
         if !flag.is_empty() {
             flagged.push(p.name.clone());
         }
@@ -237,7 +213,9 @@ pub fn render(r: &ReportInput) -> Result<String> {
     rows.push((format!("tuned {}", b.controller.label()), r.tuned, true));
     rows.sort_by(|a, b| a.1.cost.total_cmp(&b.1.cost));
     for (name, s, tuned) in &rows {
-        let (m, ft, i) = means(s);
+        let m = MetricMeans::of(s);
+        let (ft, i) = (m.transmitted_force_rms_reduction_pct, m.mean_current_a);
+        let m = m.rms_reduction_pct;
         writeln!(
             h,
             "<tr{}><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
@@ -340,6 +318,21 @@ fn strip_xml_header(svg: &str) -> String {
     match svg.find("<svg") {
         Some(i) => svg[i..].to_string(),
         None => svg.to_string(),
+    }
+}
+
+/// A tuned parameter's search range as text and its on-bound flag ("–" and "" for a frozen
+/// one); shared by `summary.md` and the page.
+pub fn gene_range(genes: &GeneSet, p: &mrtune::objective::run::Param) -> (String, &'static str) {
+    let g = genes.genes.iter().find(|g| g.name == p.name);
+    match g.map(|g| (g, g.kind)) {
+        Some((g, GeneKind::Real { lo, hi, .. })) if p.tuned => {
+            (format!("[{lo}, {hi}]"), bound_flag(g.to_unit(p.value)))
+        }
+        Some((g, GeneKind::Integer { lo, hi })) if p.tuned => {
+            (format!("[{lo}, {hi}]"), bound_flag(g.to_unit(p.value)))
+        }
+        _ => ("–".into(), ""),
     }
 }
 

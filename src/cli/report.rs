@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use mrtune::ga::{GaResult, GeneKind, GeneSet};
+use mrtune::ga::{GaResult, GeneSet};
 use mrtune::objective::run::GainSet;
 use mrtune::objective::Score;
 
@@ -66,18 +66,7 @@ pub fn summary_markdown(
     );
     let mut on_bound = Vec::new();
     for p in &best.parameters {
-        let gene = genes.genes.iter().find(|g| g.name == p.name);
-        let (range, flag) = match gene.map(|g| (g, g.kind)) {
-            Some((g, GeneKind::Real { lo, hi, .. })) if p.tuned => (
-                format!("[{lo}, {hi}]"),
-                super::html_report::bound_flag(g.to_unit(p.value)),
-            ),
-            Some((g, GeneKind::Integer { lo, hi })) if p.tuned => (
-                format!("[{lo}, {hi}]"),
-                super::html_report::bound_flag(g.to_unit(p.value)),
-            ),
-            _ => ("–".to_string(), ""),
-        };
+        let (range, flag) = super::html_report::gene_range(genes, p);
         if !flag.is_empty() {
             on_bound.push(format!("`{}` ({flag})", p.name));
         }

@@ -24,7 +24,8 @@ pub struct MetricMeans {
 }
 
 impl MetricMeans {
-    fn of(s: &Score) -> Self {
+    /// The scenario means of a score (the cost is infinite for an infeasible one).
+    pub fn of(s: &Score) -> Self {
         let n = s.reports.len().max(1) as f64;
         let mut m = MetricMeans {
             cost: s.cost,
