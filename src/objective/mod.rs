@@ -26,7 +26,7 @@ use crate::config::{
 use crate::control::{ForcePi, Outer};
 use crate::ga::{Evaluation, GeneSet, Problem, Report};
 use crate::sim::report::ScenarioReport;
-use crate::sim::{Metrics, Scenario, Simulator};
+use crate::sim::{batch_width, LaneParams, Metrics, RunResult, Scenario, Simulator};
 pub use codec::{Codec, Family, GeneSpec};
 
 /// Aggregation over scenarios.
@@ -349,33 +349,90 @@ impl Evaluator {
         })
     }
 
+    /// The control law and force loop of one candidate on scenario `p`'s rig.
+    fn lane(p: &Prepared, controller: &ControllerConfig, ft: &ForceTrackingConfig) -> LaneParams {
+        LaneParams {
+            outer: Outer::from_config(controller, p.sim.i_max),
+            force_pi: ForcePi {
+                kp: ft.kp_a_per_n,
+                ki: ft.ki_a_per_n_s,
+                i_max: p.sim.i_max,
+            },
+        }
+    }
+
     /// Scores one controller (with its force-loop gains) on every scenario.
     pub fn score(&self, controller: &ControllerConfig, ft: &ForceTrackingConfig) -> Score {
+        let runs: Vec<RunResult> = self
+            .prepared
+            .iter()
+            .map(|p| {
+                let sim = p.sim.with_lane(&Self::lane(p, controller, ft));
+                sim.run(&p.scenario, &mut sim.workspace())
+            })
+            .collect();
+        self.score_runs(controller, &runs)
+    }
+
+    /// Scores many candidates, bit for bit as [`Evaluator::score`] on each: every scenario's
+    /// candidates run in lane batches of [`batch_width`] ([`Simulator::run_batch`]), and the
+    /// batches of all scenarios are spread over rayon's threads. The output order matches the
+    /// input.
+    pub fn score_batch(
+        &self,
+        candidates: &[(ControllerConfig, ForceTrackingConfig)],
+    ) -> Vec<Score> {
+        use rayon::prelude::*;
+        let n = candidates.len();
+        let width = batch_width();
+        let jobs: Vec<(usize, usize)> = (0..self.prepared.len())
+            .flat_map(|s| (0..n).step_by(width).map(move |start| (s, start)))
+            .collect();
+        let done: Vec<Vec<RunResult>> = jobs
+            .par_iter()
+            .map(|&(s, start)| {
+                let p = &self.prepared[s];
+                let lanes: Vec<LaneParams> = candidates[start..(start + width).min(n)]
+                    .iter()
+                    .map(|(c, ft)| Self::lane(p, c, ft))
+                    .collect();
+                p.sim.run_batch(&p.scenario, &lanes)
+            })
+            .collect();
+        // regroup per candidate, scenarios in order
+        let mut runs: Vec<Vec<RunResult>> = (0..n)
+            .map(|_| Vec::with_capacity(self.prepared.len()))
+            .collect();
+        for (&(_, start), batch) in jobs.iter().zip(done) {
+            for (k, r) in batch.into_iter().enumerate() {
+                runs[start + k].push(r);
+            }
+        }
+        candidates
+            .par_iter()
+            .zip(runs)
+            .map(|((c, _), r)| self.score_runs(c, &r))
+            .collect()
+    }
+
+    /// The score of one controller from its run on each scenario, in order.
+    fn score_runs(&self, controller: &ControllerConfig, runs: &[RunResult]) -> Score {
         let w = &self.objective.weights;
         let hc = &self.objective.constraints;
         let mut costs = Vec::with_capacity(self.prepared.len());
         let mut reports = Vec::with_capacity(self.prepared.len());
         let mut violation = 0.0;
         let mut failure = None;
-        for p in &self.prepared {
-            let mut sim = p.sim.clone();
-            sim.outer = Outer::from_config(controller, sim.i_max);
-            sim.force_pi = ForcePi {
-                kp: ft.kp_a_per_n,
-                ki: ft.ki_a_per_n_s,
-                i_max: sim.i_max,
-            };
-            let mut ws = sim.workspace();
-            let out = sim.run(&p.scenario, &mut ws);
+        for (p, out) in self.prepared.iter().zip(runs) {
             let mut r = ScenarioReport::new(
                 p.frequency_hz,
                 controller.name(),
-                &out,
+                out,
                 &p.passive,
                 &p.sim.mount_names(),
             );
             r.label = p.label.clone();
-            match &out {
+            match out {
                 Ok(m) => {
                     let mut j = 0.0;
                     for d in 0..3 {
@@ -568,20 +625,35 @@ pub fn report_of(score: &Score, labels: &[String]) -> Report {
     r
 }
 
+fn evaluation_of(s: Score, labels: &[String]) -> Evaluation {
+    Evaluation {
+        cost: s.cost,
+        objectives: Vec::new(),
+        violation: s.violation,
+        report: report_of(&s, labels),
+        failure: s.failure,
+    }
+}
+
 impl Problem for TuningProblem {
     fn genes(&self) -> &GeneSet {
         &self.codec.genes
     }
 
     fn evaluate(&self, genome: &[f64]) -> Evaluation {
-        let s = self.score(genome);
-        Evaluation {
-            cost: s.cost,
-            objectives: Vec::new(),
-            violation: s.violation,
-            report: report_of(&s, &self.evaluator.labels()),
-            failure: s.failure,
-        }
+        evaluation_of(self.score(genome), &self.evaluator.labels())
+    }
+
+    /// The generation in lane batches per scenario ([`Evaluator::score_batch`]): the same
+    /// evaluations, bit for bit, as [`Problem::evaluate`] on each genome.
+    fn evaluate_batch(&self, genomes: &[Vec<f64>]) -> Vec<Evaluation> {
+        let candidates: Vec<_> = genomes.iter().map(|g| self.codec.decode(g)).collect();
+        let labels = self.evaluator.labels();
+        self.evaluator
+            .score_batch(&candidates)
+            .into_iter()
+            .map(|s| evaluation_of(s, &labels))
+            .collect()
     }
 
     fn fingerprint(&self) -> String {

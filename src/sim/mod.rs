@@ -15,6 +15,9 @@
 //! 7. new branch weights, then the measured damper forces;
 //! 8. samples at t+dt enter the metrics when t0 < t+dt ≤ t1.
 
+mod bank;
+pub mod batch;
+mod metrics;
 pub mod report;
 pub mod rk4;
 pub mod tracking;
@@ -28,6 +31,10 @@ use crate::config::{ControllerConfig, Feedback, Placement, RigConfig, Simulation
 use crate::control::{Command, ForcePi, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
 use crate::model::{BranchMode, DamperModel, Excitation, Held, Plant};
+use bank::{BankLines, Lanes, PolyBank, CHUNKS, LANES};
+pub use batch::{batch_width, Isa, LaneParams, RunResult};
+use metrics::Accum;
+pub use metrics::{reduction_pct, MemoryTrace, Metrics, NoTrace, TraceSink};
 pub use rk4::Rk4;
 
 /// One damper position and the signals its controller sees.
@@ -86,122 +93,6 @@ impl fmt::Display for Diverged {
                 self.t
             ),
         }
-    }
-}
-
-/// Metrics of one run over the metric window.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct Metrics {
-    /// RMS of [z̈ (m/s²), θ̈ (rad/s²), φ̈ (rad/s²)].
-    pub rms: [f64; 3],
-    /// Peak |·| of the same.
-    pub peak: [f64; 3],
-    /// Mean coil current over dampers and samples \[A\].
-    pub mean_current_a: f64,
-    /// Largest coil current \[A\].
-    pub max_current_a: f64,
-    /// RMS of F_mr,d − F_mr over samples with a feasible force demand \[N\] (0 if none).
-    pub force_tracking_rms_n: f64,
-    /// Fraction of samples at which any |v_i| exceeds the damper model's validity limit.
-    pub over_v_lim_fraction: f64,
-    /// Number of samples in the window.
-    pub samples: usize,
-    /// RMS of the total force transmitted to the base, F_T = Σ_i F_T,i (spec §4.6) \[N\].
-    pub transmitted_rms_n: f64,
-    /// Peak |F_T| \[N\].
-    pub transmitted_peak_n: f64,
-    /// RMS of each mount's transmitted force F_T,i = k z_i + c ż_i + F_mr,i \[N\] (first
-    /// `mounts` entries).
-    pub mount_transmitted_rms_n: [f64; MAX_DAMPERS],
-    /// Peak |F_T,i| per mount \[N\].
-    pub mount_transmitted_peak_n: [f64; MAX_DAMPERS],
-    /// Number of mounts.
-    pub mounts: usize,
-}
-
-/// Receives every step's signals (for `--trace`, energy checks and plots).
-pub trait TraceSink {
-    /// Called once per step at time `t` (end of the step) with the body state
-    /// \[z, θ, φ, ż, θ̇, φ̇\], body accelerations, and per damper: velocity \[m/s\], force F_mr \[N\],
-    /// current \[A\] and demanded force F_mr,d \[N\] (NaN when the command was a current), and per
-    /// mount the force transmitted to the base F_T,i \[N\] and their total F_T (spec §4.6; a
-    /// single damper away from the mounts counts in the total only).
-    #[allow(clippy::too_many_arguments)]
-    fn record(
-        &mut self,
-        t: f64,
-        x: &[f64],
-        acc: &[f64; 3],
-        v: &[f64],
-        f: &[f64],
-        i: &[f64],
-        f_des: &[f64],
-        ft: &[f64],
-        ft_total: f64,
-    );
-    /// False for a sink that ignores everything, so that the loop computes the transmitted
-    /// force only where the metrics need it.
-    const RECORDS: bool = true;
-}
-
-/// A sink that records nothing (compiled away).
-pub struct NoTrace;
-impl TraceSink for NoTrace {
-    #[inline(always)]
-    fn record(
-        &mut self,
-        _: f64,
-        _: &[f64],
-        _: &[f64; 3],
-        _: &[f64],
-        _: &[f64],
-        _: &[f64],
-        _: &[f64],
-        _: &[f64],
-        _: f64,
-    ) {
-    }
-    const RECORDS: bool = false;
-}
-
-/// A sink that keeps everything in memory (tests, plots).
-#[derive(Debug, Default, Clone)]
-pub struct MemoryTrace {
-    pub t: Vec<f64>,
-    pub x: Vec<[f64; 6]>,
-    pub acc: Vec<[f64; 3]>,
-    pub v: Vec<Vec<f64>>,
-    pub f: Vec<Vec<f64>>,
-    pub i: Vec<Vec<f64>>,
-    pub f_des: Vec<Vec<f64>>,
-    /// Per mount transmitted force F_T,i \[N\].
-    pub ft: Vec<Vec<f64>>,
-    /// Total transmitted force F_T \[N\].
-    pub ft_total: Vec<f64>,
-}
-
-impl TraceSink for MemoryTrace {
-    fn record(
-        &mut self,
-        t: f64,
-        x: &[f64],
-        acc: &[f64; 3],
-        v: &[f64],
-        f: &[f64],
-        i: &[f64],
-        fd: &[f64],
-        ft: &[f64],
-        ft_total: f64,
-    ) {
-        self.ft.push(ft.to_vec());
-        self.ft_total.push(ft_total);
-        self.t.push(t);
-        self.x.push([x[0], x[1], x[2], x[3], x[4], x[5]]);
-        self.acc.push(*acc);
-        self.v.push(v.to_vec());
-        self.f.push(f.to_vec());
-        self.i.push(i.to_vec());
-        self.f_des.push(fd.to_vec());
     }
 }
 
@@ -292,111 +183,6 @@ pub const MAX_DAMPERS: usize = crate::config::MAX_MOUNTS;
 
 /// The damper-count parameter of the step loop for a count known only at run time.
 const ANY: usize = usize::MAX;
-
-/// Dampers evaluated together in the default model's bank.
-const LANES: usize = 4;
-/// Lane groups covering [`MAX_DAMPERS`].
-const CHUNKS: usize = MAX_DAMPERS / LANES;
-
-/// One value per damper, grouped in lanes.
-type Lanes = [[f64; LANES]; CHUNKS];
-
-/// The default damper model's per-step coefficients and branch weights for all dampers, as
-/// structure of arrays in lanes of four (padded with zeros).
-#[derive(Debug, Clone, Copy, Default)]
-struct PolyBank {
-    v_lim: f64,
-    w: Lanes,
-    m1: Lanes,
-    m3: Lanes,
-    m5: Lanes,
-    d0: Lanes,
-    d2: Lanes,
-    d4: Lanes,
-    d6: Lanes,
-    c_post: Lanes,
-}
-
-/// The bank's eight per-step values as lines in the current: value = base + slope·I, in the
-/// order m1, m3, m5, d0, d2, d4, d6, c_post. Computed once per simulator with the same
-/// operations as [`DamperModel::hold`] so both paths agree to the last bit.
-#[derive(Debug, Clone, Copy, Default)]
-struct BankLines {
-    pos_b: [f64; 7],
-    pos_c: [f64; 7],
-    neg_b: [f64; 7],
-    neg_c: [f64; 7],
-    c_post: [f64; 2],
-}
-
-impl PolyBank {
-    /// Loads the coefficients of dampers `0..nd` at their held currents, with the branch
-    /// weights `w`. Lane by lane, so the arithmetic vectorises across dampers; the operations
-    /// are those of [`DamperModel::hold`] (a_i = b_i + c_i I per branch, then the half sum or
-    /// half difference), so both paths agree to the last bit.
-    #[inline(always)]
-    fn load(
-        &mut self,
-        k: &BankLines,
-        nd: usize,
-        current: &[f64; MAX_DAMPERS],
-        w: &[f64; MAX_DAMPERS],
-    ) {
-        let chunks = nd.div_ceil(LANES).min(CHUNKS);
-        for c in 0..chunks {
-            let mut i = [0.0; LANES];
-            let mut wl = [0.0; LANES];
-            for l in 0..LANES {
-                // padding lanes carry zero coefficients whatever their current
-                if c * LANES + l < nd {
-                    i[l] = current[c * LANES + l];
-                    wl[l] = w[c * LANES + l];
-                }
-            }
-            let line = |j: usize, odd: bool| {
-                let mut out = [0.0; LANES];
-                for l in 0..LANES {
-                    let ap = k.pos_b[j] + k.pos_c[j] * i[l];
-                    let an = k.neg_b[j] + k.neg_c[j] * i[l];
-                    out[l] = if odd {
-                        0.5 * (ap + an)
-                    } else {
-                        0.5 * (ap - an)
-                    };
-                }
-                out
-            };
-            self.m1[c] = line(1, true);
-            self.m3[c] = line(3, true);
-            self.m5[c] = line(5, true);
-            self.d0[c] = line(0, false);
-            self.d2[c] = line(2, false);
-            self.d4[c] = line(4, false);
-            self.d6[c] = line(6, false);
-            for l in 0..LANES {
-                self.c_post[c][l] = k.c_post[0] + k.c_post[1] * i[l];
-            }
-            // padding lanes: zero coefficients, so they add exact zeros
-            for l in 0..LANES {
-                if c * LANES + l >= nd {
-                    for a in [
-                        &mut self.m1,
-                        &mut self.m3,
-                        &mut self.m5,
-                        &mut self.d0,
-                        &mut self.d2,
-                        &mut self.d4,
-                        &mut self.d6,
-                        &mut self.c_post,
-                    ] {
-                        a[c][l] = 0.0;
-                    }
-                }
-            }
-            self.w[c] = wl;
-        }
-    }
-}
 
 impl Simulator {
     /// Builds the simulator from a validated rig config.
@@ -1016,110 +802,6 @@ impl Simulator {
         }
         Ok(m.finish(nd, nm))
     }
-}
-
-#[derive(Default)]
-struct Accum {
-    ft_sq: f64,
-    ft_peak: f64,
-    ftm_sq: [f64; MAX_DAMPERS],
-    ftm_peak: [f64; MAX_DAMPERS],
-    sq: [f64; 3],
-    peak: [f64; 3],
-    n: usize,
-    i_sum: f64,
-    i_max: f64,
-    e_sq: f64,
-    e_n: usize,
-    over: usize,
-}
-
-impl Accum {
-    #[inline(always)]
-    fn add(&mut self, a: &[f64; 3], i: &[f64], v: &[f64], f: &[f64], fd: &[f64], v_lim: f64) {
-        for r in 0..3 {
-            self.sq[r] += a[r] * a[r];
-            self.peak[r] = self.peak[r].max(a[r].abs());
-        }
-        self.n += 1;
-        let mut over = false;
-        for d in 0..i.len() {
-            self.i_sum += i[d];
-            self.i_max = self.i_max.max(i[d]);
-            // NaN demand (current commands) fails this test, as intended
-            if fd[d] * v[d] > 0.0 {
-                let e = fd[d] - f[d];
-                self.e_sq += e * e;
-                self.e_n += 1;
-            }
-            over |= v[d].abs() > v_lim;
-        }
-        if over {
-            self.over += 1;
-        }
-    }
-
-    /// `per_mount` holds whole lanes of four (padding mounts are exact zeros).
-    #[inline(always)]
-    fn add_transmitted(&mut self, total: f64, per_mount: &[f64; MAX_DAMPERS], nm: usize) {
-        self.ft_sq += total * total;
-        self.ft_peak = self.ft_peak.max(total.abs());
-        for c in 0..nm.div_ceil(LANES).min(CHUNKS) {
-            for l in 0..LANES {
-                let j = c * LANES + l;
-                let f = per_mount[j];
-                self.ftm_sq[j] += f * f;
-                self.ftm_peak[j] = self.ftm_peak[j].max(f.abs());
-            }
-        }
-    }
-
-    fn finish(&self, nd: usize, nm: usize) -> Metrics {
-        let n = self.n.max(1) as f64;
-        let mut mount_rms = [0.0; MAX_DAMPERS];
-        for j in 0..nm.min(MAX_DAMPERS) {
-            mount_rms[j] = (self.ftm_sq[j] / n).sqrt();
-        }
-        Metrics {
-            transmitted_rms_n: (self.ft_sq / n).sqrt(),
-            transmitted_peak_n: self.ft_peak,
-            mount_transmitted_rms_n: mount_rms,
-            mount_transmitted_peak_n: self.ftm_peak,
-            mounts: nm,
-            rms: [
-                (self.sq[0] / n).sqrt(),
-                (self.sq[1] / n).sqrt(),
-                (self.sq[2] / n).sqrt(),
-            ],
-            peak: self.peak,
-            mean_current_a: if nd == 0 {
-                0.0
-            } else {
-                self.i_sum / (n * nd as f64)
-            },
-            max_current_a: self.i_max,
-            force_tracking_rms_n: if self.e_n == 0 {
-                0.0
-            } else {
-                (self.e_sq / self.e_n as f64).sqrt()
-            },
-            over_v_lim_fraction: self.over as f64 / n,
-            samples: self.n,
-        }
-    }
-}
-
-/// Percent reduction `100 (passive − x) / passive` per DOF (0 where the passive value is 0).
-pub fn reduction_pct(passive: &[f64; 3], x: &[f64; 3]) -> [f64; 3] {
-    let mut r = [0.0; 3];
-    for i in 0..3 {
-        r[i] = if passive[i] != 0.0 {
-            100.0 * (passive[i] - x[i]) / passive[i]
-        } else {
-            0.0
-        };
-    }
-    r
 }
 
 #[cfg(test)]

@@ -4,6 +4,7 @@
 #![allow(clippy::disallowed_methods)]
 
 mod alloc;
+mod batch;
 mod cli;
 mod eval;
 mod export;

@@ -1,0 +1,713 @@
+//! The batched step loop: up to L candidates of one simulator shape and one scenario advanced
+//! in lockstep, one candidate per lane.
+//!
+//! Candidates of a tuning run share the rig and the excitation and differ only in their
+//! controller gains, so a batch holds one copy of everything shared (the excitation's
+//! `sin`/`cos`, the mount geometry, the damper's coefficient lines) and one lane per candidate
+//! of everything else (state, RK4 stages, controller and force-loop states, currents, branch
+//! weights, metric sums). Every per-lane value lives in a `[f64; L]`, and every operation on it
+//! is the scalar loop's operation written as `for l in 0..L`, calling the same `#[inline]`
+//! kernels ([`antisymmetric_parts`], [`Plant::accelerations`], the branch weight, the tanh
+//! kernel). The compiler turns those loops into packed instructions, L wide; it cannot change
+//! their results, because it never reorders or fuses floating-point operations (no FMA, no
+//! fast-math). **So each lane computes exactly the scalar path's bits**, whatever its position
+//! in the batch and whatever the other lanes hold; the tests in `tests/it/batch.rs` check it
+//! bit for bit, metrics and traces.
+//!
+//! Branches become per-lane work: the control law of every lane is stepped lane by lane (its
+//! branches then only ever see one candidate), the velocity clamp and the accumulators'
+//! conditions are selects, and a lane that diverges is masked: its error is kept, its state
+//! is zeroed so the arithmetic stays benign, and the batch ends when every lane has ended.
+//!
+//! The batch width is chosen at run time: 8 lanes (one 512-bit register of doubles) where the
+//! CPU has AVX-512F, otherwise 4 (AVX2 or the baseline instruction set); see [`batch_width`].
+//! Shapes outside this loop (hard-point and Bouc–Wen dampers, a single damper, mount counts
+//! other than four, internal damper states) keep the scalar loop: [`Simulator::batchable`].
+
+use super::bank::BankLines;
+use super::metrics::Accum;
+use super::rk4;
+use super::{
+    Diverged, DivergenceReason, Metrics, NoTrace, Scenario, Simulator, TraceSink, MAX_DAMPERS,
+};
+use crate::control::{Command, ForcePi, Outer, OuterState, Signals};
+use crate::model::damper::antisymmetric_parts;
+
+/// Dampers (and mounts) of the batched shape.
+const D: usize = 4;
+
+/// One value per damper and lane.
+type PerDamper<const L: usize> = [[f64; L]; D];
+
+/// What differs between the lanes of a batch: the outer control law and the force loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LaneParams {
+    pub outer: Outer,
+    pub force_pi: ForcePi,
+}
+
+/// One run's outcome, as [`Simulator::run`] returns it.
+pub type RunResult = Result<Metrics, Diverged>;
+
+/// Instruction-set copies of the batched loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    /// 8 lanes, compiled for AVX-512F (+DQ, VL).
+    Avx512,
+    /// 4 lanes, compiled for AVX2.
+    Avx2,
+    /// 4 lanes on the baseline instruction set of the target.
+    Baseline,
+}
+
+impl Isa {
+    /// The best copy this CPU runs.
+    pub fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512dq")
+                && std::is_x86_feature_detected!("avx512vl")
+            {
+                return Isa::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Baseline
+    }
+
+    /// True when this CPU can run the copy.
+    pub fn available(self) -> bool {
+        match self {
+            Isa::Baseline => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => std::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => {
+                std::is_x86_feature_detected!("avx512f")
+                    && std::is_x86_feature_detected!("avx512dq")
+                    && std::is_x86_feature_detected!("avx512vl")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// Lanes of this copy.
+    pub fn lanes(self) -> usize {
+        match self {
+            Isa::Avx512 => 8,
+            Isa::Avx2 | Isa::Baseline => 4,
+        }
+    }
+}
+
+/// Candidates per batch on this CPU (8 with AVX-512, else 4).
+pub fn batch_width() -> usize {
+    Isa::detect().lanes()
+}
+
+/// Per-lane coefficients of the four dampers at their held currents (the lane form of the
+/// scalar loop's bank).
+#[derive(Clone, Copy)]
+struct LaneBank<const L: usize> {
+    v_lim: f64,
+    m1: [[f64; L]; D],
+    m3: [[f64; L]; D],
+    m5: [[f64; L]; D],
+    d0: [[f64; L]; D],
+    d2: [[f64; L]; D],
+    d4: [[f64; L]; D],
+    d6: [[f64; L]; D],
+    c_post: [[f64; L]; D],
+    w: [[f64; L]; D],
+}
+
+impl<const L: usize> LaneBank<L> {
+    /// The operations of the scalar bank's load, lane by lane: a_i = b_i + c_i I per branch,
+    /// then the half sum (odd powers) or half difference (even powers).
+    #[inline(always)]
+    fn load(&mut self, k: &BankLines, current: &[[f64; L]; D], w: &[[f64; L]; D]) {
+        for d in 0..D {
+            for l in 0..L {
+                let i = current[d][l];
+                let half = |j: usize, odd: bool| {
+                    let ap = k.pos_b[j] + k.pos_c[j] * i;
+                    let an = k.neg_b[j] + k.neg_c[j] * i;
+                    if odd {
+                        0.5 * (ap + an)
+                    } else {
+                        0.5 * (ap - an)
+                    }
+                };
+                self.m1[d][l] = half(1, true);
+                self.m3[d][l] = half(3, true);
+                self.m5[d][l] = half(5, true);
+                self.d0[d][l] = half(0, false);
+                self.d2[d][l] = half(2, false);
+                self.d4[d][l] = half(4, false);
+                self.d6[d][l] = half(6, false);
+                self.c_post[d][l] = k.c_post[0] + k.c_post[1] * i;
+                self.w[d][l] = w[d][l];
+            }
+        }
+    }
+}
+
+/// The metric sums of every lane (the lane form of the scalar loop's accumulator).
+struct LaneAccum<const L: usize> {
+    sq: [[f64; L]; 3],
+    peak: [[f64; L]; 3],
+    i_sum: [f64; L],
+    i_max: [f64; L],
+    e_sq: [f64; L],
+    e_n: [u32; L],
+    over: [u32; L],
+    ft_sq: [f64; L],
+    ft_peak: [f64; L],
+    ftm_sq: [[f64; L]; D],
+    ftm_peak: [[f64; L]; D],
+    n: usize,
+}
+
+impl<const L: usize> LaneAccum<L> {
+    fn new() -> Self {
+        LaneAccum {
+            sq: [[0.0; L]; 3],
+            peak: [[0.0; L]; 3],
+            i_sum: [0.0; L],
+            i_max: [0.0; L],
+            e_sq: [0.0; L],
+            e_n: [0; L],
+            over: [0; L],
+            ft_sq: [0.0; L],
+            ft_peak: [0.0; L],
+            ftm_sq: [[0.0; L]; D],
+            ftm_peak: [[0.0; L]; D],
+            n: 0,
+        }
+    }
+
+    /// The scalar accumulator's `add` and `add_transmitted`, lane by lane.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn add(
+        &mut self,
+        a: &[[f64; L]; 3],
+        i: &[[f64; L]; D],
+        v: &[[f64; L]; D],
+        f: &[[f64; L]; D],
+        fd: &[[f64; L]; D],
+        v_lim: f64,
+        ft_total: &[f64; L],
+        ft: &[[f64; L]; D],
+    ) {
+        for r in 0..3 {
+            for l in 0..L {
+                self.sq[r][l] += a[r][l] * a[r][l];
+                self.peak[r][l] = self.peak[r][l].max(a[r][l].abs());
+            }
+        }
+        self.n += 1;
+        let mut over = [false; L];
+        for d in 0..D {
+            for l in 0..L {
+                self.i_sum[l] += i[d][l];
+                self.i_max[l] = self.i_max[l].max(i[d][l]);
+                let feasible = fd[d][l] * v[d][l] > 0.0;
+                let e = fd[d][l] - f[d][l];
+                // adding +0 leaves the sum's bits alone (it is never −0)
+                self.e_sq[l] += if feasible { e * e } else { 0.0 };
+                self.e_n[l] += feasible as u32;
+                over[l] |= v[d][l].abs() > v_lim;
+            }
+        }
+        for l in 0..L {
+            self.over[l] += over[l] as u32;
+            self.ft_sq[l] += ft_total[l] * ft_total[l];
+            self.ft_peak[l] = self.ft_peak[l].max(ft_total[l].abs());
+        }
+        for j in 0..D {
+            for l in 0..L {
+                self.ftm_sq[j][l] += ft[j][l] * ft[j][l];
+                self.ftm_peak[j][l] = self.ftm_peak[j][l].max(ft[j][l].abs());
+            }
+        }
+    }
+
+    /// Lane `l`'s sums as the scalar accumulator, whose `finish` makes the metrics.
+    fn lane(&self, l: usize) -> Accum {
+        let mut a = Accum {
+            n: self.n,
+            i_sum: self.i_sum[l],
+            i_max: self.i_max[l],
+            e_sq: self.e_sq[l],
+            e_n: self.e_n[l] as usize,
+            over: self.over[l] as usize,
+            ft_sq: self.ft_sq[l],
+            ft_peak: self.ft_peak[l],
+            ..Accum::default()
+        };
+        for r in 0..3 {
+            a.sq[r] = self.sq[r][l];
+            a.peak[r] = self.peak[r][l];
+        }
+        for j in 0..D {
+            a.ftm_sq[j] = self.ftm_sq[j][l];
+            a.ftm_peak[j] = self.ftm_peak[j][l];
+        }
+        a
+    }
+}
+
+/// The right-hand side at one RK4 stage over all lanes, for [`rk4::step_with`] on the
+/// flattened lane state (the stage update is element-wise, so any layout serves).
+struct BatchRhs<'a, const L: usize> {
+    sim: &'a Simulator,
+    gens: &'a [[f64; 3]; 3],
+    bank: &'a LaneBank<L>,
+}
+
+impl<const L: usize> rk4::Derivatives for BatchRhs<'_, L> {
+    #[inline(always)]
+    fn eval(&mut self, stage: usize, x: &[f64], dx: &mut [f64]) {
+        let g = self.gens[stage.div_ceil(2)];
+        let (x, _) = x.as_chunks::<L>();
+        let (dx, _) = dx.as_chunks_mut::<L>();
+        self.sim.rhs_lanes(x, g, self.bank, dx, None);
+    }
+}
+
+impl Simulator {
+    /// True when this rig runs in the batched loop: the default polynomial damper model
+    /// (antisymmetric, order ≤ 6) at each of four mounts. Batches of other shapes run each
+    /// lane in the scalar loop.
+    pub fn batchable(&self) -> bool {
+        self.bank_eligible
+            && self.per_mount_dampers
+            && self.sites.len() == D
+            && self.mount_lines.n == D
+            && self.damper.internal_states() == 0
+    }
+
+    /// This simulator with a lane's control law and force loop.
+    pub fn with_lane(&self, p: &LaneParams) -> Simulator {
+        let mut s = self.clone();
+        s.outer = p.outer;
+        s.force_pi = p.force_pi;
+        s
+    }
+
+    /// Runs scenario `sc` once per entry of `lanes`, each with that entry's control law in
+    /// place of this simulator's: the same results, bit for bit, as [`Simulator::run`] on
+    /// [`Simulator::with_lane`] of each. Batches of [`batch_width`] lanes run in the batched
+    /// loop where the shape allows it ([`Simulator::batchable`]; a passive lane or a lone
+    /// candidate takes the scalar loop).
+    pub fn run_batch(&self, sc: &Scenario, lanes: &[LaneParams]) -> Vec<RunResult> {
+        let mut sinks: Vec<NoTrace> = lanes.iter().map(|_| NoTrace).collect();
+        self.run_batch_traced(Isa::detect(), sc, lanes, &mut sinks)
+    }
+
+    /// [`Simulator::run_batch`] on a chosen instruction-set copy (falling back to the
+    /// baseline one where the CPU lacks it), with each lane's signals sent to its own sink.
+    pub fn run_batch_traced<T: TraceSink>(
+        &self,
+        isa: Isa,
+        sc: &Scenario,
+        lanes: &[LaneParams],
+        sinks: &mut [T],
+    ) -> Vec<RunResult> {
+        assert_eq!(lanes.len(), sinks.len(), "one sink per lane");
+        let isa = if isa.available() { isa } else { Isa::Baseline };
+        let width = isa.lanes();
+        let batched = self.batchable() && lanes.iter().all(|p| !p.outer.is_passive());
+        let mut out = Vec::with_capacity(lanes.len());
+        let mut start = 0;
+        while start < lanes.len() {
+            let n = (lanes.len() - start).min(width);
+            let (ps, ss) = (&lanes[start..start + n], &mut sinks[start..start + n]);
+            if !batched || n == 1 {
+                for (p, s) in ps.iter().zip(ss.iter_mut()) {
+                    let sim = self.with_lane(p);
+                    out.push(sim.run_traced(sc, &mut sim.workspace(), s));
+                }
+            } else {
+                let mut res = [None; 8];
+                match isa {
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx512 if n > 4 => {
+                        // SAFETY: the copy is compiled for AVX-512F/DQ/VL, whose presence
+                        // `isa.available()` checked above.
+                        #[allow(unsafe_code)]
+                        unsafe {
+                            self.batch_avx512(sc, ps, ss, &mut res)
+                        }
+                    }
+                    #[cfg(target_arch = "x86_64")]
+                    Isa::Avx512 | Isa::Avx2 => {
+                        // SAFETY: AVX-512F implies AVX2, and `Isa::Avx2` was checked above.
+                        #[allow(unsafe_code)]
+                        unsafe {
+                            self.batch_avx2(sc, ps, ss, &mut res)
+                        }
+                    }
+                    _ => self.batch_core::<4, T>(sc, ps, ss, &mut res),
+                }
+                out.extend(res[..n].iter().map(|r| r.expect("every lane ends")));
+            }
+            start += n;
+        }
+        out
+    }
+
+    /// The batched loop compiled for AVX-512 (callers check the CPU first).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+    #[allow(unsafe_code)]
+    unsafe fn batch_avx512<T: TraceSink>(
+        &self,
+        sc: &Scenario,
+        lanes: &[LaneParams],
+        sinks: &mut [T],
+        out: &mut [Option<RunResult>; 8],
+    ) {
+        self.batch_core::<8, T>(sc, lanes, sinks, out)
+    }
+
+    /// The batched loop compiled for AVX2 (callers check the CPU first).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(unsafe_code)]
+    unsafe fn batch_avx2<T: TraceSink>(
+        &self,
+        sc: &Scenario,
+        lanes: &[LaneParams],
+        sinks: &mut [T],
+        out: &mut [Option<RunResult>; 8],
+    ) {
+        self.batch_core::<4, T>(sc, lanes, sinks, out)
+    }
+
+    /// Body accelerations of every lane, the lane form of the scalar `rhs` on the bank path:
+    /// writes ẋ into `dx` (six rows of L) and returns q̈; `parts` receives (F_odd, F_even) per
+    /// damper and lane when given.
+    #[inline(always)]
+    fn rhs_lanes<const L: usize>(
+        &self,
+        x: &[[f64; L]],
+        gen: [f64; 3],
+        b: &LaneBank<L>,
+        dx: &mut [[f64; L]],
+        parts: Option<(&mut PerDamper<L>, &mut PerDamper<L>)>,
+    ) -> [[f64; L]; 3] {
+        let (x, dx) = (&x[..6], &mut dx[..6]);
+        let vl = b.v_lim;
+        let mut s = [[0.0_f64; L]; 3];
+        let mut p0 = [[0.0_f64; L]; D];
+        let mut p1 = [[0.0_f64; L]; D];
+        for d in 0..D {
+            let (sx, sy) = (self.site_x[0][d], self.site_y[0][d]);
+            for l in 0..L {
+                let v = x[3][l] + sx * x[4][l] + sy * x[5][l];
+                // the clamp as selects: NaN passes through
+                let vc = if v > vl {
+                    vl
+                } else if v < -vl {
+                    -vl
+                } else {
+                    v
+                };
+                let (f0, f1) = antisymmetric_parts(
+                    [b.m1[d][l], b.m3[d][l], b.m5[d][l]],
+                    [b.d0[d][l], b.d2[d][l], b.d4[d][l], b.d6[d][l]],
+                    b.c_post[d][l],
+                    v,
+                    vc,
+                );
+                let f = f0 + b.w[d][l] * f1;
+                // summed in damper order, as the scalar bank does
+                s[0][l] += f;
+                s[1][l] += sx * f;
+                s[2][l] += sy * f;
+                p0[d][l] = f0;
+                p1[d][l] = f1;
+            }
+        }
+        if let Some((a, c)) = parts {
+            *a = p0;
+            *c = p1;
+        }
+        let cs = &self.plant.c_semi_active;
+        let mut acc = [[0.0_f64; L]; 3];
+        for l in 0..L {
+            let q = [x[0][l], x[1][l], x[2][l]];
+            let qd = [x[3][l], x[4][l], x[5][l]];
+            let g = [gen[0] - s[0][l], gen[1] - s[1][l], gen[2] - s[2][l]];
+            let a = self.plant.accelerations(cs, &q, &qd, g);
+            for r in 0..3 {
+                acc[r][l] = a[r];
+            }
+        }
+        dx[..3].copy_from_slice(&x[3..6]);
+        dx[3..].copy_from_slice(&acc);
+        acc
+    }
+
+    /// The batched step loop on `lanes.len() ≤ L` candidates (lanes beyond them repeat the
+    /// first and are ignored). The step order and every operation are the scalar loop's
+    /// (`run_core` with six states and four dampers), lane by lane.
+    #[inline(always)]
+    fn batch_core<const L: usize, T: TraceSink>(
+        &self,
+        sc: &Scenario,
+        lanes: &[LaneParams],
+        sinks: &mut [T],
+        out: &mut [Option<RunResult>; 8],
+    ) {
+        let n_live = lanes.len().min(L);
+        let params: [LaneParams; L] = std::array::from_fn(|l| lanes[l.min(n_live - 1)]);
+        let mut alive = [false; L];
+        alive[..n_live].fill(true);
+
+        let mut x = [[0.0_f64; L]; 6];
+        let mut kb = [[[0.0_f64; L]; 6]; 4];
+        let mut tmp = [[0.0_f64; L]; 6];
+
+        let mut px = [0.0_f64; D];
+        let mut py = [0.0_f64; D];
+        let mut stiff = [0.0_f64; D];
+        for (d, s) in self.sites.iter().take(D).enumerate() {
+            (px[d], py[d], stiff[d]) = (s.x, s.y, s.stiffness);
+        }
+        let ml = self.mount_lines;
+        let mc = if self.replace_passive_damping {
+            [0.0; MAX_DAMPERS]
+        } else {
+            ml.c
+        };
+
+        let mut outer = [[OuterState::default(); L]; D];
+        let mut pi = [[0.0_f64; L]; D];
+        let mut current = [[0.0_f64; L]; D];
+        let mut i_cmd = [[0.0_f64; L]; D];
+        let mut w = [[self.branch.initial_weight(); L]; D];
+        let mut acc = [[0.0_f64; L]; D];
+        let mut v = [[0.0_f64; L]; D];
+        let mut f_meas = [[0.0_f64; L]; D];
+        let mut f_des = [[f64::NAN; L]; D];
+        let mut p0 = [[0.0_f64; L]; D];
+        let mut p1 = [[0.0_f64; L]; D];
+        let mut ft = [[0.0_f64; L]; D];
+        let mut ft_total = [0.0_f64; L];
+
+        let dt = self.sim.dt_s;
+        let steps = self.sim.steps();
+        let every = self.sim.control_every_steps.max(1) as usize;
+        let dt_c = dt * every as f64;
+        let n0 = (self.sim.window_s[0] / dt).round() as usize;
+        let n1 = ((self.sim.window_s[1] / dt).round() as usize).min(steps);
+        let lag = (self.coil_rate * dt).min(1.0);
+        let has_lag = self.coil_rate > 0.0;
+        let ex = sc.excitation;
+        let constant = ex.is_constant();
+        let (sh, ch) = libm::sincos(0.5 * ex.omega0 * dt);
+        let amp = ex.unbalance_moment * ex.omega0 * ex.omega0;
+        let (mut s0, mut c0) = (0.0_f64, 1.0_f64);
+
+        let mut next_control = 0usize;
+        let mut m = LaneAccum::<L>::new();
+        let uses_branch = self.damper.uses_branch();
+        let i_max = self.i_max;
+        let mut bank = LaneBank::<L> {
+            v_lim: self.v_lim,
+            m1: [[0.0; L]; D],
+            m3: [[0.0; L]; D],
+            m5: [[0.0; L]; D],
+            d0: [[0.0; L]; D],
+            d2: [[0.0; L]; D],
+            d4: [[0.0; L]; D],
+            d6: [[0.0; L]; D],
+            c_post: [[0.0; L]; D],
+            w: [[0.0; L]; D],
+        };
+
+        for k in 0..steps {
+            let t = k as f64 * dt;
+            // 1. mount velocities
+            for d in 0..D {
+                for l in 0..L {
+                    v[d][l] = x[3][l] + px[d] * x[4][l] + py[d] * x[5][l];
+                }
+            }
+            // 2.–3. outer loop and force tracking, lane by lane
+            if k == next_control {
+                next_control += every;
+                for d in 0..D {
+                    for l in 0..L {
+                        let sig = Signals {
+                            acc: acc[d][l],
+                            vel: v[d][l],
+                            disp: x[0][l] + px[d] * x[1][l] + py[d] * x[2][l],
+                            stiffness: stiff[d],
+                        };
+                        let p = &params[l];
+                        match p.outer.step(&mut outer[d][l], &sig, dt_c) {
+                            Command::Current(c) => {
+                                f_des[d][l] = f64::NAN;
+                                i_cmd[d][l] = c.clamp(0.0, i_max);
+                            }
+                            Command::Force(fd) => {
+                                f_des[d][l] = fd;
+                                i_cmd[d][l] =
+                                    p.force_pi
+                                        .step(&mut pi[d][l], fd, f_meas[d][l], v[d][l], dt_c);
+                            }
+                        }
+                    }
+                }
+            }
+            // 4. coil lag; the held currents fix the damper coefficients of the step
+            for d in 0..D {
+                for l in 0..L {
+                    if has_lag {
+                        current[d][l] += lag * (i_cmd[d][l] - current[d][l]);
+                    } else {
+                        current[d][l] = i_cmd[d][l];
+                    }
+                }
+            }
+            bank.load(&self.bank_lines, &current, &w);
+            // 5. RK4 with the excitation at t, t+dt/2 and t+dt (shared by the lanes)
+            let gens = if constant {
+                let (s1, c1) = libm::sincos(ex.omega0 * (t + dt));
+                let sm = s0 * ch + c0 * sh;
+                let cm = c0 * ch - s0 * sh;
+                let g = [
+                    self.plant.generalised_excitation(amp * s0, amp * c0),
+                    self.plant.generalised_excitation(amp * sm, amp * cm),
+                    self.plant.generalised_excitation(amp * s1, amp * c1),
+                ];
+                s0 = s1;
+                c0 = c1;
+                g
+            } else {
+                let f = |tt: f64| {
+                    let (fv, fh) = ex.force(tt);
+                    self.plant.generalised_excitation(fv, fh)
+                };
+                [f(t), f(t + 0.5 * dt), f(t + dt)]
+            };
+            {
+                let [k1, k2, k3, k4] = &mut kb;
+                rk4::step_with(
+                    x.as_flattened_mut(),
+                    [
+                        k1.as_flattened_mut(),
+                        k2.as_flattened_mut(),
+                        k3.as_flattened_mut(),
+                        k4.as_flattened_mut(),
+                    ],
+                    tmp.as_flattened_mut(),
+                    dt,
+                    BatchRhs {
+                        sim: self,
+                        gens: &gens,
+                        bank: &bank,
+                    },
+                );
+            }
+            // divergence, per lane: that lane ends, its state is zeroed
+            let t1 = t + dt;
+            for l in 0..L {
+                if !alive[l] {
+                    continue;
+                }
+                let xl = [x[0][l], x[1][l], x[2][l], x[3][l], x[4][l], x[5][l]];
+                let sum: f64 = xl.iter().sum();
+                let reason = if !sum.is_finite() {
+                    Some(DivergenceReason::NonFinite)
+                } else if xl[0].abs() > self.sim.max_displacement_m {
+                    Some(DivergenceReason::Displacement {
+                        value: xl[0].abs(),
+                        bound: self.sim.max_displacement_m,
+                    })
+                } else {
+                    let ang = xl[1].abs().max(xl[2].abs());
+                    (ang > self.sim.max_angle_rad).then_some(DivergenceReason::Angle {
+                        value: ang,
+                        bound: self.sim.max_angle_rad,
+                    })
+                };
+                if let Some(reason) = reason {
+                    alive[l] = false;
+                    out[l] = Some(Err(Diverged { t: t1, reason }));
+                    for row in &mut x {
+                        row[l] = 0.0;
+                    }
+                }
+            }
+            if !alive.iter().any(|&a| a) {
+                break;
+            }
+            // 6. accelerations at t+dt with the held currents and branches
+            let acc_body = self.rhs_lanes(&x, gens[2], &bank, &mut tmp, Some((&mut p0, &mut p1)));
+            // 7. branch weights, then measured forces at the end of the step
+            for d in 0..D {
+                for l in 0..L {
+                    acc[d][l] = acc_body[0][l] + px[d] * acc_body[1][l] + py[d] * acc_body[2][l];
+                    if uses_branch {
+                        w[d][l] = self.branch.weight(acc[d][l], w[d][l]);
+                    }
+                    v[d][l] = x[3][l] + px[d] * x[4][l] + py[d] * x[5][l];
+                    f_meas[d][l] = p0[d][l] + w[d][l] * p1[d][l];
+                }
+            }
+            // 8. samples
+            let kk = k + 1;
+            let in_window = kk > n0 && kk <= n1;
+            if in_window || T::RECORDS {
+                // F_T,i = k z_i + c ż_i + F_mr,i, summed in mount order from +0
+                ft_total = [0.0; L];
+                for j in 0..D {
+                    for l in 0..L {
+                        let z = x[0][l] + ml.x[j] * x[1][l] + ml.y[j] * x[2][l];
+                        let zd = x[3][l] + ml.x[j] * x[4][l] + ml.y[j] * x[5][l];
+                        ft[j][l] = ml.k[j] * z + mc[j] * zd + f_meas[j][l];
+                        ft_total[l] += ft[j][l];
+                    }
+                }
+            }
+            if in_window {
+                m.add(
+                    &acc_body, &current, &v, &f_meas, &f_des, self.v_lim, &ft_total, &ft,
+                );
+            }
+            if T::RECORDS {
+                for (l, sink) in sinks.iter_mut().enumerate().take(n_live) {
+                    if !alive[l] {
+                        continue;
+                    }
+                    let col = |a: &[[f64; L]; D]| [a[0][l], a[1][l], a[2][l], a[3][l]];
+                    sink.record(
+                        t1,
+                        &[x[0][l], x[1][l], x[2][l], x[3][l], x[4][l], x[5][l]],
+                        &[acc_body[0][l], acc_body[1][l], acc_body[2][l]],
+                        &col(&v),
+                        &col(&f_meas),
+                        &col(&current),
+                        &col(&f_des),
+                        &col(&ft),
+                        ft_total[l],
+                    );
+                }
+            }
+        }
+        for l in 0..n_live {
+            if alive[l] {
+                out[l] = Some(Ok(m.lane(l).finish(D, D)));
+            }
+        }
+    }
+}

@@ -1,0 +1,286 @@
+//! The batched step loop against the scalar one, bit for bit (issue 13).
+
+use mrtune::config::{
+    BalanceConfig, ControllerConfig, DamperModelConfig, FuzzyPidConfig, PidConfig, Placement,
+    RigConfig, ScheduledConfig, SkyhookConfig,
+};
+use mrtune::control::{ForcePi, Outer};
+use mrtune::objective::{Evaluator, ObjectiveConfig};
+use mrtune::sim::{DivergenceReason, Isa, LaneParams, MemoryTrace, RunResult, Simulator};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn short_rig() -> RigConfig {
+    let mut cfg = RigConfig::default();
+    cfg.simulation.duration_s = 0.4;
+    cfg.simulation.window_s = [0.1, 0.4];
+    cfg
+}
+
+/// A random candidate of family `kind` (the tuning configs' bounds), and some that fail: a NaN
+/// force-loop gain makes the state non-finite; a tight displacement bound (set by the caller)
+/// stops the weakly damped ones.
+fn random_lane(rng: &mut ChaCha8Rng, kind: &str, i_max: f64) -> LaneParams {
+    let c = match kind {
+        "pid" => ControllerConfig::Pid(PidConfig {
+            kp: rng.gen_range(0.0..100.0),
+            ki: 10.0 * libm::pow(2000.0, rng.gen::<f64>()),
+            kd: rng.gen_range(0.0..0.2),
+            integrator_leak_s: rng.gen_bool(0.3).then(|| rng.gen_range(0.05..2.0)),
+            ..Default::default()
+        }),
+        "fuzzy-pid" => {
+            let mut f = FuzzyPidConfig::default();
+            f.kp_out = [0, 1, 2].map(|_| rng.gen_range(0.0..100.0));
+            f.ki_out = [0, 1, 2].map(|_| rng.gen_range(0.0..10_000.0));
+            f.kp_out.sort_by(f64::total_cmp);
+            f.ki_out.sort_by(f64::total_cmp);
+            f.accel_norm_m_s2 = 0.05 * libm::pow(400.0, rng.gen::<f64>());
+            f.vel_norm_m_s = 0.0005 * libm::pow(300.0, rng.gen::<f64>());
+            f.kd = rng.gen_range(0.0..0.05);
+            if rng.gen_bool(0.5) {
+                f.inputs = mrtune::config::FuzzyInputs::Envelope;
+            }
+            ControllerConfig::FuzzyPid(f)
+        }
+        "skyhook" => ControllerConfig::Skyhook(SkyhookConfig {
+            c_sky_n_s_per_m: rng.gen_range(0.0..5000.0),
+            mode: if rng.gen_bool(0.5) {
+                mrtune::config::SkyhookMode::OnOff
+            } else {
+                mrtune::config::SkyhookMode::Continuous
+            },
+        }),
+        "balance" => ControllerConfig::Balance(BalanceConfig {
+            gain: rng.gen_range(0.0..2.0),
+            ..Default::default()
+        }),
+        "scheduled" => ControllerConfig::Scheduled(ScheduledConfig {
+            breakpoints: vec![0.0, rng.gen_range(0.1..3.0), rng.gen_range(3.0..9.0)],
+            values: (0..3).map(|_| rng.gen_range(0.0..i_max)).collect(),
+            ..Default::default()
+        }),
+        _ => ControllerConfig::Constant {
+            current_a: rng.gen_range(0.0..i_max),
+        },
+    };
+    let nan = rng.gen_bool(0.12);
+    LaneParams {
+        outer: Outer::from_config(&c, i_max),
+        force_pi: ForcePi {
+            kp: if nan {
+                f64::NAN
+            } else {
+                rng.gen_range(0.001..0.02)
+            },
+            ki: rng.gen_range(0.5..10.0),
+            i_max,
+        },
+    }
+}
+
+/// Every bit of a run: the outcome and, for a finished or a stopped run, its whole trace.
+fn bits(r: &RunResult, t: &MemoryTrace) -> Vec<u64> {
+    let mut v: Vec<u64> = Vec::new();
+    match r {
+        Ok(m) => {
+            // Debug of f64 is the shortest round-trip form: distinct bits print differently
+            v.extend(format!("{m:?}").bytes().map(u64::from));
+        }
+        Err(d) => v.extend(format!("{d:?}").bytes().map(u64::from)),
+    }
+    for k in 0..t.t.len() {
+        v.push(t.t[k].to_bits());
+        v.extend(t.x[k].iter().chain(&t.acc[k]).map(|x| x.to_bits()));
+        for sig in [&t.v[k], &t.f[k], &t.i[k], &t.f_des[k], &t.ft[k]] {
+            v.extend(sig.iter().map(|x| x.to_bits()));
+        }
+        v.push(t.ft_total[k].to_bits());
+    }
+    v
+}
+
+fn scalar(sim: &Simulator, sc: &mrtune::sim::Scenario, p: &LaneParams) -> Vec<u64> {
+    let s = sim.with_lane(p);
+    let mut t = MemoryTrace::default();
+    let r = s.run_traced(sc, &mut s.workspace(), &mut t);
+    bits(&r, &t)
+}
+
+/// Random candidates (finishing, stopped by the bound, non-finite) in random lane positions and
+/// batch sizes 1 to 2L+1, for every controller family and every instruction-set copy this CPU
+/// runs: each lane's outcome and trace equal the scalar run's bit for bit. The test also checks
+/// that it saw every kind of outcome.
+#[test]
+fn every_lane_is_bit_identical_to_the_scalar_loop() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2026);
+    let families = [
+        "pid",
+        "fuzzy-pid",
+        "skyhook",
+        "balance",
+        "scheduled",
+        "constant",
+    ];
+    let mut outcomes = [0usize; 3];
+    let isas: Vec<Isa> = [Isa::Avx512, Isa::Avx2, Isa::Baseline]
+        .into_iter()
+        .filter(|i| i.available())
+        .collect();
+    for family in families {
+        let mut cfg = short_rig();
+        // a bound between the weakly and the strongly damped candidates' bounce at 10 Hz
+        cfg.simulation.max_displacement_m = 3.0e-4;
+        let sim = Simulator::new(&cfg);
+        assert!(sim.batchable());
+        for (round, &isa) in isas.iter().enumerate() {
+            let sc = sim.scenario(if round % 2 == 0 { 10.0 } else { 5.0 });
+            let l = isa.lanes();
+            for n in [1, 2, l - 1, l, l + 1, 2 * l + 1] {
+                let lanes: Vec<LaneParams> = (0..n)
+                    .map(|_| {
+                        // mostly this family, sometimes another one in the same batch
+                        let f = if rng.gen_bool(0.2) {
+                            families[rng.gen_range(0..families.len())]
+                        } else {
+                            family
+                        };
+                        random_lane(&mut rng, f, sim.i_max)
+                    })
+                    .collect();
+                let mut sinks: Vec<MemoryTrace> = (0..n).map(|_| MemoryTrace::default()).collect();
+                let got = sim.run_batch_traced(isa, &sc, &lanes, &mut sinks);
+                assert_eq!(got.len(), n);
+                for (k, p) in lanes.iter().enumerate() {
+                    outcomes[match &got[k] {
+                        Ok(_) => 0,
+                        Err(d) if matches!(d.reason, DivergenceReason::NonFinite) => 1,
+                        Err(_) => 2,
+                    }] += 1;
+                    assert!(
+                        bits(&got[k], &sinks[k]) == scalar(&sim, &sc, p),
+                        "{family}, {isa:?}, batch of {n}: lane {k} differs from the scalar loop \
+                         ({:?})",
+                        got[k].map(|_| ())
+                    );
+                }
+            }
+        }
+    }
+    assert!(
+        outcomes.iter().all(|&c| c > 0),
+        "finished / non-finite / bound: {outcomes:?}"
+    );
+}
+
+/// A full 3 s thesis scenario in the fastest copy: the metrics of 2L+1 random `pid` and
+/// `fuzzy-pid` candidates equal the scalar loop's.
+#[test]
+fn full_scenarios_agree_with_the_scalar_loop() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let sim = Simulator::new(&RigConfig::default());
+    let sc = sim.scenario(10.0);
+    let n = 2 * Isa::detect().lanes() + 1;
+    for family in ["pid", "fuzzy-pid"] {
+        let lanes: Vec<LaneParams> = (0..n)
+            .map(|_| {
+                let mut p = random_lane(&mut rng, family, sim.i_max);
+                p.force_pi.kp = 0.01;
+                p
+            })
+            .collect();
+        let got = sim.run_batch(&sc, &lanes);
+        for (p, r) in lanes.iter().zip(&got) {
+            let s = sim.with_lane(p);
+            let want = s.run(&sc, &mut s.workspace());
+            assert_eq!(format!("{r:?}"), format!("{want:?}"), "{family}");
+        }
+    }
+}
+
+/// Shapes outside the batched loop (a single damper, the hard-point and Bouc–Wen models, six
+/// mounts) are reported as such and still give the scalar results through `run_batch`.
+#[test]
+fn other_shapes_take_the_scalar_loop_with_the_same_results() {
+    let mut shapes: Vec<(&str, RigConfig)> = Vec::new();
+    let mut c = short_rig();
+    c.placement = Placement::Single {
+        position_m: [0.05, -0.02],
+        feedback: Default::default(),
+    };
+    shapes.push(("single damper", c));
+    let mut c = short_rig();
+    c.damper.model = DamperModelConfig::HardPoint(Default::default());
+    shapes.push(("hard-point", c));
+    let mut c = short_rig();
+    c.damper.model = DamperModelConfig::BoucWen(Default::default());
+    shapes.push(("bouc-wen", c));
+    let mut c = short_rig();
+    let m = c.plant.mounts[0].clone();
+    c.plant.mounts.extend([m.clone(), m]);
+    for (i, m) in c.plant.mounts.iter_mut().enumerate() {
+        m.name = format!("m{i}");
+    }
+    shapes.push(("six mounts", c));
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for (name, cfg) in shapes {
+        cfg.validate().unwrap();
+        let sim = Simulator::new(&cfg);
+        assert!(!sim.batchable(), "{name}");
+        let sc = sim.scenario(10.0);
+        let lanes: Vec<LaneParams> = (0..5)
+            .map(|_| random_lane(&mut rng, "pid", sim.i_max))
+            .collect();
+        let got = sim.run_batch(&sc, &lanes);
+        for (p, r) in lanes.iter().zip(&got) {
+            let s = sim.with_lane(p);
+            let want = s.run(&sc, &mut s.workspace());
+            assert_eq!(format!("{r:?}"), format!("{want:?}"), "{name}");
+        }
+    }
+}
+
+/// The tuning path: `Evaluator::score_batch` gives the scores of `score`, candidate by
+/// candidate, on the thesis objective, in any thread count.
+#[test]
+fn score_batch_equals_score_on_every_candidate() {
+    let objective =
+        ObjectiveConfig::from_toml(include_str!("../../objectives/thesis_rms_peak.toml")).unwrap();
+    let mut rig = RigConfig::default();
+    rig.simulation.duration_s = 1.0;
+    rig.simulation.window_s = [0.3, 1.0];
+    let ev = Evaluator::new(&rig, &objective).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let ft = rig.force_tracking;
+    let cands: Vec<(ControllerConfig, _)> = (0..11)
+        .map(|k| {
+            let c = if k % 3 == 0 {
+                ControllerConfig::PassiveOn
+            } else {
+                ControllerConfig::Pid(PidConfig {
+                    kp: rng.gen_range(0.0..100.0),
+                    ki: rng.gen_range(10.0..20000.0),
+                    kd: rng.gen_range(0.0..0.2),
+                    ..Default::default()
+                })
+            };
+            (c, ft)
+        })
+        .collect();
+    let want: Vec<String> = cands
+        .iter()
+        .map(|(c, ft)| format!("{:?}", ev.score(c, ft)))
+        .collect();
+    for threads in [1, 2, 3] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let got: Vec<String> = pool
+            .install(|| ev.score_batch(&cands))
+            .iter()
+            .map(|s| format!("{s:?}"))
+            .collect();
+        assert_eq!(got, want, "{threads} threads");
+    }
+}
