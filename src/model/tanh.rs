@@ -63,6 +63,19 @@ const Q: [f64; 3] = [
 /// Where the rational form hands over to the exponential one.
 const SMALL: f64 = 0.625;
 
+/// Shifter of [`two_to`]: 2⁵² + 1023, so that k + SHIFT holds k + 1023 in its low mantissa bits.
+const SHIFT: f64 = 4_503_599_627_371_519.0;
+
+/// 2ᵏ for an integral k in [−58, 0], from its exponent bits (a normal number). The biased
+/// exponent k + 1023 is formed in floating point (exact: it is an integer below 2⁵²) and read
+/// from the low mantissa bits, which the shift moves into the exponent field; unlike a
+/// float-to-integer cast this packs on AVX2 as well as AVX-512. Equal, bit for bit, to
+/// `f64::from_bits(((k as i64 + 1023) as u64) << 52)` on that range (a test checks every k).
+#[inline(always)]
+fn two_to(kf: f64) -> f64 {
+    f64::from_bits((kf + SHIFT).to_bits() << 52)
+}
+
 /// tanh x (NaN in, NaN out); the module test bounds its distance to the platform tanh.
 #[inline(always)]
 pub fn tanh(x: f64) -> f64 {
@@ -89,8 +102,7 @@ pub fn tanh(x: f64) -> f64 {
     let q2 = p89 + r2 * p1011;
     let poly = (q0 + r4 * q1) + r8 * (q2 + r4 * C[12]);
     let em_r = r + r2 * poly;
-    // 2^k from its exponent bits (k ≥ −58: a normal number)
-    let two_k = f64::from_bits(((kf as i64 + 1023) as u64) << 52);
+    let two_k = two_to(kf);
     let e = two_k * (1.0 + em_r);
     // small |x|: the rational form
     let z = ax * ax;
@@ -113,6 +125,21 @@ pub fn tanh(x: f64) -> f64 {
 #[allow(clippy::disallowed_methods)]
 mod tests {
     use super::*;
+
+    /// The shifter form of 2ᵏ equals the integer-cast form on every k the kernel can reach
+    /// (k = round(−2|x|/ln 2) with |x| ≤ 20, so −58 ≤ k ≤ 0).
+    #[test]
+    fn two_to_the_k_equals_the_cast_form_on_its_whole_range() {
+        assert_eq!(SHIFT, 2f64.powi(52) + 1023.0);
+        for k in -58..=0 {
+            let kf = k as f64;
+            let cast = f64::from_bits(((kf as i64 + 1023) as u64) << 52);
+            assert_eq!(two_to(kf).to_bits(), cast.to_bits(), "k = {k}");
+            assert_eq!(cast, 2f64.powi(k));
+        }
+        let kmin = (-2.0 * CAP * INV_LN2).round();
+        assert!(kmin >= -58.0, "{kmin}");
+    }
 
     /// Distance in units in the last place between two finite doubles of the same sign.
     fn ulps(a: f64, b: f64) -> u64 {

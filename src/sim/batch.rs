@@ -30,8 +30,10 @@ use super::rk4;
 use super::{
     Diverged, DivergenceReason, Metrics, NoTrace, Scenario, Simulator, TraceSink, MAX_DAMPERS,
 };
-use crate::control::{Command, ForcePi, Outer, OuterState, Signals};
+use crate::control::{Command, ForcePi, FuzzyScheduler, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
+use crate::model::tanh::tanh;
+use crate::model::BranchMode;
 
 /// Dampers (and mounts) of the batched shape.
 const D: usize = 4;
@@ -280,6 +282,224 @@ impl<const L: usize> rk4::Derivatives for BatchRhs<'_, L> {
     }
 }
 
+/// The outer-loop state of one damper in every lane, as structure of arrays.
+#[derive(Clone, Copy)]
+struct PidLanes<const L: usize> {
+    integral: [f64; L],
+    deriv: [f64; L],
+    e_prev: [f64; L],
+    env: [f64; L],
+    env2: [f64; L],
+}
+
+impl<const L: usize> Default for PidLanes<L> {
+    fn default() -> Self {
+        PidLanes {
+            integral: [0.0; L],
+            deriv: [0.0; L],
+            e_prev: [0.0; L],
+            env: [0.0; L],
+            env2: [0.0; L],
+        }
+    }
+}
+
+/// How a batch steps its control laws: packed across lanes when every lane runs a PID or
+/// every lane a fuzzy PID, otherwise lane by lane through [`Outer::step`].
+enum Law<const L: usize> {
+    Pid(PidGains<L>),
+    Fuzzy(FuzzyGains<L>),
+    Generic,
+}
+
+/// PID gains per lane; `alpha` = dt/(τ_d + dt), the scalar law's expression, evaluated once.
+struct PidGains<const L: usize> {
+    kp: [f64; L],
+    ki: [f64; L],
+    kd: [f64; L],
+    alpha: [f64; L],
+    leak: [f64; L],
+}
+
+/// Fuzzy-PID settings per lane; `k_env` = min(dt/τ_env, 1) for the lanes on envelopes.
+struct FuzzyGains<const L: usize> {
+    sched: [FuzzyScheduler; L],
+    kd: [f64; L],
+    alpha: [f64; L],
+    envelope: [bool; L],
+    k_env: [f64; L],
+}
+
+impl<const L: usize> Law<L> {
+    fn of(params: &[LaneParams; L], dt: f64) -> Law<L> {
+        if params.iter().all(|p| matches!(p.outer, Outer::Pid { .. })) {
+            let mut g = PidGains {
+                kp: [0.0; L],
+                ki: [0.0; L],
+                kd: [0.0; L],
+                alpha: [0.0; L],
+                leak: [0.0; L],
+            };
+            for (l, p) in params.iter().enumerate() {
+                if let Outer::Pid {
+                    kp,
+                    ki,
+                    kd,
+                    tau_d,
+                    leak,
+                } = p.outer
+                {
+                    (g.kp[l], g.ki[l], g.kd[l]) = (kp, ki, kd);
+                    g.alpha[l] = dt / (tau_d + dt);
+                    g.leak[l] = leak;
+                }
+            }
+            return Law::Pid(g);
+        }
+        if params
+            .iter()
+            .all(|p| matches!(p.outer, Outer::FuzzyPid { .. }))
+        {
+            let sched = std::array::from_fn(|l| match params[l].outer {
+                Outer::FuzzyPid { sched, .. } => sched,
+                _ => unreachable!("checked above"),
+            });
+            let mut g = FuzzyGains {
+                sched,
+                kd: [0.0; L],
+                alpha: [0.0; L],
+                envelope: [false; L],
+                k_env: [0.0; L],
+            };
+            for (l, p) in params.iter().enumerate() {
+                if let Outer::FuzzyPid {
+                    kd,
+                    tau_d,
+                    envelope_tau,
+                    ..
+                } = p.outer
+                {
+                    g.kd[l] = kd;
+                    g.alpha[l] = dt / (tau_d + dt);
+                    g.envelope[l] = envelope_tau > 0.0;
+                    if g.envelope[l] {
+                        g.k_env[l] = (dt / envelope_tau).min(1.0);
+                    }
+                }
+            }
+            return Law::Fuzzy(g);
+        }
+        Law::Generic
+    }
+}
+
+/// The integrator and filtered derivative of [`Outer::step`]'s PID, lane by lane (the same
+/// expressions, so the same bits).
+#[inline(always)]
+fn advance<const L: usize>(
+    st: &mut PidLanes<L>,
+    e: &[f64; L],
+    dt: f64,
+    alpha: &[f64; L],
+    leak: &[f64; L],
+) {
+    for l in 0..L {
+        st.integral[l] += e[l] * dt - leak[l] * st.integral[l] * dt;
+        st.deriv[l] += alpha[l] * ((e[l] - st.e_prev[l]) / dt - st.deriv[l]);
+    }
+    st.e_prev = *e;
+}
+
+impl<const L: usize> PidGains<L> {
+    /// One control period of [`Outer::step`]'s PID in every lane: the force demands.
+    #[inline(always)]
+    fn step(&self, st: &mut PidLanes<L>, acc: &[f64; L], dt: f64, f_des: &mut [f64; L]) {
+        let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
+        advance(st, &e, dt, &self.alpha, &self.leak);
+        for l in 0..L {
+            f_des[l] =
+                -(self.kp[l] * e[l] + self.ki[l] * st.integral[l] + self.kd[l] * st.deriv[l]);
+        }
+    }
+}
+
+impl<const L: usize> FuzzyGains<L> {
+    /// One control period of [`Outer::step`]'s fuzzy PID in every lane; the rule lookup runs
+    /// lane by lane, the rest packed.
+    #[inline(always)]
+    fn step(
+        &self,
+        st: &mut PidLanes<L>,
+        acc: &[f64; L],
+        vel: &[f64; L],
+        dt: f64,
+        f_des: &mut [f64; L],
+    ) {
+        let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
+        advance(st, &e, dt, &self.alpha, &[0.0; L]);
+        for l in 0..L {
+            let (a, v) = if self.envelope[l] {
+                st.env[l] += self.k_env[l] * (acc[l].abs() - st.env[l]);
+                st.env2[l] += self.k_env[l] * (vel[l].abs() - st.env2[l]);
+                (st.env[l], st.env2[l])
+            } else {
+                (acc[l], vel[l])
+            };
+            let (kp, ki) = self.sched[l].schedule(a, v);
+            f_des[l] = -(kp * e[l] + ki * st.integral[l] + self.kd[l] * st.deriv[l]);
+        }
+    }
+}
+
+/// The force-tracking PI of every lane ([`ForcePi::step`] as selects).
+struct ForcePiLanes<const L: usize> {
+    kp: [f64; L],
+    ki: [f64; L],
+    i_max: [f64; L],
+}
+
+impl<const L: usize> ForcePiLanes<L> {
+    fn of(params: &[LaneParams; L]) -> Self {
+        ForcePiLanes {
+            kp: params.map(|p| p.force_pi.kp),
+            ki: params.map(|p| p.force_pi.ki),
+            i_max: params.map(|p| p.force_pi.i_max),
+        }
+    }
+
+    /// [`ForcePi::step`] in every lane: each branch's value is computed and the taken one
+    /// selected, so every lane gets the scalar step's bits.
+    #[inline(always)]
+    fn step(
+        &self,
+        integral: &mut [f64; L],
+        f_des: &[f64; L],
+        f_meas: &[f64; L],
+        v: &[f64; L],
+        dt: f64,
+        i_cmd: &mut [f64; L],
+    ) {
+        for l in 0..L {
+            let feasible = f_des[l] * v[l] > 0.0;
+            let e = v[l].signum() * (f_des[l] - f_meas[l]);
+            let int1 = integral[l] + e * dt;
+            let i = self.kp[l] * e + self.ki[l] * int1;
+            let over = i > self.i_max[l];
+            let int2 = if over { int1 - e * dt } else { int1 };
+            let i = if over {
+                self.i_max[l]
+            } else if i < 0.0 {
+                0.0
+            } else {
+                i
+            };
+            let int3 = if int2 < 0.0 { 0.0 } else { int2 };
+            integral[l] = if feasible { int3 } else { 0.0 };
+            i_cmd[l] = if feasible { i } else { 0.0 };
+        }
+    }
+}
+
 impl Simulator {
     /// True when this rig runs in the batched loop: the default polynomial damper model
     /// (antisymmetric, order ≤ 6) at each of four mounts. Batches of other shapes run each
@@ -489,6 +709,8 @@ impl Simulator {
         };
 
         let mut outer = [[OuterState::default(); L]; D];
+        let mut pid = [PidLanes::<L>::default(); D];
+        let fpi = ForcePiLanes::of(&params);
         let mut pi = [[0.0_f64; L]; D];
         let mut current = [[0.0_f64; L]; D];
         let mut i_cmd = [[0.0_f64; L]; D];
@@ -506,6 +728,7 @@ impl Simulator {
         let steps = self.sim.steps();
         let every = self.sim.control_every_steps.max(1) as usize;
         let dt_c = dt * every as f64;
+        let law = Law::of(&params, dt_c);
         let n0 = (self.sim.window_s[0] / dt).round() as usize;
         let n1 = ((self.sim.window_s[1] / dt).round() as usize).min(steps);
         let lag = (self.coil_rate * dt).min(1.0);
@@ -541,29 +764,64 @@ impl Simulator {
                     v[d][l] = x[3][l] + px[d] * x[4][l] + py[d] * x[5][l];
                 }
             }
-            // 2.–3. outer loop and force tracking, lane by lane
+            // 2.–3. outer loop and force tracking
             if k == next_control {
                 next_control += every;
-                for d in 0..D {
-                    for l in 0..L {
-                        let sig = Signals {
-                            acc: acc[d][l],
-                            vel: v[d][l],
-                            disp: x[0][l] + px[d] * x[1][l] + py[d] * x[2][l],
-                            stiffness: stiff[d],
-                        };
-                        let p = &params[l];
-                        match p.outer.step(&mut outer[d][l], &sig, dt_c) {
-                            Command::Current(c) => {
-                                f_des[d][l] = f64::NAN;
-                                i_cmd[d][l] = c.clamp(0.0, i_max);
+                match &law {
+                    Law::Generic => {
+                        // lane by lane through the scalar laws
+                        for d in 0..D {
+                            for l in 0..L {
+                                let sig = Signals {
+                                    acc: acc[d][l],
+                                    vel: v[d][l],
+                                    disp: x[0][l] + px[d] * x[1][l] + py[d] * x[2][l],
+                                    stiffness: stiff[d],
+                                };
+                                let p = &params[l];
+                                match p.outer.step(&mut outer[d][l], &sig, dt_c) {
+                                    Command::Current(c) => {
+                                        f_des[d][l] = f64::NAN;
+                                        i_cmd[d][l] = c.clamp(0.0, i_max);
+                                    }
+                                    Command::Force(fd) => {
+                                        f_des[d][l] = fd;
+                                        i_cmd[d][l] = p.force_pi.step(
+                                            &mut pi[d][l],
+                                            fd,
+                                            f_meas[d][l],
+                                            v[d][l],
+                                            dt_c,
+                                        );
+                                    }
+                                }
                             }
-                            Command::Force(fd) => {
-                                f_des[d][l] = fd;
-                                i_cmd[d][l] =
-                                    p.force_pi
-                                        .step(&mut pi[d][l], fd, f_meas[d][l], v[d][l], dt_c);
-                            }
+                        }
+                    }
+                    Law::Pid(g) => {
+                        for d in 0..D {
+                            g.step(&mut pid[d], &acc[d], dt_c, &mut f_des[d]);
+                            fpi.step(
+                                &mut pi[d],
+                                &f_des[d],
+                                &f_meas[d],
+                                &v[d],
+                                dt_c,
+                                &mut i_cmd[d],
+                            );
+                        }
+                    }
+                    Law::Fuzzy(g) => {
+                        for d in 0..D {
+                            g.step(&mut pid[d], &acc[d], &v[d], dt_c, &mut f_des[d]);
+                            fpi.step(
+                                &mut pi[d],
+                                &f_des[d],
+                                &f_meas[d],
+                                &v[d],
+                                dt_c,
+                                &mut i_cmd[d],
+                            );
                         }
                     }
                 }
@@ -618,33 +876,45 @@ impl Simulator {
                     },
                 );
             }
-            // divergence, per lane: that lane ends, its state is zeroed
+            // divergence, per lane: that lane ends, its state is zeroed. The bounds are tested
+            // over all lanes at once; only a step where one fails looks at the lanes.
             let t1 = t + dt;
+            let (max_d, max_a) = (self.sim.max_displacement_m, self.sim.max_angle_rad);
+            let mut any_bad = false;
             for l in 0..L {
-                if !alive[l] {
-                    continue;
-                }
-                let xl = [x[0][l], x[1][l], x[2][l], x[3][l], x[4][l], x[5][l]];
-                let sum: f64 = xl.iter().sum();
-                let reason = if !sum.is_finite() {
-                    Some(DivergenceReason::NonFinite)
-                } else if xl[0].abs() > self.sim.max_displacement_m {
-                    Some(DivergenceReason::Displacement {
-                        value: xl[0].abs(),
-                        bound: self.sim.max_displacement_m,
-                    })
-                } else {
-                    let ang = xl[1].abs().max(xl[2].abs());
-                    (ang > self.sim.max_angle_rad).then_some(DivergenceReason::Angle {
-                        value: ang,
-                        bound: self.sim.max_angle_rad,
-                    })
-                };
-                if let Some(reason) = reason {
-                    alive[l] = false;
-                    out[l] = Some(Err(Diverged { t: t1, reason }));
-                    for row in &mut x {
-                        row[l] = 0.0;
+                // the scalar loop's left-to-right sum (its sign of zero cannot matter here)
+                let sum = ((((x[0][l] + x[1][l]) + x[2][l]) + x[3][l]) + x[4][l]) + x[5][l];
+                let ang = x[1][l].abs().max(x[2][l].abs());
+                let bad = !sum.is_finite() || x[0][l].abs() > max_d || ang > max_a;
+                any_bad |= bad & alive[l];
+            }
+            if any_bad {
+                for l in 0..L {
+                    if !alive[l] {
+                        continue;
+                    }
+                    let xl = [x[0][l], x[1][l], x[2][l], x[3][l], x[4][l], x[5][l]];
+                    let sum: f64 = xl.iter().sum();
+                    let reason = if !sum.is_finite() {
+                        Some(DivergenceReason::NonFinite)
+                    } else if xl[0].abs() > max_d {
+                        Some(DivergenceReason::Displacement {
+                            value: xl[0].abs(),
+                            bound: max_d,
+                        })
+                    } else {
+                        let ang = xl[1].abs().max(xl[2].abs());
+                        (ang > max_a).then_some(DivergenceReason::Angle {
+                            value: ang,
+                            bound: max_a,
+                        })
+                    };
+                    if let Some(reason) = reason {
+                        alive[l] = false;
+                        out[l] = Some(Err(Diverged { t: t1, reason }));
+                        for row in &mut x {
+                            row[l] = 0.0;
+                        }
                     }
                 }
             }
@@ -657,9 +927,23 @@ impl Simulator {
             for d in 0..D {
                 for l in 0..L {
                     acc[d][l] = acc_body[0][l] + px[d] * acc_body[1][l] + py[d] * acc_body[2][l];
-                    if uses_branch {
-                        w[d][l] = self.branch.weight(acc[d][l], w[d][l]);
+                }
+                // the branch mode is matched once, outside the lanes, so that the tanh
+                // kernel's selects pack across them
+                match self.branch {
+                    BranchMode::Tanh { accel_scale } => {
+                        for l in 0..L {
+                            w[d][l] = tanh(acc[d][l] / accel_scale);
+                        }
                     }
+                    _ if uses_branch => {
+                        for l in 0..L {
+                            w[d][l] = self.branch.weight(acc[d][l], w[d][l]);
+                        }
+                    }
+                    _ => {}
+                }
+                for l in 0..L {
                     v[d][l] = x[3][l] + px[d] * x[4][l] + py[d] * x[5][l];
                     f_meas[d][l] = p0[d][l] + w[d][l] * p1[d][l];
                 }
