@@ -90,3 +90,47 @@ fn a_run_on_a_prepared_workspace_allocates_nothing() {
         );
     }
 }
+
+/// The batched loop's allocations do not grow with the run: `run_batch` allocates its output
+/// and sinks once per call, never per step (the same count for 0.2 s and for 1 s).
+#[test]
+fn a_batched_run_allocates_per_call_not_per_step() {
+    use mrtune::sim::LaneParams;
+    let count = |duration: f64, c: ControllerConfig| {
+        let mut r = RigConfig::default();
+        r.controller = c;
+        r.simulation.duration_s = duration;
+        r.simulation.window_s = [0.1, duration];
+        let s = Simulator::new(&r);
+        let sc = s.scenario(10.0);
+        let lanes: Vec<LaneParams> = (0..mrtune::sim::batch_width() * 2 + 1)
+            .map(|_| LaneParams {
+                outer: s.outer,
+                force_pi: s.force_pi,
+            })
+            .collect();
+        let batch = allocations_of(|| {
+            std::hint::black_box(s.run_batch(&sc, &lanes));
+        });
+        // the lone last lane runs in the scalar loop on a copy of the simulator
+        let lone = allocations_of(|| {
+            let one = s.with_lane(&lanes[0]);
+            std::hint::black_box(one.workspace());
+        });
+        (batch, lone)
+    };
+    for c in [
+        RigConfig::default().controller,
+        ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
+        ControllerConfig::Skyhook(SkyhookConfig::default()),
+    ] {
+        let ((short, _), (long, lone)) = (count(0.2, c.clone()), count(1.0, c.clone()));
+        assert_eq!(short, long, "{}: allocations grow with the steps", c.name());
+        // the output and the sinks, plus the lone lane's simulator copy and workspace
+        assert!(
+            long <= 2 + lone,
+            "{}: {long} allocations per call",
+            c.name()
+        );
+    }
+}

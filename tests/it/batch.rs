@@ -284,3 +284,63 @@ fn score_batch_equals_score_on_every_candidate() {
         assert_eq!(got, want, "{threads} threads");
     }
 }
+
+/// A problem that hides `TuningProblem::evaluate_batch`, so the engine scores one genome at a
+/// time in the scalar loop (the trait's default batch).
+struct OneAtATime<'a>(&'a mrtune::objective::TuningProblem);
+
+impl mrtune::ga::Problem for OneAtATime<'_> {
+    fn genes(&self) -> &mrtune::ga::GeneSet {
+        self.0.genes()
+    }
+    fn evaluate(&self, genome: &[f64]) -> mrtune::ga::Evaluation {
+        self.0.evaluate(genome)
+    }
+    fn fingerprint(&self) -> String {
+        self.0.fingerprint()
+    }
+}
+
+/// The whole tuning run of `configs/quick.toml` (population 16: two full batches of 8 per
+/// scenario, or four of 4) ends with the same history and best genome, bit for bit, whether the
+/// engine scores the generation in lane batches or one genome at a time.
+#[test]
+fn a_tuning_run_is_the_same_batched_or_one_at_a_time() {
+    use mrtune::ga::{Engine, Problem};
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = super::tune::quick(dir.path(), "q.toml", |t| {
+        t.replace("plots = true", "plots = false")
+    });
+    let out = dir.path().join("out");
+    let o = super::cli::run(&[
+        "tune",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", super::cli::stderr(&o));
+    let text = std::fs::read_to_string(out.join("config.resolved.toml")).unwrap();
+    let run: mrtune::objective::run::ResolvedRun = toml::from_str(&text).unwrap();
+    let problem = run.problem().unwrap();
+    let engine = |p: &dyn Problem| {
+        let mut e = Engine::new(run.ga.clone(), p.genes().clone(), run.seed, &[]).unwrap();
+        e.run(p, &mut mrtune::ga::Quiet, None);
+        e
+    };
+    let batched = engine(&problem);
+    let single = engine(&OneAtATime(&problem));
+    assert!(!batched.state.history.is_empty());
+    assert_eq!(
+        super::ga::history_bits(&batched),
+        super::ga::history_bits(&single)
+    );
+    let best = |e: &Engine| {
+        e.best()
+            .unwrap()
+            .genes
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(best(&batched), best(&single));
+}
