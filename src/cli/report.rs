@@ -35,6 +35,7 @@ pub fn summary_markdown(
             mrtune::ga::Algorithm::Ga => "genetic algorithm",
             mrtune::ga::Algorithm::Cmaes(_) => "CMA-ES with IPOP restarts",
             mrtune::ga::Algorithm::Shade(_) => "SHADE adaptive differential evolution",
+            mrtune::ga::Algorithm::Nsga2(_) => "NSGA-II multi-objective evolutionary algorithm",
         },
         best.optimizer.name(),
         r.seed,

@@ -94,6 +94,12 @@ pub trait Problem: Sync {
         let _ = cancel;
         Some(self.evaluate_batch(genomes))
     }
+    /// The reference point for the hypervolume of a multi-objective run (one entry per
+    /// objective, each worse than any point worth keeping); `None` for single-objective
+    /// problems.
+    fn reference_point(&self) -> Option<Vec<f64>> {
+        None
+    }
     /// Identifies the problem, so a checkpoint is never resumed against another one.
     fn fingerprint(&self) -> String {
         serde_json::to_string(self.genes()).unwrap_or_default()
@@ -261,6 +267,8 @@ pub enum Algorithm {
     Cmaes(super::cmaes::CmaesConfig),
     /// SHADE adaptive differential evolution ([`super::shade`]); `population` is NP.
     Shade(super::shade::ShadeConfig),
+    /// NSGA-II on the problem's objective vectors ([`super::nsga2`]); `population` is N.
+    Nsga2(super::nsga2::Nsga2Config),
 }
 
 impl Algorithm {
@@ -274,6 +282,7 @@ impl Algorithm {
             Algorithm::Ga => "ga",
             Algorithm::Cmaes(_) => "cmaes",
             Algorithm::Shade(_) => "shade",
+            Algorithm::Nsga2(_) => "nsga2",
         }
     }
 }
@@ -286,6 +295,7 @@ pub enum AlgoState {
     Ga(super::genetic::GaAdapt),
     Cmaes(super::cmaes::CmaState),
     Shade(super::shade::ShadeState),
+    Nsga2(super::nsga2::Nsga2State),
 }
 
 impl Default for GaConfig {
@@ -372,6 +382,24 @@ impl GaConfig {
                 }
                 if self.population < 4 {
                     return bad("population", "SHADE needs a population >= 4".into());
+                }
+            }
+            Algorithm::Nsga2(_) => {
+                if self.population < 4 {
+                    return bad("population", "NSGA-II needs a population >= 4".into());
+                }
+                if self.polish.is_some() {
+                    return bad(
+                        "polish",
+                        "a polish refines one best point; NSGA-II returns a front (remove it)"
+                            .into(),
+                    );
+                }
+                if self.restarts.is_some() {
+                    return bad(
+                        "restarts",
+                        "restarts keep one best point; NSGA-II keeps a front (remove them)".into(),
+                    );
                 }
             }
         }
@@ -497,6 +525,14 @@ pub struct GenerationStats {
     pub diversity: f64,
     /// Whether this generation's offspring were partly re-seeded after a stall.
     pub reseeded: bool,
+    /// NSGA-II: hypervolume of the feasible non-dominated set so far (parents and this
+    /// generation) against [`Problem::reference_point`]; NaN for other algorithms.
+    #[serde(default = "nan")]
+    pub hypervolume: f64,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// Everything needed to continue a run exactly (what a checkpoint stores).
@@ -704,6 +740,9 @@ pub struct Engine {
     pub(super) cache: HashMap<Vec<u64>, Evaluation>,
     pub(super) order: VecDeque<Vec<u64>>,
     started: Instant,
+    /// The reference point of the hypervolume in `history` (from the problem, set by
+    /// [`Engine::run`] or [`Engine::set_reference`]).
+    pub(super) reference: Option<Vec<f64>>,
 }
 
 impl Engine {
@@ -738,6 +777,7 @@ impl Engine {
             cache: HashMap::new(),
             order: VecDeque::new(),
             started: Instant::now(),
+            reference: None,
             state: GaState {
                 seed,
                 generation: 0,
@@ -781,6 +821,7 @@ impl Engine {
             cache: HashMap::new(),
             order: VecDeque::new(),
             started: Instant::now(),
+            reference: None,
             state: GaState {
                 cache: Vec::new(),
                 ..state.clone()
@@ -965,7 +1006,18 @@ impl Engine {
             feasible,
             diversity: diversity(&self.genes, &self.free, &st.genomes),
             reseeded,
+            hypervolume: f64::NAN,
         };
+        let mut stats = stats;
+        if let (Algorithm::Nsga2(_), Some(r)) = (&self.config.algorithm, &self.reference) {
+            let front: Vec<Vec<f64>> = self
+                .pareto_front()
+                .into_iter()
+                .map(|i| i.eval.objectives)
+                .collect();
+            stats.hypervolume = super::nsga2::hypervolume(&front, r);
+        }
+        let st = &mut self.state;
         st.history.push(stats);
         (stats, improved)
     }
@@ -1038,6 +1090,7 @@ impl Engine {
             Algorithm::Ga => self.breed_ga(),
             Algorithm::Cmaes(c) => self.breed_cmaes(&c),
             Algorithm::Shade(c) => self.breed_shade(&c),
+            Algorithm::Nsga2(_) => self.breed_nsga2(),
         }
     }
 
@@ -1114,6 +1167,12 @@ impl Engine {
         None
     }
 
+    /// Sets the reference point of the hypervolume recorded in `history` (what
+    /// [`Engine::run`] takes from [`Problem::reference_point`]), for callers of `tell`.
+    pub fn set_reference(&mut self, reference: Option<Vec<f64>>) {
+        self.reference = reference;
+    }
+
     /// The best individual so far.
     pub fn best(&self) -> Option<&Individual> {
         self.state.best.as_ref()
@@ -1130,6 +1189,7 @@ impl Engine {
         if let Some(reason) = self.state.finished {
             return self.result(reason);
         }
+        self.reference = problem.reference_point();
         let reason = loop {
             let t0 = Instant::now();
             if self.state.evals.is_empty() {

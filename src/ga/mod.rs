@@ -14,6 +14,7 @@ pub mod engine;
 pub mod genes;
 pub mod genetic;
 pub mod local;
+pub mod nsga2;
 pub mod operators;
 pub mod restarts;
 pub mod samples;

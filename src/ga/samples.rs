@@ -180,3 +180,115 @@ impl Problem for TestProblem {
         }
     }
 }
+
+/// Multi-objective test problems with known Pareto fronts (minimisation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MultiFunction {
+    /// ZDT1 (Zitzler, Deb & Thiele 2000), x ∈ [0, 1]ⁿ: convex front f₂ = 1 − √f₁.
+    Zdt1,
+    /// ZDT2: non-convex front f₂ = 1 − f₁².
+    Zdt2,
+    /// Binh–Korn (BNH), x ∈ [0, 5] × [0, 3], f₁ = 4x² + 4y², f₂ = (x−5)² + (y−5)², subject to
+    /// (x−5)² + y² ≤ 25 and (x−8)² + (y+3)² ≥ 7.7.
+    Bnh,
+}
+
+/// A multi-objective test function as a problem; `cost` is the sum of the objectives.
+#[derive(Debug, Clone)]
+pub struct MultiProblem {
+    pub function: MultiFunction,
+    genes: GeneSet,
+}
+
+impl MultiProblem {
+    /// ZDT problems in `dim` dimensions; BNH has two whatever `dim`.
+    pub fn new(function: MultiFunction, dim: usize) -> Self {
+        let bounds: Vec<(f64, f64)> = match function {
+            MultiFunction::Zdt1 | MultiFunction::Zdt2 => vec![(0.0, 1.0); dim],
+            MultiFunction::Bnh => vec![(0.0, 5.0), (0.0, 3.0)],
+        };
+        let genes = GeneSet {
+            genes: bounds
+                .iter()
+                .enumerate()
+                .map(|(i, &(lo, hi))| Gene::real(&format!("x{i}"), "-", lo, hi, Scale::Linear))
+                .collect(),
+            ordered: Vec::new(),
+        };
+        MultiProblem { function, genes }
+    }
+
+    /// The objectives and the violation at `x`.
+    pub fn value(&self, x: &[f64]) -> (Vec<f64>, f64) {
+        match self.function {
+            MultiFunction::Zdt1 | MultiFunction::Zdt2 => {
+                let n = x.len();
+                let g = 1.0 + 9.0 * x[1..].iter().sum::<f64>() / (n - 1).max(1) as f64;
+                let r = x[0] / g;
+                let h = if self.function == MultiFunction::Zdt1 {
+                    1.0 - libm::sqrt(r)
+                } else {
+                    1.0 - r * r
+                };
+                (vec![x[0], g * h], 0.0)
+            }
+            MultiFunction::Bnh => {
+                let (a, b) = (x[0], x[1]);
+                let f1 = 4.0 * a * a + 4.0 * b * b;
+                let f2 = (a - 5.0).powi(2) + (b - 5.0).powi(2);
+                let g1 = ((a - 5.0).powi(2) + b * b - 25.0).max(0.0);
+                let g2 = (7.7 - (a - 8.0).powi(2) - (b + 3.0).powi(2)).max(0.0);
+                (vec![f1, f2], g1 + g2)
+            }
+        }
+    }
+
+    /// The hypervolume reference point used by the tests.
+    pub fn reference(&self) -> Vec<f64> {
+        match self.function {
+            MultiFunction::Zdt1 | MultiFunction::Zdt2 => vec![1.1, 1.1],
+            MultiFunction::Bnh => vec![140.0, 55.0],
+        }
+    }
+
+    /// The hypervolume of the true front against [`MultiProblem::reference`]: closed forms for
+    /// ZDT1 (0.1 + 2/3 + 0.11) and ZDT2 (0.1 + 1/3 + 0.11); for BNH the front of a dense
+    /// sampling of its analytic Pareto set (x = y ∈ [0, 3], then y = 3, x ∈ [3, 5]).
+    pub fn optimal_hypervolume(&self) -> f64 {
+        match self.function {
+            MultiFunction::Zdt1 => 0.1 + 2.0 / 3.0 + 0.11,
+            MultiFunction::Zdt2 => 0.1 + 1.0 / 3.0 + 0.11,
+            MultiFunction::Bnh => {
+                let mut pts = Vec::new();
+                for k in 0..=30_000 {
+                    let t = 3.0 * k as f64 / 30_000.0;
+                    pts.push(self.value(&[t, t]).0);
+                }
+                for k in 0..=20_000 {
+                    let t = 3.0 + 2.0 * k as f64 / 20_000.0;
+                    pts.push(self.value(&[t, 3.0]).0);
+                }
+                super::nsga2::hypervolume(&pts, &self.reference())
+            }
+        }
+    }
+}
+
+impl Problem for MultiProblem {
+    fn genes(&self) -> &GeneSet {
+        &self.genes
+    }
+    fn evaluate(&self, x: &[f64]) -> Evaluation {
+        let (objectives, violation) = self.value(x);
+        Evaluation {
+            cost: objectives.iter().sum(),
+            objectives,
+            violation,
+            failure: None,
+            report: Default::default(),
+        }
+    }
+    fn reference_point(&self) -> Option<Vec<f64>> {
+        Some(self.reference())
+    }
+}

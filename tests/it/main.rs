@@ -13,5 +13,6 @@ mod ga;
 mod ga_local;
 mod hardening;
 mod isolation;
+mod pareto;
 mod physics;
 mod tune;
