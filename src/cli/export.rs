@@ -35,6 +35,58 @@ pub struct Args {
     /// Overwrite an existing output file.
     #[arg(long)]
     force: bool,
+    /// With a pareto.json: the member to export (0-based, as in pareto.csv).
+    #[arg(long, conflicts_with = "pick")]
+    index: Option<usize>,
+    /// With a pareto.json: pick a member by rule. `knee`: closest to the ideal point once
+    /// each term is scaled to [0, 1] over the front (README, "Pareto fronts").
+    #[arg(long, value_enum)]
+    pick: Option<Pick>,
+}
+
+/// Rules that pick one member of a front.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Pick {
+    Knee,
+}
+
+/// The gain set of a `best.json`, or the chosen member of a `pareto.json`.
+pub fn load_member(
+    path: &std::path::Path,
+    index: Option<usize>,
+    pick: Option<Pick>,
+) -> Result<mrtune::objective::run::GainSet, super::Failure> {
+    use anyhow::anyhow;
+    if super::pareto::is_pareto(path) {
+        let set = super::pareto::load(path)?;
+        let k = match (index, pick) {
+            (Some(k), _) => k,
+            (None, Some(Pick::Knee)) => set.knee,
+            (None, None) => {
+                return Err(super::input(anyhow!(
+                    "{} is a Pareto front of {} members: choose one with --index K (0..{}) or --pick knee",
+                    path.display(),
+                    set.members.len(),
+                    set.members.len() - 1
+                )))
+            }
+        };
+        return set.members.get(k).cloned().ok_or_else(|| {
+            super::input(anyhow!(
+                "--index {k}: {} has {} members (0..{})",
+                path.display(),
+                set.members.len(),
+                set.members.len() - 1
+            ))
+        });
+    }
+    if index.is_some() || pick.is_some() {
+        return Err(super::input(anyhow!(
+            "--index and --pick choose a member of a pareto.json; {} is a single gain set",
+            path.display()
+        )));
+    }
+    super::verify::load(path)
 }
 
 /// Shortest text that parses back to exactly `x` (Rust's `{:?}` for f64).
@@ -48,7 +100,7 @@ pub fn run(a: Args) -> CliResult {
         let text = render_external(&g, a.format).map_err(|e| super::input(anyhow::anyhow!(e)))?;
         return write_out(&a, &text);
     }
-    let g = super::verify::load(&a.gainset)?;
+    let g = load_member(&a.gainset, a.index, a.pick)?;
     let text = match a.format {
         Format::Fis => {
             super::controller_export::fis(&g).map_err(|e| super::input(anyhow::anyhow!(e)))?

@@ -15,6 +15,7 @@ mod fit;
 mod folder;
 mod html_report;
 mod mat;
+mod pareto;
 mod plots;
 mod report;
 mod simulate;

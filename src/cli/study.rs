@@ -55,19 +55,49 @@ pub fn run(a: Args) -> CliResult {
                     p.display()
                 )));
             }
-            super::verify::load(p).map(|g| (p.clone(), g))
+            if super::pareto::is_pareto(p) {
+                // a front: its knee and the member at each term's minimum
+                let set = super::pareto::load(p)?;
+                let mut picks = vec![(set.knee, "Pareto knee".to_string())];
+                for (j, t) in set.terms.iter().enumerate() {
+                    let k = (0..set.members.len())
+                        .min_by(|&a, &b| {
+                            let (x, y) = (
+                                set.members[a].objective.objectives[j],
+                                set.members[b].objective.objectives[j],
+                            );
+                            x.total_cmp(&y).then(a.cmp(&b))
+                        })
+                        .unwrap_or(0);
+                    picks.push((k, format!("Pareto min {t}")));
+                }
+                return Ok(picks
+                    .into_iter()
+                    .map(|(k, tag)| {
+                        (
+                            p.clone(),
+                            set.members[k].clone(),
+                            Some(format!("{tag}, member {k}")),
+                        )
+                    })
+                    .collect());
+            }
+            super::verify::load(p).map(|g| vec![(p.clone(), g, None)])
         })
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .flatten()
+        .collect::<Vec<_>>();
     let rig = match (&a.config, sets.first()) {
         (Some(p), _) => load_rig(p)?,
-        (None, Some((_, g))) => g.rig.clone(),
+        (None, Some((_, g, _))) => g.rig.clone(),
         (None, None) => RigConfig::default(),
     };
     let objective = match (&a.objective, sets.first()) {
         (Some(p), _) => ObjectiveConfig::from_toml(&read_text(p)?)
             .with_context(|| format!("invalid objective {}", p.display()))
             .map_err(input)?,
-        (None, Some((_, g))) => g.objective_config.clone(),
+        (None, Some((_, g, _))) => g.objective_config.clone(),
         (None, None) => ObjectiveConfig::from_toml(THESIS_OBJECTIVE).map_err(input)?,
     };
     let ev = Evaluator::new(&rig, &objective).map_err(input)?;
@@ -76,16 +106,19 @@ pub fn run(a: Args) -> CliResult {
     let oracle = oracle_schedule(&ev, &ft);
     let mut notes = Vec::new();
     let mut tuned = Vec::new();
-    for (p, g) in &sets {
+    for (p, g, tag) in &sets {
         let kind = g.controller.label();
         let score = ev.score(&g.controller_config, &g.force_tracking);
         let same = g.rig == rig && g.objective_config == objective;
         tuned.push((kind, g.seed, score.cost, same, g.objective.name.clone()));
         rows.push((
-            format!(
-                "{kind} (GA-tuned on `{}`, seed {})",
-                g.objective.name, g.seed
-            ),
+            match tag {
+                Some(t) => format!("{kind} ({t} of `{}`)", p.display()),
+                None => format!(
+                    "{kind} (GA-tuned on `{}`, seed {})",
+                    g.objective.name, g.seed
+                ),
+            },
             score,
         ));
         let genes: Vec<String> = g

@@ -406,12 +406,15 @@ fn utc_stamp() -> String {
 }
 
 fn history_csv(stats: &[GenerationStats]) -> String {
+    // a multi-objective run adds the hypervolume of its front (NaN for the other algorithms)
+    let hv = stats.iter().any(|h| !h.hypervolume.is_nan());
     let mut s = String::from(
-        "generation,evaluations,cache_hits,best_cost,gen_best,mean,median,worst,feasible,diversity,reseeded\n",
+        "generation,evaluations,cache_hits,best_cost,gen_best,mean,median,worst,feasible,diversity,reseeded",
     );
+    s.push_str(if hv { ",hypervolume\n" } else { "\n" });
     for h in stats {
         s.push_str(&format!(
-            "{},{},{},{:e},{:e},{:e},{:e},{:e},{},{:e},{}\n",
+            "{},{},{},{:e},{:e},{:e},{:e},{:e},{},{:e},{}",
             h.generation,
             h.evaluations,
             h.cache_hits,
@@ -424,6 +427,10 @@ fn history_csv(stats: &[GenerationStats]) -> String {
             h.diversity,
             h.reseeded
         ));
+        if hv {
+            s.push_str(&format!(",{:e}", h.hypervolume));
+        }
+        s.push('\n');
     }
     s
 }
@@ -900,6 +907,7 @@ pub fn run(a: Args) -> CliResult {
             plots,
             &pool,
             &engine.state.history,
+            &engine.pareto_front(),
         )?,
         Job::External { ext, problem } => finish_external(
             &dir,
@@ -934,6 +942,7 @@ fn finish(
     plots: bool,
     pool: &rayon::ThreadPool,
     history: &[GenerationStats],
+    front: &[mrtune::ga::Individual],
 ) -> Result<(), Failure> {
     let best = GainSet::from_result(run, problem, r);
     let base = GainSet::from_genome(run, problem, &problem.codec.base_genome(), r);
@@ -946,7 +955,7 @@ fn finish(
         let sens = mrtune::objective::sensitivity::sensitivity(problem, &r.best.genes);
         (tuned, rows, sens)
     });
-    let summary = super::report::summary_markdown(
+    let mut summary = super::report::summary_markdown(
         &best,
         &base,
         r,
@@ -954,6 +963,23 @@ fn finish(
         problem.genes(),
         Some((&baselines, &tuned)),
     );
+    // a multi-objective run: the front, its files, and the baselines in its objective space
+    let pareto = if run.objective.pareto.is_some() && !front.is_empty() {
+        let genomes: Vec<Vec<f64>> = front.iter().map(|i| i.genes.clone()).collect();
+        let (set, consts) = pool.install(|| {
+            (
+                mrtune::objective::run::ParetoSet::new(run, problem, &genomes, r),
+                super::pareto::constant_currents(&problem.evaluator, &run.rig),
+            )
+        });
+        super::pareto::write(dir, &set)?;
+        let mut marks = baselines.clone();
+        marks.extend(consts);
+        summary.push_str(&super::pareto::summary(&set, &marks));
+        Some((set, marks))
+    } else {
+        None
+    };
     write_atomic(&dir.join(SUMMARY), summary.as_bytes())?;
     let _ = writeln!(std::io::stdout(), "{summary}");
     let sens_json = serde_json::to_string_pretty(&sens).map_err(io)?;
@@ -967,6 +993,13 @@ fn finish(
             super::plots::run_plots(dir, problem, &best, &r.best.genes, history, &formats)
         })
         .map_err(|e| io(e.context("rendering plots")))?;
+        if let Some((set, marks)) = &pareto {
+            for ext in &formats {
+                let path = dir.join(format!("pareto.{ext}"));
+                super::pareto::plot(&path, set, marks)
+                    .map_err(|e| io(e.context(format!("rendering {}", path.display()))))?;
+            }
+        }
         let w = &run.objective.weights;
         if w.transmitted_rms > 0.0 || w.transmitted_peak > 0.0 {
             // an isolation objective: the transmissibility picture of the tuned controller

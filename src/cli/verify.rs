@@ -68,6 +68,28 @@ pub fn run(a: Args) -> CliResult {
             }
             continue;
         }
+        if super::pareto::is_pareto(path) {
+            // every member of a front, each like a best.json
+            match super::pareto::load(path) {
+                Ok(set) => {
+                    let mut all = true;
+                    for (k, m) in set.members.iter().enumerate() {
+                        match check(&format!("{}[{k}]", path.display()), m, a.rtol) {
+                            Ok(ok) => all &= ok,
+                            Err(e) => {
+                                fail(e, &mut errors);
+                                all = false;
+                            }
+                        }
+                    }
+                    if !all {
+                        regressions += 1;
+                    }
+                }
+                Err(e) => fail(e, &mut errors),
+            }
+            continue;
+        }
         let g = match load(path) {
             Ok(g) => g,
             Err(e) => {
@@ -75,54 +97,10 @@ pub fn run(a: Args) -> CliResult {
                 continue;
             }
         };
-        let now = match g.rescore() {
-            Ok(n) => n,
-            Err(e) => {
-                fail(input(anyhow!("{}: {e}", path.display())), &mut errors);
-                continue;
-            }
-        };
-        let diffs = compare(&g, &now);
-        let worst = diffs.iter().map(|d| d.rel).fold(0.0, f64::max);
-        let failed: Vec<_> = diffs
-            .iter()
-            .filter(|d| d.rel.is_nan() || d.rel > a.rtol)
-            .collect();
-        if g.mrtune_version != env!("CARGO_PKG_VERSION") {
-            eprintln!(
-                "note: {} was made by mrtune {}, this is {}",
-                path.display(),
-                g.mrtune_version,
-                env!("CARGO_PKG_VERSION")
-            );
-        }
-        if failed.is_empty() {
-            println!(
-                "ok    {}  ({:?}, {} metrics, largest relative difference {worst:.3e} <= {:.1e})",
-                path.display(),
-                g.controller,
-                diffs.len(),
-                a.rtol
-            );
-        } else {
-            regressions += 1;
-            println!(
-                "FAIL  {}  ({} of {} metrics beyond rtol {:.1e})",
-                path.display(),
-                failed.len(),
-                diffs.len(),
-                a.rtol
-            );
-            println!(
-                "      {:<40} {:>22} {:>22} {:>10}",
-                "metric", "recorded", "now", "rel"
-            );
-            for d in failed {
-                println!(
-                    "      {:<40} {:>22.15e} {:>22.15e} {:>10.3e}",
-                    d.what, d.recorded, d.now, d.rel
-                );
-            }
+        match check(&path.display().to_string(), &g, a.rtol) {
+            Ok(true) => {}
+            Ok(false) => regressions += 1,
+            Err(e) => fail(e, &mut errors),
         }
     }
     if let Some(e) = bad {
@@ -141,6 +119,54 @@ pub fn run(a: Args) -> CliResult {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Re-simulates one gain set and prints `ok` or `FAIL` with the metrics beyond `rtol`; true
+/// when every metric agrees.
+fn check(label: &str, g: &GainSet, a_rtol: f64) -> Result<bool, Failure> {
+    let now = g.rescore().map_err(|e| input(anyhow!("{label}: {e}")))?;
+    let diffs = compare(g, &now);
+    let worst = diffs.iter().map(|d| d.rel).fold(0.0, f64::max);
+    let failed: Vec<_> = diffs
+        .iter()
+        .filter(|d| d.rel.is_nan() || d.rel > a_rtol)
+        .collect();
+    if g.mrtune_version != env!("CARGO_PKG_VERSION") {
+        eprintln!(
+            "note: {} was made by mrtune {}, this is {}",
+            label,
+            g.mrtune_version,
+            env!("CARGO_PKG_VERSION")
+        );
+    }
+    if failed.is_empty() {
+        println!(
+            "ok    {}  ({:?}, {} metrics, largest relative difference {worst:.3e} <= {:.1e})",
+            label,
+            g.controller,
+            diffs.len(),
+            a_rtol
+        );
+    } else {
+        println!(
+            "FAIL  {}  ({} of {} metrics beyond rtol {:.1e})",
+            label,
+            failed.len(),
+            diffs.len(),
+            a_rtol
+        );
+        println!(
+            "      {:<40} {:>22} {:>22} {:>10}",
+            "metric", "recorded", "now", "rel"
+        );
+        for d in &failed {
+            println!(
+                "      {:<40} {:>22.15e} {:>22.15e} {:>10.3e}",
+                d.what, d.recorded, d.now, d.rel
+            );
+        }
+    }
+    Ok(failed.is_empty())
 }
 
 /// Whether a file is the `best.json` of a run with an external objective (`kind: "external"`).

@@ -136,6 +136,122 @@ pub struct ObjectiveConfig {
     pub weights: Weights,
     #[serde(default)]
     pub constraints: HardConstraints,
+    /// Objectives of a multi-objective (NSGA-II) run; J of `weights` stays the single cost.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pareto: Option<ParetoConfig>,
+}
+
+/// The `[pareto]` table: two to four terms to minimise, and the hypervolume's reference.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParetoConfig {
+    /// Names from [`PARETO_TERMS`], each averaged over the scenarios with their weights.
+    pub terms: Vec<String>,
+    /// Reference point of the hypervolume, one value per term (default 1 for every term: the
+    /// passive mount for a ratio, I_max for the current).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<Vec<f64>>,
+}
+
+/// The terms a `[pareto]` table may name. `rms_ratio` and `peak_ratio` are the mean over the
+/// three DOFs of RMS (peak) / passive; `.bounce`, `.pitch`, `.roll` pick one DOF; `current` is
+/// the mean coil current / I_max; `transmitted_rms_ratio` and `transmitted_peak_ratio` are
+/// RMS (peak) F_T / passive (spec §4.6).
+pub const PARETO_TERMS: [&str; 11] = [
+    "rms_ratio",
+    "rms_ratio.bounce",
+    "rms_ratio.pitch",
+    "rms_ratio.roll",
+    "peak_ratio",
+    "peak_ratio.bounce",
+    "peak_ratio.pitch",
+    "peak_ratio.roll",
+    "current",
+    "transmitted_rms_ratio",
+    "transmitted_peak_ratio",
+];
+
+impl ParetoConfig {
+    /// The reference point (configured or default).
+    pub fn reference_point(&self) -> Vec<f64> {
+        self.reference
+            .clone()
+            .unwrap_or_else(|| vec![1.0; self.terms.len()])
+    }
+
+    /// Checks the terms and the reference; the error names the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(2..=4).contains(&self.terms.len()) {
+            return Err(ConfigError::range(
+                "pareto.terms",
+                format!("{} terms", self.terms.len()),
+                "needs two to four terms",
+            ));
+        }
+        for (i, t) in self.terms.iter().enumerate() {
+            if !PARETO_TERMS.contains(&t.as_str()) {
+                return Err(ConfigError::range(
+                    format!("pareto.terms[{i}]"),
+                    format!("{t:?}"),
+                    &format!("is not one of {}", PARETO_TERMS.join(", ")),
+                ));
+            }
+            if self.terms[..i].contains(t) {
+                return Err(ConfigError::range(
+                    format!("pareto.terms[{i}]"),
+                    format!("{t:?}"),
+                    "is named twice",
+                ));
+            }
+        }
+        if let Some(r) = &self.reference {
+            if r.len() != self.terms.len() {
+                return Err(ConfigError::range(
+                    "pareto.reference",
+                    format!("{} values", r.len()),
+                    "needs one value per term",
+                ));
+            }
+            for (i, x) in r.iter().enumerate() {
+                if !x.is_finite() {
+                    return Err(ConfigError::range(
+                        format!("pareto.reference[{i}]"),
+                        x,
+                        "must be finite",
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One scenario's value of a Pareto term.
+fn term_value(term: &str, m: &Metrics, passive: &Metrics, i_max: f64) -> f64 {
+    let dof = |name: &str| match name {
+        "bounce" => Some(0),
+        "pitch" => Some(1),
+        "roll" => Some(2),
+        _ => None,
+    };
+    let (base, sub) = term.split_once('.').unwrap_or((term, ""));
+    match base {
+        "rms_ratio" | "peak_ratio" => {
+            let (x, p) = if base == "rms_ratio" {
+                (m.rms, passive.rms)
+            } else {
+                (m.peak, passive.peak)
+            };
+            match dof(sub) {
+                Some(d) => ratio(x[d], p[d]),
+                None => (ratio(x[0], p[0]) + ratio(x[1], p[1]) + ratio(x[2], p[2])) / 3.0,
+            }
+        }
+        "current" => m.mean_current_a / i_max,
+        "transmitted_rms_ratio" => ratio(m.transmitted_rms_n, passive.transmitted_rms_n),
+        "transmitted_peak_ratio" => ratio(m.transmitted_peak_n, passive.transmitted_peak_n),
+        _ => f64::NAN,
+    }
 }
 
 impl ObjectiveConfig {
@@ -220,6 +336,9 @@ impl ObjectiveConfig {
         if let Some(b) = self.constraints.max_force_tracking_rms_n {
             pos("constraints.max_force_tracking_rms_n".into(), b)?;
         }
+        if let Some(p) = &self.pareto {
+            p.validate()?;
+        }
         Ok(())
     }
 
@@ -277,6 +396,9 @@ pub struct Score {
     pub failure: Option<String>,
     /// Per-scenario cost J_s.
     pub scenario_costs: Vec<f64>,
+    /// The `[pareto]` terms (scenario-weighted means; +∞ for a diverged candidate), empty
+    /// without a `[pareto]` table.
+    pub objectives: Vec<f64>,
     pub reports: Vec<ScenarioReport>,
 }
 
@@ -472,11 +594,30 @@ impl Evaluator {
         } else {
             self.aggregate(&costs)
         };
+        let objectives = match &self.objective.pareto {
+            None => Vec::new(),
+            Some(_) if failure.is_some() => vec![f64::INFINITY; self.pareto_terms().len()],
+            Some(pc) => pc
+                .terms
+                .iter()
+                .map(|t| {
+                    let (mut num, mut den) = (0.0, 0.0);
+                    for (p, out) in self.prepared.iter().zip(runs) {
+                        if let Ok(m) = out {
+                            num += p.weight * term_value(t, m, &p.passive, self.i_max);
+                            den += p.weight;
+                        }
+                    }
+                    num / den
+                })
+                .collect(),
+        };
         Score {
             cost,
             violation,
             failure,
             scenario_costs: costs,
+            objectives,
             reports,
         }
     }
@@ -499,6 +640,11 @@ impl Evaluator {
                 num / den
             }
         }
+    }
+
+    /// The `[pareto]` terms (empty without the table).
+    pub fn pareto_terms(&self) -> &[String] {
+        self.objective.pareto.as_ref().map_or(&[], |p| &p.terms)
     }
 
     /// Labels of the scenarios, in order.
@@ -628,7 +774,7 @@ pub fn report_of(score: &Score, labels: &[String]) -> Report {
 fn evaluation_of(s: Score, labels: &[String]) -> Evaluation {
     Evaluation {
         cost: s.cost,
-        objectives: Vec::new(),
+        objectives: s.objectives.clone(),
         violation: s.violation,
         report: report_of(&s, labels),
         failure: s.failure,
@@ -654,6 +800,14 @@ impl Problem for TuningProblem {
             .into_iter()
             .map(|s| evaluation_of(s, &labels))
             .collect()
+    }
+
+    fn reference_point(&self) -> Option<Vec<f64>> {
+        self.evaluator
+            .objective
+            .pareto
+            .as_ref()
+            .map(ParetoConfig::reference_point)
     }
 
     fn fingerprint(&self) -> String {

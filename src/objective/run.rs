@@ -428,10 +428,98 @@ pub struct ObjectiveValue {
     pub feasible: bool,
     /// Per-scenario cost J_s, in scenario order.
     pub scenario_costs: Vec<f64>,
+    /// The `[pareto]` terms of a multi-objective run, in the objective file's order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub objectives: Vec<f64>,
 }
 
 /// Format tag of `best.json`.
 pub const GAIN_SET_FORMAT: u32 = 1;
+
+/// Format tag of `pareto.json`.
+pub const PARETO_FORMAT: u32 = 1;
+
+/// The front of a multi-objective run (`pareto.json`): every feasible non-dominated gain set,
+/// each a complete gain set that verifies and exports like `best.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ParetoSet {
+    pub format: u32,
+    /// Always `"pareto"` (tells the file from a `best.json`).
+    pub kind: String,
+    /// The objective file's `[pareto]` terms; member k's values are
+    /// `members[k].objective.objectives`.
+    pub terms: Vec<String>,
+    /// The hypervolume's reference point and the front's hypervolume against it.
+    pub reference: Vec<f64>,
+    pub hypervolume: f64,
+    /// Index of the knee point ([`knee`]).
+    pub knee: usize,
+    /// Ordered by the first term (then the next ones).
+    pub members: Vec<GainSet>,
+}
+
+/// The knee of a front: objectives normalised to [0, 1] over the front (a constant objective
+/// counts 0), then the member closest (Euclidean) to the ideal point, the origin; ties go to
+/// the lower index. It is the balanced compromise when every term matters equally per unit of
+/// its range on the front.
+pub fn knee(objectives: &[Vec<f64>]) -> usize {
+    let m = objectives.first().map_or(0, |o| o.len());
+    let (mut lo, mut hi) = (vec![f64::INFINITY; m], vec![f64::NEG_INFINITY; m]);
+    for o in objectives {
+        for j in 0..m {
+            lo[j] = lo[j].min(o[j]);
+            hi[j] = hi[j].max(o[j]);
+        }
+    }
+    let mut best = (0, f64::INFINITY);
+    for (k, o) in objectives.iter().enumerate() {
+        let d: f64 = (0..m)
+            .map(|j| {
+                let span = hi[j] - lo[j];
+                let x = if span > 0.0 {
+                    (o[j] - lo[j]) / span
+                } else {
+                    0.0
+                };
+                x * x
+            })
+            .sum();
+        if d < best.1 {
+            best = (k, d);
+        }
+    }
+    best.0
+}
+
+impl ParetoSet {
+    /// The gain sets of the front `front` (genomes), with their hypervolume and knee.
+    pub fn new(
+        run: &ResolvedRun,
+        problem: &TuningProblem,
+        front: &[Vec<f64>],
+        r: &GaResult,
+    ) -> Self {
+        let members: Vec<GainSet> = front
+            .iter()
+            .map(|g| GainSet::from_genome(run, problem, g, r))
+            .collect();
+        let objs: Vec<Vec<f64>> = members
+            .iter()
+            .map(|m| m.objective.objectives.clone())
+            .collect();
+        let pc = run.objective.pareto.clone();
+        let reference = pc.as_ref().map_or(Vec::new(), |p| p.reference_point());
+        ParetoSet {
+            format: PARETO_FORMAT,
+            kind: "pareto".into(),
+            terms: pc.map_or(Vec::new(), |p| p.terms),
+            hypervolume: crate::ga::nsga2::hypervolume(&objs, &reference),
+            reference,
+            knee: knee(&objs),
+            members,
+        }
+    }
+}
 
 /// A tuned gain set with everything needed to re-simulate it (`best.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -474,6 +562,7 @@ fn value_of(name: &str, s: Score) -> (ObjectiveValue, Vec<ScenarioReport>) {
             violation: s.violation,
             feasible: s.violation == 0.0 && s.cost.is_finite(),
             scenario_costs: s.scenario_costs,
+            objectives: s.objectives,
         },
         s.reports,
     )
@@ -618,6 +707,22 @@ pub fn compare(g: &GainSet, now: &(ObjectiveValue, Vec<ScenarioReport>)) -> Vec<
         g.objective.violation,
         now.0.violation,
     );
+    for (k, (a, b)) in g
+        .objective
+        .objectives
+        .iter()
+        .zip(&now.0.objectives)
+        .enumerate()
+    {
+        push(format!("objective.objectives[{k}]"), *a, *b);
+    }
+    if g.objective.objectives.len() != now.0.objectives.len() {
+        push(
+            "objective count".into(),
+            g.objective.objectives.len() as f64,
+            now.0.objectives.len() as f64,
+        );
+    }
     if g.scenarios.len() != now.1.len() {
         push(
             "scenario count".into(),
