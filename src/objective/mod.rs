@@ -193,7 +193,7 @@ impl ParetoConfig {
                 return Err(ConfigError::range(
                     format!("pareto.terms[{i}]"),
                     format!("{t:?}"),
-                    &format!("is not one of {}", PARETO_TERMS.join(", ")),
+                    format!("is not one of {}", PARETO_TERMS.join(", ")),
                 ));
             }
             if self.terms[..i].contains(t) {
