@@ -934,6 +934,7 @@ pub fn run(a: Args) -> CliResult {
 }
 
 /// Writes best.json, summary.md and the plots, and prints the summary table.
+#[allow(clippy::too_many_arguments)]
 fn finish(
     dir: &Path,
     run: &ResolvedRun,
