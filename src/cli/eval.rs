@@ -146,8 +146,13 @@ pub fn genome_of(req: &Value, genes: &GeneSet, base: &[f64]) -> Result<Vec<f64>,
 
 /// The answer line of one evaluation.
 pub fn answer(id: &Value, e: &Evaluation) -> Value {
-    json!({"id": id, "cost": e.cost, "feasible": e.is_feasible(), "violation": e.violation,
-           "metrics": e.report, "failure": e.failure, "error": null})
+    let mut v = json!({"id": id, "cost": e.cost, "feasible": e.is_feasible(), "violation": e.violation,
+           "metrics": e.report, "failure": e.failure, "error": null});
+    if !e.objectives.is_empty() {
+        // a `[pareto]` objective: its terms, in the objective file's order
+        v["objectives"] = json!(e.objectives);
+    }
+    v
 }
 
 pub fn run(a: Args) -> CliResult {

@@ -31,6 +31,13 @@ pub struct Nsga2State {
     /// Parents in unit coordinates with their evaluations (empty before generation 0 is told).
     pub parents: Vec<Vec<f64>>,
     pub parent_evals: Vec<Evaluation>,
+    /// Every feasible non-dominated point evaluated so far (genomes, evaluations),
+    /// distinct genomes in the order found: the front `pareto.json` reports. Survival keeps
+    /// only N, and its crowding cut can drop members of the front; the archive keeps them.
+    #[serde(default)]
+    pub archive: Vec<Vec<f64>>,
+    #[serde(default)]
+    pub archive_evals: Vec<Evaluation>,
 }
 
 /// Deb's constrained domination: a feasible point dominates an infeasible one, of two
@@ -211,6 +218,19 @@ impl Nsga2State {
         self.offspring(engine, n, seed, generation)
     }
 
+    /// Adds the feasible members of a told batch (genomes) to the archive and keeps its first
+    /// front.
+    pub fn update_archive(&mut self, genomes: &[Vec<f64>], evals: &[Evaluation]) {
+        let (u, e) = insert_front(
+            std::mem::take(&mut self.archive),
+            std::mem::take(&mut self.archive_evals),
+            genomes.iter().cloned(),
+            evals.iter().cloned(),
+        );
+        self.archive = u;
+        self.archive_evals = e;
+    }
+
     fn offspring(&self, engine: &Engine, n: usize, seed: u64, generation: u64) -> Vec<Vec<f64>> {
         let np = self.parents.len();
         let (rank, crowd) = rank_and_crowding(&self.parent_evals);
@@ -270,41 +290,37 @@ impl Engine {
         let units: Vec<Vec<f64>> = self.state.genomes.iter().map(|g| self.units(g)).collect();
         let n = self.config.population;
         let evals = std::mem::take(&mut self.state.evals);
+        st.update_archive(&self.state.genomes, &evals);
         let kids = st.next(self, units, &evals, n, seed, gen_next);
         self.state.evals = evals;
         self.state.algo = AlgoState::Nsga2(st);
         self.next_generation(kids);
     }
 
-    /// The feasible non-dominated individuals among the NSGA-II parents and the current
-    /// evaluated generation, without duplicate genomes, ordered by the first objective (then
-    /// the next ones). Empty for other algorithms or before the first generation is told.
+    /// The feasible non-dominated individuals among everything NSGA-II evaluated (its archive
+    /// and the current evaluated generation), without duplicate genomes, ordered by the first
+    /// objective (then the next ones). Empty for other algorithms.
     pub fn pareto_front(&self) -> Vec<Individual> {
-        let mut genomes: Vec<Vec<f64>> = Vec::new();
-        let mut evals: Vec<Evaluation> = Vec::new();
+        let (mut front, mut front_evals) = (Vec::new(), Vec::new());
         if let AlgoState::Nsga2(st) = &self.state.algo {
-            let base: Vec<f64> = self.genes.genes.iter().map(|g| g.midpoint()).collect();
-            let nf = self.free.len();
-            for (u, e) in st.parents.iter().zip(&st.parent_evals) {
-                genomes.push(self.child(&base, u, &vec![true; nf]));
-                evals.push(e.clone());
-            }
+            front.clone_from(&st.archive);
+            front_evals.clone_from(&st.archive_evals);
+        } else if !matches!(self.config.algorithm, super::engine::Algorithm::Nsga2(_)) {
+            return Vec::new();
         }
-        if self.state.evals.len() == self.state.genomes.len() {
-            genomes.extend(self.state.genomes.iter().cloned());
-            evals.extend(self.state.evals.iter().cloned());
-        }
-        let mut out: Vec<Individual> = Vec::new();
-        if let Some(first) = fronts(&evals).first() {
-            for &i in first {
-                if evals[i].is_feasible() && !out.iter().any(|o| o.genes == genomes[i]) {
-                    out.push(Individual {
-                        genes: genomes[i].clone(),
-                        eval: evals[i].clone(),
-                    });
-                }
-            }
-        }
+        let told = self.state.evals.len() == self.state.genomes.len();
+        let n = if told { self.state.genomes.len() } else { 0 };
+        let (g, e) = insert_front(
+            front,
+            front_evals,
+            self.state.genomes[..n].iter().cloned(),
+            self.state.evals[..n].iter().cloned(),
+        );
+        let mut out: Vec<Individual> = g
+            .into_iter()
+            .zip(e)
+            .map(|(genes, eval)| Individual { genes, eval })
+            .collect();
         out.sort_by(|a, b| {
             let (x, y) = (&a.eval.objectives, &b.eval.objectives);
             for (p, q) in x.iter().zip(y) {
@@ -317,6 +333,39 @@ impl Engine {
         });
         out
     }
+}
+
+/// The feasible, non-dominated, distinct members of a set, in their order (a member that a
+/// later one dominates leaves; one dominated on arrival never enters). Linear per member.
+/// `u`, `e` must already be such a front; the new members are inserted into it.
+fn insert_front<T: PartialEq>(
+    mut u: Vec<T>,
+    mut e: Vec<Evaluation>,
+    items: impl Iterator<Item = T>,
+    evals: impl Iterator<Item = Evaluation>,
+) -> (Vec<T>, Vec<Evaluation>) {
+    for (x, ev) in items.zip(evals) {
+        if !ev.is_feasible() || u.contains(&x) {
+            continue;
+        }
+        if e.iter()
+            .any(|a| pareto_dominates(&a.objectives, &ev.objectives))
+        {
+            continue;
+        }
+        let mut k = 0;
+        while k < e.len() {
+            if pareto_dominates(&ev.objectives, &e[k].objectives) {
+                u.remove(k);
+                e.remove(k);
+            } else {
+                k += 1;
+            }
+        }
+        u.push(x);
+        e.push(ev);
+    }
+    (u, e)
 }
 
 /// Exact hypervolume dominated by `points` (minimisation) and bounded by `reference`; points

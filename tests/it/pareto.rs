@@ -59,16 +59,16 @@ fn hv_history(e: &Engine) -> Vec<u64> {
         .collect()
 }
 
-/// Population 100, 100 generations (10 000 evaluations), seeds 0..10. Measured fractions of the
-/// optimal hypervolume (README, "Pareto fronts"): ZDT1 0.954–0.971, BNH 0.9945–0.9957, ZDT2
-/// 0.875–0.919 on seven seeds, while three seeds (1, 2 and 8) lose the front's extent early and
-/// end at 0.23–0.43, NSGA-II's known weakness on ZDT2's concave front. The bounds sit below
-/// the measured worst cases.
+/// Population 100, 100 generations (10 000 evaluations), seeds 0..10, the front of everything
+/// evaluated. Measured fractions of the optimal hypervolume (README, "Pareto fronts"): ZDT1
+/// 0.955–0.972, BNH 0.9995–0.9996, ZDT2 0.876–0.920 on seven seeds, while three seeds (1, 2
+/// and 8) lose the front's extent early and end at 0.23–0.43 (NSGA-II's known weakness on
+/// ZDT2's concave front). The bounds sit below the measured worst cases.
 #[test]
 fn nsga2_reaches_known_hypervolume_fractions() {
     for (f, dim, worst, good_seeds) in [
         (MultiFunction::Zdt1, 30, 0.94, 10),
-        (MultiFunction::Bnh, 2, 0.99, 10),
+        (MultiFunction::Bnh, 2, 0.999, 10),
         (MultiFunction::Zdt2, 30, 0.85, 7),
     ] {
         let p = MultiProblem::new(f, dim);
@@ -167,4 +167,174 @@ fn nsga2_refuses_a_polish_and_restarts() {
     let mut c = config(3, 5);
     c.polish = None;
     assert!(c.validate().unwrap_err().to_string().contains("population"));
+}
+
+/// configs/pareto_pid.toml made small: population 16, `generations`, no plots.
+fn pareto_config(dir: &std::path::Path, generations: u64) -> std::path::PathBuf {
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let t = std::fs::read_to_string(root.join("configs/pareto_pid.toml")).unwrap();
+    let obj = root.join("objectives/pareto_rms_current.toml");
+    let t = t
+        .replace(
+            "\"../objectives/pareto_rms_current.toml\"",
+            &format!("{:?}", obj.to_str().unwrap()),
+        )
+        .replace("population = 40", "population = 16")
+        .replace(
+            "max_evaluations = 1200",
+            &format!("max_generations = {generations}"),
+        )
+        .replace("plots = true", "plots = false");
+    let p = dir.join("pareto.toml");
+    std::fs::write(&p, t).unwrap();
+    p
+}
+
+fn tune(cfg: &std::path::Path, out: &std::path::Path) -> std::process::Output {
+    super::cli::run(&[
+        "tune",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
+/// A multi-objective run writes its front; `verify` passes on every member and fails on a
+/// member whose recorded metric was changed; `export` picks the knee or an index.
+#[test]
+fn tune_writes_a_front_that_verifies_and_exports() {
+    use super::cli::{run, stderr};
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = pareto_config(tmp.path(), 6);
+    let out = tmp.path().join("r");
+    let o = tune(&cfg, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("pareto.json")).unwrap()).unwrap();
+    let n = set["members"].as_array().unwrap().len();
+    assert!(n >= 3, "{n} members");
+    let csv = std::fs::read_to_string(out.join("pareto.csv")).unwrap();
+    assert_eq!(csv.lines().count(), n + 1);
+    assert!(csv.starts_with("index,knee,rms_ratio,current,cost,kp,ki,kd"));
+    let hist = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    assert!(hist.lines().next().unwrap().ends_with(",hypervolume"));
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(summary.contains("## Pareto front") && summary.contains("(knee)"));
+    // the front: non-dominated, ordered by the first term
+    let objs: Vec<Vec<f64>> = set["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            m["objective"]["objectives"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        })
+        .collect();
+    for a in &objs {
+        for b in &objs {
+            assert!(
+                !mrtune::ga::nsga2::pareto_dominates(a, b),
+                "{a:?} dominates {b:?}"
+            );
+        }
+    }
+    assert!(objs.windows(2).all(|w| w[0][0] <= w[1][0]));
+    let path = out.join("pareto.json");
+    let o = run(&["verify", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ok = String::from_utf8_lossy(&o.stdout).matches("ok    ").count();
+    assert_eq!(ok, n);
+    // one recorded metric changed: that member fails, exit 1
+    let mut bad = set.clone();
+    let r = &mut bad["members"][n / 2]["scenarios"][0]["rms"]["bounce"];
+    *r = serde_json::json!(r.as_f64().unwrap() * 1.01);
+    let bad_path = tmp.path().join("bad.json");
+    std::fs::write(&bad_path, serde_json::to_string(&bad).unwrap()).unwrap();
+    let o = run(&["verify", bad_path.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains(&format!("bad.json[{}]", n / 2)) && text.contains("FAIL"));
+    // export: the knee, an index, and the errors
+    let knee = set["knee"].as_u64().unwrap() as usize;
+    let o = run(&[
+        "export",
+        path.to_str().unwrap(),
+        "--format",
+        "json",
+        "--pick",
+        "knee",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let g: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for p in set["members"][knee]["parameters"].as_array().unwrap() {
+        let name = p["name"].as_str().unwrap();
+        assert_eq!(g["parameters"][name]["value"], p["value"], "{name}");
+    }
+    let o = run(&[
+        "export",
+        path.to_str().unwrap(),
+        "--format",
+        "csv",
+        "--index",
+        "0",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for (args, what) in [
+        (vec!["--format", "csv"], "--pick knee"),
+        (vec!["--format", "csv", "--index", "999"], "--index 999"),
+    ] {
+        let mut a = vec!["export", path.to_str().unwrap()];
+        a.extend(args);
+        let o = run(&a);
+        assert_eq!(o.status.code(), Some(2));
+        assert!(stderr(&o).contains(what), "{}", stderr(&o));
+    }
+}
+
+/// A multi-objective run killed with SIGKILL and resumed ends with the same front, history and
+/// evaluations, byte for byte.
+#[test]
+fn killed_and_resumed_pareto_run_ends_byte_identical() {
+    use super::cli::{mrtune, run, stderr};
+    use std::process::Stdio;
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = pareto_config(tmp.path(), 30);
+    let full = tmp.path().join("full");
+    let o = tune(&cfg, &full);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let cut = tmp.path().join("cut");
+    let mut child = mrtune()
+        .args([
+            "tune",
+            cfg.to_str().unwrap(),
+            "--out",
+            cut.to_str().unwrap(),
+        ])
+        .stderr(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    super::tune::wait_for_progress(&cut, 6, &mut child);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!cut.join("pareto.json").exists(), "killed before the end");
+    let o = run(&["tune", "--resume", cut.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in [
+        "pareto.json",
+        "pareto.csv",
+        "history.csv",
+        "evaluations.jsonl",
+    ] {
+        let (a, b) = (
+            std::fs::read_to_string(full.join(f)).unwrap(),
+            std::fs::read_to_string(cut.join(f)).unwrap(),
+        );
+        // the recorded folder path differs; nothing else may
+        assert!(a == b, "{f} after kill + resume");
+    }
 }

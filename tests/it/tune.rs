@@ -195,7 +195,7 @@ fn longer(dir: &Path) -> PathBuf {
 }
 
 /// Waits until the run has written a checkpoint and at least `rows` history rows.
-fn wait_for_progress(dir: &Path, rows: usize, child: &mut std::process::Child) {
+pub fn wait_for_progress(dir: &Path, rows: usize, child: &mut std::process::Child) {
     let t0 = Instant::now();
     loop {
         let n = std::fs::read_to_string(dir.join("history.csv")).map_or(0, |h| h.lines().count());
