@@ -14,7 +14,7 @@ as an upper bound for pymoo, also the non-dominated set of every point it evalua
 pymoo works on the genome in unit coordinates, mapped as mrtune maps them (linear, or log for
 `ki`), so both search the same space. Needs `cargo build --release` (or MRTUNE=path).
 """
-import argparse, json, math, os, re, statistics, subprocess, tempfile
+import argparse, csv, json, math, os, re, statistics, subprocess, tempfile
 
 import numpy as np
 from pymoo.algorithms.moo.nsga2 import NSGA2
@@ -53,9 +53,11 @@ def hv2(points, ref=REF):
 def mrtune_run(cfg, tmp, seed):
     out = os.path.join(tmp, f"mrtune-s{seed}")
     subprocess.run([B, "tune", cfg, "--out", out], check=True, capture_output=True)
+    # the whole front found: history.csv's last hypervolume (pareto.json reports a thinned
+    # selection of at most `[pareto] members` of it)
+    rows = list(csv.DictReader(open(os.path.join(out, "history.csv"))))
     front = json.load(open(os.path.join(out, "pareto.json")))
-    pts = [m["objective"]["objectives"] for m in front["members"]]
-    return hv2(pts), len(pts)
+    return float(rows[-1]["hypervolume"]), front["front_size"]
 
 
 class Tuning(Problem):

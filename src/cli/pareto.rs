@@ -105,8 +105,9 @@ pub fn summary(set: &ParetoSet, baselines: &[(String, Score)]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "\n## Pareto front ({} members, hypervolume {:.6} against reference {:?})\n",
+        "\n## Pareto front ({} of {} members, hypervolume {:.6} against reference {:?})\n",
         set.members.len(),
+        set.front_size,
         set.hypervolume,
         set.reference
     );
@@ -326,14 +327,23 @@ where
             )
             .map_err(err)?;
         let red = RGBColor(214, 39, 40);
+        // baselines at the same point share one label
+        let mut marks: Vec<((f64, f64), Vec<&str>)> = Vec::new();
         for (name, o) in base.iter().filter(|(n, _)| !n.starts_with("constant ")) {
+            let p = (o[a], o[b]);
+            match marks.iter_mut().find(|(q, _)| *q == p) {
+                Some((_, names)) => names.push(name),
+                None => marks.push((p, vec![name])),
+            }
+        }
+        for (p, names) in &marks {
             chart
-                .draw_series(std::iter::once(Cross::new((o[a], o[b]), 6, red)))
+                .draw_series(std::iter::once(Cross::new(*p, 6, red)))
                 .map_err(err)?;
             chart
                 .draw_series(std::iter::once(Text::new(
-                    name.to_string(),
-                    (o[a], o[b]),
+                    names.join(" = "),
+                    *p,
                     ("sans-serif", 11).into_font(),
                 )))
                 .map_err(err)?;

@@ -966,10 +966,9 @@ fn finish(
     );
     // a multi-objective run: the front, its files, and the baselines in its objective space
     let pareto = if run.objective.pareto.is_some() && !front.is_empty() {
-        let genomes: Vec<Vec<f64>> = front.iter().map(|i| i.genes.clone()).collect();
         let (set, consts) = pool.install(|| {
             (
-                mrtune::objective::run::ParetoSet::new(run, problem, &genomes, r),
+                mrtune::objective::run::ParetoSet::new(run, problem, front, r),
                 super::pareto::constant_currents(&problem.evaluator, &run.rig),
             )
         });

@@ -368,6 +368,26 @@ fn insert_front<T: PartialEq>(
     (u, e)
 }
 
+/// At most `k` members of a front, thinned by crowding: while it is too large, the member with
+/// the smallest crowding distance leaves (ties: the later one), so the extremes stay and the
+/// rest stays spread. Returns the kept indices in their order.
+pub fn thin(evals: &[Evaluation], k: usize) -> Vec<usize> {
+    let mut keep: Vec<usize> = (0..evals.len()).collect();
+    while keep.len() > k.max(2) {
+        let sub: Vec<Evaluation> = keep.iter().map(|&i| evals[i].clone()).collect();
+        let idx: Vec<usize> = (0..sub.len()).collect();
+        let c = crowding(&sub, &idx);
+        let mut worst = 0;
+        for j in 1..c.len() {
+            if c[j] <= c[worst] {
+                worst = j;
+            }
+        }
+        keep.remove(worst);
+    }
+    keep
+}
+
 /// Exact hypervolume dominated by `points` (minimisation) and bounded by `reference`; points
 /// not strictly better than the reference in every objective add nothing.
 pub fn hypervolume(points: &[Vec<f64>], reference: &[f64]) -> f64 {

@@ -151,6 +151,14 @@ pub struct ParetoConfig {
     /// passive mount for a ratio, I_max for the current).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reference: Option<Vec<f64>>,
+    /// Most members `pareto.json` reports (default 40): a front found by a long run can hold
+    /// hundreds of points, and it is thinned by crowding distance (the extremes stay).
+    #[serde(default = "default_members")]
+    pub members: usize,
+}
+
+fn default_members() -> usize {
+    40
 }
 
 /// The terms a `[pareto]` table may name. `rms_ratio` and `peak_ratio` are the mean over the
@@ -181,6 +189,13 @@ impl ParetoConfig {
 
     /// Checks the terms and the reference; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.members < 2 {
+            return Err(ConfigError::range(
+                "pareto.members",
+                self.members,
+                "must be >= 2",
+            ));
+        }
         if !(2..=4).contains(&self.terms.len()) {
             return Err(ConfigError::range(
                 "pareto.terms",

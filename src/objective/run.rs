@@ -454,6 +454,9 @@ pub struct ParetoSet {
     pub hypervolume: f64,
     /// Index of the knee point ([`knee`]).
     pub knee: usize,
+    /// Size of the whole front found; `members` holds at most `[pareto] members` of it,
+    /// thinned by crowding distance ([`crate::ga::nsga2::thin`]).
+    pub front_size: usize,
     /// Ordered by the first term (then the next ones).
     pub members: Vec<GainSet>,
 }
@@ -492,16 +495,19 @@ pub fn knee(objectives: &[Vec<f64>]) -> usize {
 }
 
 impl ParetoSet {
-    /// The gain sets of the front `front` (genomes), with their hypervolume and knee.
+    /// The gain sets of the front `front` (thinned to `[pareto] members`), with their
+    /// hypervolume and knee.
     pub fn new(
         run: &ResolvedRun,
         problem: &TuningProblem,
-        front: &[Vec<f64>],
+        front: &[crate::ga::Individual],
         r: &GaResult,
     ) -> Self {
-        let members: Vec<GainSet> = front
-            .iter()
-            .map(|g| GainSet::from_genome(run, problem, g, r))
+        let evals: Vec<crate::ga::Evaluation> = front.iter().map(|i| i.eval.clone()).collect();
+        let cap = run.objective.pareto.as_ref().map_or(40, |p| p.members);
+        let members: Vec<GainSet> = crate::ga::nsga2::thin(&evals, cap)
+            .into_iter()
+            .map(|k| GainSet::from_genome(run, problem, &front[k].genes, r))
             .collect();
         let objs: Vec<Vec<f64>> = members
             .iter()
@@ -516,6 +522,7 @@ impl ParetoSet {
             hypervolume: crate::ga::nsga2::hypervolume(&objs, &reference),
             reference,
             knee: knee(&objs),
+            front_size: front.len(),
             members,
         }
     }
