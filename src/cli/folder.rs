@@ -83,6 +83,10 @@ pub fn is_run_file(name: &str) -> bool {
         "reductions.svg",
         super::html_report::REPORT,
         "sensitivity.json",
+        super::pareto::PARETO_JSON,
+        super::pareto::PARETO_CSV,
+        "pareto.png",
+        "pareto.svg",
     ];
     if FIXED.contains(&name) {
         return true;

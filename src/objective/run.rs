@@ -317,6 +317,12 @@ impl ResolvedExternal {
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if matches!(self.ga.algorithm, crate::ga::Algorithm::Nsga2(_)) {
+            return Err(ConfigError::Invalid {
+                key: "optimizer".into(),
+                what: "NSGA-II needs a simulator objective with a [pareto] table; an external objective returns one cost".into(),
+            });
+        }
         self.external.validate()?;
         self.output.validate()?;
         self.ga.validate().map_err(|e| ConfigError::Invalid {
@@ -361,6 +367,17 @@ impl ResolvedRun {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.rig.validate()?;
         self.objective.validate()?;
+        if matches!(self.ga.algorithm, crate::ga::Algorithm::Nsga2(_))
+            && self.objective.pareto.is_none()
+        {
+            return Err(ConfigError::Invalid {
+                key: "optimizer".into(),
+                what: format!(
+                    "NSGA-II minimises the terms of the objective's [pareto] table, and objective `{}` has none (see objectives/pareto_rms_current.toml)",
+                    self.objective.name
+                ),
+            });
+        }
         self.output.validate()?;
         self.ga.validate().map_err(|e| ConfigError::Invalid {
             key: "ga".into(),

@@ -338,3 +338,18 @@ fn killed_and_resumed_pareto_run_ends_byte_identical() {
         assert!(a == b, "{f} after kill + resume");
     }
 }
+
+/// NSGA-II on an objective without `[pareto]` is refused before anything is written.
+#[test]
+fn nsga2_without_pareto_terms_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = super::tune::quick(tmp.path(), "q.toml", |t| {
+        format!("{t}\n[optimizer]\nkind = \"nsga2\"\n")
+    });
+    let out = tmp.path().join("r");
+    let o = tune(&cfg, &out);
+    assert_eq!(o.status.code(), Some(2));
+    let e = super::cli::stderr(&o);
+    assert!(e.contains("[pareto]"), "{e}");
+    assert!(!out.join("history.csv").exists());
+}
