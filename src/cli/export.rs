@@ -95,6 +95,33 @@ fn num(x: f64) -> String {
 }
 
 pub fn run(a: Args) -> CliResult {
+    if super::pareto::is_external_pareto(&a.gainset) {
+        use anyhow::anyhow;
+        let set = super::pareto::load_external(&a.gainset)?;
+        let n = set.members.len();
+        let k = match (a.index, a.pick) {
+            (Some(k), _) if k < n => k,
+            (Some(k), _) => {
+                return Err(super::input(anyhow!(
+                    "--index {k}: {} has {n} members (0..{})",
+                    a.gainset.display(),
+                    n - 1
+                )))
+            }
+            (None, Some(Pick::Knee)) => set.knee,
+            (None, None) => {
+                return Err(super::input(anyhow!(
+                    "{} is a Pareto front of {n} members: choose one with --index K (0..{}) or --pick knee",
+                    a.gainset.display(),
+                    n - 1
+                )))
+            }
+        };
+        let g: super::verify::ExternalGainSet = serde_json::from_value(set.members[k].clone())
+            .map_err(|e| super::input(anyhow!("{}[{k}]: {e}", a.gainset.display())))?;
+        let text = render_external(&g, a.format).map_err(|e| super::input(anyhow!(e)))?;
+        return write_out(&a, &text);
+    }
     if super::verify::is_external(&a.gainset) {
         let g = super::verify::load_external(&a.gainset)?;
         let text = render_external(&g, a.format).map_err(|e| super::input(anyhow::anyhow!(e)))?;

@@ -359,7 +359,11 @@ impl CommandProblem {
             match self.attempt(&mut slot, genome) {
                 Attempt::Answer(v) => {
                     self.answered.store(true, Ordering::SeqCst);
-                    return to_evaluation(&v);
+                    let mut e = to_evaluation(&v);
+                    if let Some(p) = &self.cfg.pareto {
+                        pareto_terms(&mut e, &p.terms);
+                    }
+                    return e;
                 }
                 Attempt::Cancelled => return Evaluation::failed(1.0, "cancelled"),
                 Attempt::Broken(why) => {
@@ -437,9 +441,37 @@ pub fn to_evaluation(v: &serde_json::Value) -> Evaluation {
     }
 }
 
+/// The Pareto terms of an answer from its metrics; a feasible answer without one of them is
+/// a failed candidate that names the metric.
+fn pareto_terms(e: &mut Evaluation, terms: &[String]) {
+    if e.failure.is_some() {
+        e.objectives = vec![f64::INFINITY; terms.len()];
+        return;
+    }
+    let mut out = Vec::with_capacity(terms.len());
+    for t in terms {
+        match e.report.get(t) {
+            Some(&x) if x.is_finite() || !e.is_feasible() => out.push(x),
+            _ => {
+                *e = Evaluation::failed(
+                    1.0,
+                    format!("worker answer has no finite metric `{t}` (objective.pareto.terms)"),
+                );
+                e.objectives = vec![f64::INFINITY; terms.len()];
+                return;
+            }
+        }
+    }
+    e.objectives = out;
+}
+
 impl Problem for CommandProblem {
     fn genes(&self) -> &GeneSet {
         &self.genes
+    }
+
+    fn reference_point(&self) -> Option<Vec<f64>> {
+        self.cfg.pareto.as_ref().map(|p| p.reference.clone())
     }
 
     fn evaluate(&self, genome: &[f64]) -> Evaluation {

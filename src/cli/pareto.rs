@@ -359,3 +359,97 @@ where
     }
     root.present().map_err(err)
 }
+
+/// The front of a multi-objective run over an external objective (`pareto.json` with `kind:
+/// "pareto-external"`): each member is that run's `best.json` for one point, with its
+/// `objectives`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct ExternalParetoSet {
+    pub format: u32,
+    pub kind: String,
+    pub terms: Vec<String>,
+    pub reference: Vec<f64>,
+    pub hypervolume: f64,
+    pub knee: usize,
+    pub front_size: usize,
+    pub members: Vec<serde_json::Value>,
+}
+
+/// Thins the front to `objective.pareto.members` and renders each member with `gain_set`.
+pub fn external_set(
+    p: &mrtune::objective::run::ExternalPareto,
+    front: &[mrtune::ga::Individual],
+    gain_set: impl Fn(&mrtune::ga::Individual) -> serde_json::Value,
+) -> ExternalParetoSet {
+    let evals: Vec<mrtune::ga::Evaluation> = front.iter().map(|i| i.eval.clone()).collect();
+    let keep = mrtune::ga::nsga2::thin(&evals, p.members);
+    let objs: Vec<Vec<f64>> = keep.iter().map(|&k| evals[k].objectives.clone()).collect();
+    ExternalParetoSet {
+        format: PARETO_FORMAT,
+        kind: "pareto-external".into(),
+        terms: p.terms.clone(),
+        reference: p.reference.clone(),
+        hypervolume: mrtune::ga::nsga2::hypervolume(&objs, &p.reference),
+        knee: mrtune::objective::run::knee(&objs),
+        front_size: front.len(),
+        members: keep.iter().map(|&k| gain_set(&front[k])).collect(),
+    }
+}
+
+/// Writes the external front as `pareto.json` and `pareto.csv`.
+pub fn write_external(dir: &Path, set: &ExternalParetoSet) -> Result<(), Failure> {
+    let json = serde_json::to_string_pretty(set).map_err(io)?;
+    write_atomic(&dir.join(PARETO_JSON), format!("{json}\n").as_bytes())?;
+    let mut s = String::from("index,knee");
+    for t in &set.terms {
+        let _ = write!(s, ",{t}");
+    }
+    s.push_str(",cost");
+    let names: Vec<String> = set.members[0]["parameters"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|p| p["name"].as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    for n in &names {
+        let _ = write!(s, ",{n}");
+    }
+    s.push('\n');
+    for (k, m) in set.members.iter().enumerate() {
+        let _ = write!(s, "{k},{}", k == set.knee);
+        for x in m["objectives"].as_array().into_iter().flatten() {
+            let _ = write!(s, ",{:e}", x.as_f64().unwrap_or(f64::NAN));
+        }
+        let _ = write!(s, ",{:e}", m["cost"].as_f64().unwrap_or(f64::NAN));
+        for p in m["parameters"].as_array().into_iter().flatten() {
+            let _ = write!(s, ",{:e}", p["value"].as_f64().unwrap_or(f64::NAN));
+        }
+        s.push('\n');
+    }
+    write_atomic(&dir.join(PARETO_CSV), s.as_bytes())
+}
+
+/// Whether a file is the `pareto.json` of an external objective.
+pub fn is_external_pareto(path: &Path) -> bool {
+    read_text(path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_some_and(|v| v["kind"] == "pareto-external")
+}
+
+/// Reads the `pareto.json` of an external objective.
+pub fn load_external(path: &Path) -> Result<ExternalParetoSet, Failure> {
+    let text = read_text(path)?;
+    let p: ExternalParetoSet = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a valid pareto.json", path.display()))
+        .map_err(input)?;
+    if p.members.is_empty() {
+        return Err(input(anyhow!(
+            "{}: the front has no members",
+            path.display()
+        )));
+    }
+    Ok(p)
+}

@@ -49,7 +49,7 @@ pub fn run(a: Args) -> CliResult {
         .gainsets
         .iter()
         .map(|p| {
-            if super::verify::is_external(p) {
+            if super::verify::is_external(p) || super::pareto::is_external_pareto(p) {
                 return Err(input(anyhow::anyhow!(
                     "{}: a gain set of an external objective has no controller to simulate; `study` compares mrtune's controllers (use `mrtune verify` to re-run its command)",
                     p.display()

@@ -916,6 +916,7 @@ pub fn run(a: Args) -> CliResult {
             &result,
             plots,
             &engine.state.history,
+            &engine.pareto_front(),
         )?,
     }
     if interrupted {
@@ -1027,22 +1028,21 @@ fn finish(
 }
 
 /// best.json and summary.md of an external-objective run.
-fn finish_external(
-    dir: &Path,
+/// The `best.json` of an external-objective run for one genome and its evaluation.
+fn external_gain_set(
     ext: &ResolvedExternal,
     genes: &mrtune::ga::GeneSet,
+    genome: &[f64],
+    e: &mrtune::ga::Evaluation,
     r: &GaResult,
-    plots: bool,
-    history: &[GenerationStats],
-) -> Result<(), Failure> {
+) -> serde_json::Value {
     let params: Vec<serde_json::Value> = genes
         .genes
         .iter()
-        .zip(&r.best.genes)
+        .zip(genome)
         .map(|(g, v)| serde_json::json!({"name": g.name, "value": v, "tuned": g.is_free()}))
         .collect();
-    let e = &r.best.eval;
-    let best = serde_json::json!({
+    let mut v = serde_json::json!({
         "format": 1, "kind": "external", "mrtune_version": env!("CARGO_PKG_VERSION"),
         "command": ext.external.command, "parameters": params, "cost": e.cost,
         "violation": e.violation, "feasible": e.is_feasible(), "failure": e.failure,
@@ -1050,10 +1050,38 @@ fn finish_external(
         "evaluations": r.evaluations, "termination": r.reason.to_string(), "config_hash": ext.hash(),
         "external": ext.external, "genes": genes,
     });
+    if !e.objectives.is_empty() {
+        v["objectives"] = serde_json::json!(e.objectives);
+    }
+    v
+}
+
+#[allow(clippy::too_many_arguments)]
+fn finish_external(
+    dir: &Path,
+    ext: &ResolvedExternal,
+    genes: &mrtune::ga::GeneSet,
+    r: &GaResult,
+    plots: bool,
+    history: &[GenerationStats],
+    front: &[mrtune::ga::Individual],
+) -> Result<(), Failure> {
+    let e = &r.best.eval;
+    let best = external_gain_set(ext, genes, &r.best.genes, e, r);
     write_atomic(
         &dir.join(BEST),
         format!("{}\n", serde_json::to_string_pretty(&best).map_err(io)?).as_bytes(),
     )?;
+    let pareto = match (&ext.external.pareto, front.is_empty()) {
+        (Some(p), false) => {
+            let set = super::pareto::external_set(p, front, |i| {
+                external_gain_set(ext, genes, &i.genes, &i.eval, r)
+            });
+            super::pareto::write_external(dir, &set)?;
+            Some(set)
+        }
+        _ => None,
+    };
     let mut s = format!(
         "# mrtune run with an external objective\n\n- command `{}`\n- seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n- best cost {:.9} (violation {}, {})\n\n| parameter | value |\n|---|---:|\n",
         ext.external.command.join(" "),
@@ -1068,6 +1096,31 @@ fn finish_external(
     );
     for (g, v) in genes.genes.iter().zip(&r.best.genes) {
         s.push_str(&format!("| {} | {:.9} |\n", g.name, v));
+    }
+    if let Some(set) = &pareto {
+        s.push_str(&format!(
+            "\n## Pareto front ({} of {} members, hypervolume {:.6} against reference {:?})\n\n| # | {} | cost |\n|---|{}---|\n",
+            set.members.len(),
+            set.front_size,
+            set.hypervolume,
+            set.reference,
+            set.terms.join(" | "),
+            "---|".repeat(set.terms.len())
+        ));
+        for (k, m) in set.members.iter().enumerate() {
+            let vals: Vec<String> = m["objectives"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|x| format!("{:.6}", x.as_f64().unwrap_or(f64::NAN)))
+                .collect();
+            let mark = if k == set.knee { " (knee)" } else { "" };
+            s.push_str(&format!(
+                "| {k}{mark} | {} | {:.6} |\n",
+                vals.join(" | "),
+                m["cost"].as_f64().unwrap_or(f64::NAN)
+            ));
+        }
     }
     write_atomic(&dir.join(SUMMARY), s.as_bytes())?;
     let _ = writeln!(std::io::stdout(), "{s}");

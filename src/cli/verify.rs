@@ -68,6 +68,32 @@ pub fn run(a: Args) -> CliResult {
             }
             continue;
         }
+        if super::pareto::is_external_pareto(path) {
+            // every member of an external front, each like its best.json
+            match super::pareto::load_external(path) {
+                Ok(set) => {
+                    let mut all = true;
+                    for (k, m) in set.members.iter().enumerate() {
+                        let label = format!("{}[{k}]", path.display());
+                        let r = serde_json::from_value::<ExternalGainSet>(m.clone())
+                            .map_err(|e| input(anyhow!("{label}: {e}")))
+                            .and_then(|g| check_external(&label, &g, a.rtol));
+                        match r {
+                            Ok(ok) => all &= ok,
+                            Err(e) => {
+                                fail(e, &mut errors);
+                                all = false;
+                            }
+                        }
+                    }
+                    if !all {
+                        regressions += 1;
+                    }
+                }
+                Err(e) => fail(e, &mut errors),
+            }
+            continue;
+        }
         if super::pareto::is_pareto(path) {
             // every member of a front, each like a best.json
             match super::pareto::load(path) {
@@ -218,12 +244,17 @@ pub fn load_external(path: &std::path::Path) -> Result<ExternalGainSet, Failure>
 /// Re-runs the recorded command on the recorded genes and compares the cost, the violation
 /// and every metric. Ok(false) is a regression.
 fn verify_external(path: &std::path::Path, rtol: f64) -> Result<bool, Failure> {
-    use mrtune::ga::Problem;
     let g = load_external(path)?;
+    check_external(&path.display().to_string(), &g, rtol)
+}
+
+/// Re-runs the recorded command on one external gain set; prints `ok` or `FAIL`.
+fn check_external(label: &str, g: &ExternalGainSet, rtol: f64) -> Result<bool, Failure> {
+    use mrtune::ga::Problem;
     let (Some(cfg), Some(genes)) = (&g.external, &g.genes) else {
         return Err(input(anyhow!(
             "{}: this external-objective gain set does not record its objective (made by mrtune {} before it did); run the command again through `mrtune eval`",
-            path.display(),
+            label,
             g.mrtune_version
         )));
     };
@@ -235,31 +266,19 @@ fn verify_external(path: &std::path::Path, rtol: f64) -> Result<bool, Failure> {
                 .iter()
                 .find(|p| p.name == gene.name)
                 .map(|p| p.value)
-                .ok_or_else(|| {
-                    input(anyhow!(
-                        "{}: no value for gene `{}`",
-                        path.display(),
-                        gene.name
-                    ))
-                })
+                .ok_or_else(|| input(anyhow!("{}: no value for gene `{}`", label, gene.name)))
         })
         .collect::<Result<_, _>>()?;
     let cwd = std::path::PathBuf::from(cfg.cwd.clone().unwrap_or_else(|| ".".into()));
     let cancel = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let problem = super::external::CommandProblem::new(genes.clone(), cfg, cwd, 1, cancel)
-        .with_context(|| {
-            format!(
-                "{}: cannot start `{}`",
-                path.display(),
-                cfg.command.join(" ")
-            )
-        })
+        .with_context(|| format!("{}: cannot start `{}`", label, cfg.command.join(" ")))
         .map_err(input)?;
     let e = problem.evaluate(&genome);
     if let Some(f) = &e.failure {
         return Err(input(anyhow!(
             "{}: the command failed on the recorded genes: {f}",
-            path.display()
+            label
         )));
     }
     let rel = |a: f64, b: f64| {
@@ -291,7 +310,7 @@ fn verify_external(path: &std::path::Path, rtol: f64) -> Result<bool, Failure> {
     if failed.is_empty() {
         println!(
             "ok    {}  (external `{}`, {} values, largest relative difference {worst:.3e} <= {rtol:.1e})",
-            path.display(),
+            label,
             cfg.command.join(" "),
             rows.len()
         );
@@ -299,7 +318,7 @@ fn verify_external(path: &std::path::Path, rtol: f64) -> Result<bool, Failure> {
     } else {
         println!(
             "FAIL  {}  ({} of {} values beyond rtol {rtol:.1e})",
-            path.display(),
+            label,
             failed.len(),
             rows.len()
         );

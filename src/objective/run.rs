@@ -229,6 +229,25 @@ pub struct CommandObjective {
     /// Longest answer line a worker may write \[bytes\]; a longer one counts as a broken worker.
     #[serde(default = "default_answer_cap")]
     pub max_answer_bytes: usize,
+    /// Pareto terms for NSGA-II: names of answer `metrics`, minimised.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pareto: Option<ExternalPareto>,
+}
+
+/// `objective.pareto` of an external objective: the answer metrics to minimise and the
+/// hypervolume's reference point (required: mrtune cannot know the metrics' scale).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExternalPareto {
+    pub terms: Vec<String>,
+    pub reference: Vec<f64>,
+    /// Most members `pareto.json` reports (default 40).
+    #[serde(default = "default_pareto_members")]
+    pub members: usize,
+}
+
+fn default_pareto_members() -> usize {
+    40
 }
 
 impl CommandObjective {
@@ -257,6 +276,29 @@ impl CommandObjective {
                 w,
                 format!("must be <= {MAX_WORKERS}"),
             ));
+        }
+        if let Some(p) = &self.pareto {
+            if !(2..=4).contains(&p.terms.len()) {
+                return Err(ConfigError::range(
+                    "objective.pareto.terms",
+                    format!("{} terms", p.terms.len()),
+                    "needs two to four metric names",
+                ));
+            }
+            if p.reference.len() != p.terms.len() || p.reference.iter().any(|x| !x.is_finite()) {
+                return Err(ConfigError::range(
+                    "objective.pareto.reference",
+                    format!("{:?}", p.reference),
+                    "needs one finite value per term",
+                ));
+            }
+            if p.members < 2 {
+                return Err(ConfigError::range(
+                    "objective.pareto.members",
+                    p.members,
+                    "must be >= 2",
+                ));
+            }
         }
         if !(64..=1 << 30).contains(&self.max_answer_bytes) {
             return Err(ConfigError::range(
@@ -317,10 +359,12 @@ impl ResolvedExternal {
     }
 
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if matches!(self.ga.algorithm, crate::ga::Algorithm::Nsga2(_)) {
+        if matches!(self.ga.algorithm, crate::ga::Algorithm::Nsga2(_))
+            && self.external.pareto.is_none()
+        {
             return Err(ConfigError::Invalid {
                 key: "optimizer".into(),
-                what: "NSGA-II needs a simulator objective with a [pareto] table; an external objective returns one cost".into(),
+                what: "NSGA-II on an external objective needs objective.pareto = { terms = [metric names], reference = [...] }".into(),
             });
         }
         self.external.validate()?;

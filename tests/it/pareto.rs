@@ -353,3 +353,85 @@ fn nsga2_without_pareto_terms_is_refused() {
     assert!(e.contains("[pareto]"), "{e}");
     assert!(!out.join("history.csv").exists());
 }
+
+/// NSGA-II over an external objective whose answer metrics are the Pareto terms: the front is
+/// written, every member re-verifies through the command, and export picks the knee.
+#[test]
+fn external_objective_metrics_are_pareto_terms() {
+    use super::cli::{run, stderr};
+    let tmp = tempfile::tempdir().unwrap();
+    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let worker = root.join("tests/fixtures/zdt1_worker.py");
+    let text = |pareto: &str| {
+        format!(
+            r#"objective = {{ kind = "command", command = ["python3", {:?}], workers = 2{pareto} }}
+seed = 4
+warm_start = false
+
+[genome]
+x0 = {{ lo = 0.0, hi = 1.0 }}
+x1 = {{ lo = 0.0, hi = 1.0 }}
+x2 = {{ lo = 0.0, hi = 1.0 }}
+
+[optimizer]
+kind = "nsga2"
+
+[ga]
+population = 16
+
+[ga.termination]
+max_generations = 10
+
+[output]
+plots = false
+"#,
+            worker.to_str().unwrap()
+        )
+    };
+    let cfg = tmp.path().join("ext.toml");
+    std::fs::write(
+        &cfg,
+        text(r#", pareto = { terms = ["f1", "f2"], reference = [1.1, 10.0] }"#),
+    )
+    .unwrap();
+    let out = tmp.path().join("r");
+    let o = tune(&cfg, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let path = out.join("pareto.json");
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    assert_eq!(set["kind"], "pareto-external");
+    let n = set["members"].as_array().unwrap().len();
+    assert!(n >= 3, "{n}");
+    // each member's objectives are its metrics f1, f2
+    for m in set["members"].as_array().unwrap() {
+        assert_eq!(m["objectives"][0], m["metrics"]["f1"]);
+        assert_eq!(m["objectives"][1], m["metrics"]["f2"]);
+    }
+    assert!(std::fs::read_to_string(out.join("history.csv"))
+        .unwrap()
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with(",hypervolume"));
+    let o = run(&["verify", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        String::from_utf8_lossy(&o.stdout).matches("ok    ").count(),
+        n
+    );
+    let o = run(&[
+        "export",
+        path.to_str().unwrap(),
+        "--format",
+        "csv",
+        "--pick",
+        "knee",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // without objective.pareto, NSGA-II is refused
+    std::fs::write(&cfg, text("")).unwrap();
+    let o = tune(&cfg, &tmp.path().join("r2"));
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("objective.pareto"), "{}", stderr(&o));
+}
