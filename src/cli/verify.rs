@@ -68,53 +68,54 @@ pub fn run(a: Args) -> CliResult {
             }
             continue;
         }
-        if super::pareto::is_external_pareto(path) {
-            // every member of an external front, each like its best.json
-            match super::pareto::load_external(path) {
-                Ok(set) => {
-                    let mut all = true;
-                    for (k, m) in set.members.iter().enumerate() {
-                        let label = format!("{}[{k}]", path.display());
-                        let r = serde_json::from_value::<ExternalGainSet>(m.clone())
-                            .map_err(|e| input(anyhow!("{label}: {e}")))
-                            .and_then(|g| check_external(&label, &g, a.rtol));
-                        match r {
-                            Ok(ok) => all &= ok,
-                            Err(e) => {
-                                fail(e, &mut errors);
-                                all = false;
-                            }
+        // a front: every member, each like its best.json
+        let front: Option<Result<Vec<Result<bool, Failure>>, Failure>> =
+            if super::pareto::is_external_pareto(path) {
+                Some(super::pareto::load_external(path).map(|set| {
+                    let label = |k: usize| format!("{}[{k}]", path.display());
+                    set.members
+                        .iter()
+                        .enumerate()
+                        .map(|(k, m)| {
+                            serde_json::from_value::<ExternalGainSet>(m.clone())
+                                .map_err(|e| input(anyhow!("{}: {e}", label(k))))
+                                .and_then(|g| check_external(&label(k), &g, a.rtol))
+                        })
+                        .collect()
+                }))
+            } else if super::pareto::is_pareto(path) {
+                Some(super::pareto::load(path).map(|set| {
+                    set.members
+                        .iter()
+                        .enumerate()
+                        .map(|(k, m)| check(&format!("{}[{k}]", path.display()), m, a.rtol))
+                        .collect()
+                }))
+            } else {
+                None
+            };
+        match front {
+            Some(Ok(results)) => {
+                let mut all = true;
+                for r in results {
+                    match r {
+                        Ok(ok) => all &= ok,
+                        Err(e) => {
+                            fail(e, &mut errors);
+                            all = false;
                         }
                     }
-                    if !all {
-                        regressions += 1;
-                    }
                 }
-                Err(e) => fail(e, &mut errors),
-            }
-            continue;
-        }
-        if super::pareto::is_pareto(path) {
-            // every member of a front, each like a best.json
-            match super::pareto::load(path) {
-                Ok(set) => {
-                    let mut all = true;
-                    for (k, m) in set.members.iter().enumerate() {
-                        match check(&format!("{}[{k}]", path.display()), m, a.rtol) {
-                            Ok(ok) => all &= ok,
-                            Err(e) => {
-                                fail(e, &mut errors);
-                                all = false;
-                            }
-                        }
-                    }
-                    if !all {
-                        regressions += 1;
-                    }
+                if !all {
+                    regressions += 1;
                 }
-                Err(e) => fail(e, &mut errors),
+                continue;
             }
-            continue;
+            Some(Err(e)) => {
+                fail(e, &mut errors);
+                continue;
+            }
+            None => {}
         }
         let g = match load(path) {
             Ok(g) => g,

@@ -28,7 +28,8 @@ use super::bank::BankLines;
 use super::metrics::Accum;
 use super::rk4;
 use super::{
-    Diverged, DivergenceReason, Metrics, NoTrace, Scenario, Simulator, TraceSink, MAX_DAMPERS,
+    Diverged, DivergenceReason, Drive, Metrics, NoTrace, Scenario, Simulator, TraceSink,
+    MAX_DAMPERS,
 };
 use crate::control::{Command, ForcePi, FuzzyScheduler, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
@@ -733,11 +734,7 @@ impl Simulator {
         let n1 = ((self.sim.window_s[1] / dt).round() as usize).min(steps);
         let lag = (self.coil_rate * dt).min(1.0);
         let has_lag = self.coil_rate > 0.0;
-        let ex = sc.excitation;
-        let constant = ex.is_constant();
-        let (sh, ch) = libm::sincos(0.5 * ex.omega0 * dt);
-        let amp = ex.unbalance_moment * ex.omega0 * ex.omega0;
-        let (mut s0, mut c0) = (0.0_f64, 1.0_f64);
+        let mut drive = Drive::new(&sc.excitation, dt);
 
         let mut next_control = 0usize;
         let mut m = LaneAccum::<L>::new();
@@ -838,25 +835,7 @@ impl Simulator {
             }
             bank.load(&self.bank_lines, &current, &w);
             // 5. RK4 with the excitation at t, t+dt/2 and t+dt (shared by the lanes)
-            let gens = if constant {
-                let (s1, c1) = libm::sincos(ex.omega0 * (t + dt));
-                let sm = s0 * ch + c0 * sh;
-                let cm = c0 * ch - s0 * sh;
-                let g = [
-                    self.plant.generalised_excitation(amp * s0, amp * c0),
-                    self.plant.generalised_excitation(amp * sm, amp * cm),
-                    self.plant.generalised_excitation(amp * s1, amp * c1),
-                ];
-                s0 = s1;
-                c0 = c1;
-                g
-            } else {
-                let f = |tt: f64| {
-                    let (fv, fh) = ex.force(tt);
-                    self.plant.generalised_excitation(fv, fh)
-                };
-                [f(t), f(t + 0.5 * dt), f(t + dt)]
-            };
+            let gens = drive.stages(&self.plant, t);
             {
                 let [k1, k2, k3, k4] = &mut kb;
                 rk4::step_with(

@@ -157,6 +157,63 @@ struct MountLines {
     c: [f64; MAX_DAMPERS],
 }
 
+/// The excitation of a run at the RK4 stage times t, t + dt/2 and t + dt, shared by the
+/// scalar and the batched loop. A constant speed advances the phase with one `sincos` per
+/// step (the half-step values by the exact rotation); a run-up evaluates the force at each
+/// stage time.
+struct Drive {
+    ex: Excitation,
+    dt: f64,
+    constant: bool,
+    sh: f64,
+    ch: f64,
+    amp: f64,
+    s0: f64,
+    c0: f64,
+}
+
+impl Drive {
+    fn new(ex: &Excitation, dt: f64) -> Self {
+        let (sh, ch) = libm::sincos(0.5 * ex.omega0 * dt);
+        Drive {
+            ex: *ex,
+            dt,
+            constant: ex.is_constant(),
+            sh,
+            ch,
+            amp: ex.unbalance_moment * ex.omega0 * ex.omega0,
+            s0: 0.0,
+            c0: 1.0,
+        }
+    }
+
+    /// The generalised excitation at the stage times of the step from `t`; call once per step.
+    #[inline(always)]
+    fn stages(&mut self, plant: &Plant, t: f64) -> [[f64; 3]; 3] {
+        let (dt, amp) = (self.dt, self.amp);
+        if self.constant {
+            let (s0, c0, sh, ch) = (self.s0, self.c0, self.sh, self.ch);
+            let (s1, c1) = libm::sincos(self.ex.omega0 * (t + dt));
+            let sm = s0 * ch + c0 * sh;
+            let cm = c0 * ch - s0 * sh;
+            let g = [
+                plant.generalised_excitation(amp * s0, amp * c0),
+                plant.generalised_excitation(amp * sm, amp * cm),
+                plant.generalised_excitation(amp * s1, amp * c1),
+            ];
+            self.s0 = s1;
+            self.c0 = c1;
+            g
+        } else {
+            let f = |tt: f64| {
+                let (fv, fh) = self.ex.force(tt);
+                plant.generalised_excitation(fv, fh)
+            };
+            [f(t), f(t + 0.5 * dt), f(t + dt)]
+        }
+    }
+}
+
 /// The simulator's right-hand side at one RK4 stage, with everything held over the step.
 struct StageRhs<'a> {
     sim: &'a Simulator,
@@ -590,11 +647,7 @@ impl Simulator {
         let n1 = ((self.sim.window_s[1] / dt).round() as usize).min(steps);
         let lag = (self.coil_rate * dt).min(1.0);
         let has_lag = self.coil_rate > 0.0;
-        let ex = sc.excitation;
-        let constant = ex.is_constant();
-        let (sh, ch) = libm::sincos(0.5 * ex.omega0 * dt);
-        let amp = ex.unbalance_moment * ex.omega0 * ex.omega0;
-        let (mut s0, mut c0) = (0.0_f64, 1.0_f64);
+        let mut drive = Drive::new(&sc.excitation, dt);
 
         let mut next_control = 0usize;
         let mut m = Accum::default();
@@ -660,25 +713,7 @@ impl Simulator {
             }
             let bank_ref = if use_bank { Some(&bank) } else { None };
             // 5. RK4 with the excitation at t, t+dt/2 and t+dt
-            let gens = if constant {
-                let (s1, c1) = libm::sincos(ex.omega0 * (t + dt));
-                let sm = s0 * ch + c0 * sh;
-                let cm = c0 * ch - s0 * sh;
-                let g = [
-                    self.plant.generalised_excitation(amp * s0, amp * c0),
-                    self.plant.generalised_excitation(amp * sm, amp * cm),
-                    self.plant.generalised_excitation(amp * s1, amp * c1),
-                ];
-                s0 = s1;
-                c0 = c1;
-                g
-            } else {
-                let f = |tt: f64| {
-                    let (fv, fh) = ex.force(tt);
-                    self.plant.generalised_excitation(fv, fh)
-                };
-                [f(t), f(t + 0.5 * dt), f(t + dt)]
-            };
+            let gens = drive.stages(&self.plant, t);
             {
                 let [a, b, c, d] = &mut kbuf;
                 rk4::step_with(
