@@ -289,10 +289,8 @@ impl Engine {
         };
         let units: Vec<Vec<f64>> = self.state.genomes.iter().map(|g| self.units(g)).collect();
         let n = self.config.population;
-        let evals = std::mem::take(&mut self.state.evals);
-        st.update_archive(&self.state.genomes, &evals);
-        let kids = st.next(self, units, &evals, n, seed, gen_next);
-        self.state.evals = evals;
+        st.update_archive(&self.state.genomes, &self.state.evals);
+        let kids = st.next(self, units, &self.state.evals, n, seed, gen_next);
         self.state.algo = AlgoState::Nsga2(st);
         self.next_generation(kids);
     }

@@ -66,19 +66,10 @@ pub enum Isa {
 impl Isa {
     /// The best copy this CPU runs.
     pub fn detect() -> Isa {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx512f")
-                && std::is_x86_feature_detected!("avx512dq")
-                && std::is_x86_feature_detected!("avx512vl")
-            {
-                return Isa::Avx512;
-            }
-            if std::is_x86_feature_detected!("avx2") {
-                return Isa::Avx2;
-            }
-        }
-        Isa::Baseline
+        [Isa::Avx512, Isa::Avx2]
+            .into_iter()
+            .find(|i| i.available())
+            .unwrap_or(Isa::Baseline)
     }
 
     /// True when this CPU can run the copy.
@@ -125,14 +116,13 @@ struct LaneBank<const L: usize> {
     d4: [[f64; L]; D],
     d6: [[f64; L]; D],
     c_post: [[f64; L]; D],
-    w: [[f64; L]; D],
 }
 
 impl<const L: usize> LaneBank<L> {
     /// The operations of the scalar bank's load, lane by lane: a_i = b_i + c_i I per branch,
     /// then the half sum (odd powers) or half difference (even powers).
     #[inline(always)]
-    fn load(&mut self, k: &BankLines, current: &[[f64; L]; D], w: &[[f64; L]; D]) {
+    fn load(&mut self, k: &BankLines, current: &[[f64; L]; D]) {
         for d in 0..D {
             for l in 0..L {
                 let i = current[d][l];
@@ -153,7 +143,6 @@ impl<const L: usize> LaneBank<L> {
                 self.d4[d][l] = half(4, false);
                 self.d6[d][l] = half(6, false);
                 self.c_post[d][l] = k.c_post[0] + k.c_post[1] * i;
-                self.w[d][l] = w[d][l];
             }
         }
     }
@@ -271,6 +260,7 @@ struct BatchRhs<'a, const L: usize> {
     sim: &'a Simulator,
     gens: &'a [[f64; 3]; 3],
     bank: &'a LaneBank<L>,
+    w: &'a PerDamper<L>,
 }
 
 impl<const L: usize> rk4::Derivatives for BatchRhs<'_, L> {
@@ -279,7 +269,7 @@ impl<const L: usize> rk4::Derivatives for BatchRhs<'_, L> {
         let g = self.gens[stage.div_ceil(2)];
         let (x, _) = x.as_chunks::<L>();
         let (dx, _) = dx.as_chunks_mut::<L>();
-        self.sim.rhs_lanes(x, g, self.bank, dx, None);
+        self.sim.rhs_lanes(x, g, self.bank, self.w, dx, None);
     }
 }
 
@@ -611,8 +601,8 @@ impl Simulator {
         self.batch_core::<4, T>(sc, lanes, sinks, out)
     }
 
-    /// Body accelerations of every lane, the lane form of the scalar `rhs` on the bank path:
-    /// writes ẋ into `dx` (six rows of L) and returns q̈; `parts` receives (F_odd, F_even) per
+    /// Body accelerations of every lane, the lane form of the scalar `rhs` on the bank path,
+    /// with branch weights `w`: writes ẋ into `dx` (six rows of L) and returns q̈; `parts` receives (F_odd, F_even) per
     /// damper and lane when given.
     #[inline(always)]
     fn rhs_lanes<const L: usize>(
@@ -620,6 +610,7 @@ impl Simulator {
         x: &[[f64; L]],
         gen: [f64; 3],
         b: &LaneBank<L>,
+        w: &PerDamper<L>,
         dx: &mut [[f64; L]],
         parts: Option<(&mut PerDamper<L>, &mut PerDamper<L>)>,
     ) -> [[f64; L]; 3] {
@@ -647,7 +638,7 @@ impl Simulator {
                     v,
                     vc,
                 );
-                let f = f0 + b.w[d][l] * f1;
+                let f = f0 + w[d][l] * f1;
                 // summed in damper order, as the scalar bank does
                 s[0][l] += f;
                 s[1][l] += sx * f;
@@ -677,7 +668,7 @@ impl Simulator {
     }
 
     /// The batched step loop on `lanes.len() ≤ L` candidates (lanes beyond them repeat the
-    /// first and are ignored). The step order and every operation are the scalar loop's
+    /// last one and are ignored). The step order and every operation are the scalar loop's
     /// (`run_core` with six states and four dampers), lane by lane.
     #[inline(always)]
     fn batch_core<const L: usize, T: TraceSink>(
@@ -750,7 +741,6 @@ impl Simulator {
             d4: [[0.0; L]; D],
             d6: [[0.0; L]; D],
             c_post: [[0.0; L]; D],
-            w: [[0.0; L]; D],
         };
 
         for k in 0..steps {
@@ -833,7 +823,7 @@ impl Simulator {
                     }
                 }
             }
-            bank.load(&self.bank_lines, &current, &w);
+            bank.load(&self.bank_lines, &current);
             // 5. RK4 with the excitation at t, t+dt/2 and t+dt (shared by the lanes)
             let gens = drive.stages(&self.plant, t);
             {
@@ -852,6 +842,7 @@ impl Simulator {
                         sim: self,
                         gens: &gens,
                         bank: &bank,
+                        w: &w,
                     },
                 );
             }
@@ -901,7 +892,8 @@ impl Simulator {
                 break;
             }
             // 6. accelerations at t+dt with the held currents and branches
-            let acc_body = self.rhs_lanes(&x, gens[2], &bank, &mut tmp, Some((&mut p0, &mut p1)));
+            let acc_body =
+                self.rhs_lanes(&x, gens[2], &bank, &w, &mut tmp, Some((&mut p0, &mut p1)));
             // 7. branch weights, then measured forces at the end of the step
             for d in 0..D {
                 for l in 0..L {
