@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::ValueEnum;
 
-use super::util::{ensure_new, write_atomic};
+use super::util::{ensure_new, result_kind, write_atomic, ResultKind};
 use super::{io, CliResult};
 use mrtune::objective::run::GainSet;
 
@@ -50,43 +50,45 @@ pub enum Pick {
     Knee,
 }
 
-/// The gain set of a `best.json`, or the chosen member of a `pareto.json`.
-pub fn load_member(
+/// The member `--index` / `--pick` choose in a front of `n` members with knee `knee`; without
+/// either, the error lists the choices.
+fn choose(
+    path: &std::path::Path,
+    n: usize,
+    knee: usize,
+    index: Option<usize>,
+    pick: Option<Pick>,
+) -> Result<usize, super::Failure> {
+    use anyhow::anyhow;
+    match (index, pick) {
+        (Some(k), _) if k < n => Ok(k),
+        (Some(k), _) => Err(super::input(anyhow!(
+            "--index {k}: {} has {n} members (0..{})",
+            path.display(),
+            n - 1
+        ))),
+        (None, Some(Pick::Knee)) => Ok(knee),
+        (None, None) => Err(super::input(anyhow!(
+            "{} is a Pareto front of {n} members: choose one with --index K (0..{}) or --pick knee",
+            path.display(),
+            n - 1
+        ))),
+    }
+}
+
+/// `--index` and `--pick` on a file that is not a front are an error.
+fn no_choice(
     path: &std::path::Path,
     index: Option<usize>,
     pick: Option<Pick>,
-) -> Result<mrtune::objective::run::GainSet, super::Failure> {
-    use anyhow::anyhow;
-    if super::pareto::is_pareto(path) {
-        let set = super::pareto::load(path)?;
-        let k = match (index, pick) {
-            (Some(k), _) => k,
-            (None, Some(Pick::Knee)) => set.knee,
-            (None, None) => {
-                return Err(super::input(anyhow!(
-                    "{} is a Pareto front of {} members: choose one with --index K (0..{}) or --pick knee",
-                    path.display(),
-                    set.members.len(),
-                    set.members.len() - 1
-                )))
-            }
-        };
-        return set.members.get(k).cloned().ok_or_else(|| {
-            super::input(anyhow!(
-                "--index {k}: {} has {} members (0..{})",
-                path.display(),
-                set.members.len(),
-                set.members.len() - 1
-            ))
-        });
-    }
+) -> Result<(), super::Failure> {
     if index.is_some() || pick.is_some() {
-        return Err(super::input(anyhow!(
+        return Err(super::input(anyhow::anyhow!(
             "--index and --pick choose a member of a pareto.json; {} is a single gain set",
             path.display()
         )));
     }
-    super::verify::load(path)
+    Ok(())
 }
 
 /// Shortest text that parses back to exactly `x` (Rust's `{:?}` for f64).
@@ -95,43 +97,36 @@ fn num(x: f64) -> String {
 }
 
 pub fn run(a: Args) -> CliResult {
-    if super::pareto::is_external_pareto(&a.gainset) {
-        use anyhow::anyhow;
-        let set = super::pareto::load_external(&a.gainset)?;
-        let n = set.members.len();
-        let k = match (a.index, a.pick) {
-            (Some(k), _) if k < n => k,
-            (Some(k), _) => {
-                return Err(super::input(anyhow!(
-                    "--index {k}: {} has {n} members (0..{})",
-                    a.gainset.display(),
-                    n - 1
-                )))
-            }
-            (None, Some(Pick::Knee)) => set.knee,
-            (None, None) => {
-                return Err(super::input(anyhow!(
-                    "{} is a Pareto front of {n} members: choose one with --index K (0..{}) or --pick knee",
-                    a.gainset.display(),
-                    n - 1
-                )))
-            }
-        };
-        let g: super::verify::ExternalGainSet = serde_json::from_value(set.members[k].clone())
-            .map_err(|e| super::input(anyhow!("{}[{k}]: {e}", a.gainset.display())))?;
-        let text = render_external(&g, a.format).map_err(|e| super::input(anyhow!(e)))?;
-        return write_out(&a, &text);
-    }
-    if super::verify::is_external(&a.gainset) {
-        let g = super::verify::load_external(&a.gainset)?;
-        let text = render_external(&g, a.format).map_err(|e| super::input(anyhow::anyhow!(e)))?;
-        return write_out(&a, &text);
-    }
-    let g = load_member(&a.gainset, a.index, a.pick)?;
-    let text = match a.format {
-        Format::Fis => {
-            super::controller_export::fis(&g).map_err(|e| super::input(anyhow::anyhow!(e)))?
+    use anyhow::anyhow;
+    let path = &a.gainset;
+    let external = |g: &super::verify::ExternalGainSet| {
+        let text = render_external(g, a.format).map_err(|e| super::input(anyhow!(e)))?;
+        write_out(&a, &text)
+    };
+    let g = match result_kind(path) {
+        ResultKind::ExternalPareto => {
+            let set = super::pareto::load_external(path)?;
+            let k = choose(path, set.members.len(), set.knee, a.index, a.pick)?;
+            let g = serde_json::from_value(set.members[k].clone())
+                .map_err(|e| super::input(anyhow!("{}[{k}]: {e}", path.display())))?;
+            return external(&g);
         }
+        ResultKind::External => {
+            no_choice(path, a.index, a.pick)?;
+            return external(&super::verify::load_external(path)?);
+        }
+        ResultKind::Pareto => {
+            let mut set = super::pareto::load(path)?;
+            let k = choose(path, set.members.len(), set.knee, a.index, a.pick)?;
+            set.members.swap_remove(k)
+        }
+        ResultKind::GainSet => {
+            no_choice(path, a.index, a.pick)?;
+            super::verify::load(path)?
+        }
+    };
+    let text = match a.format {
+        Format::Fis => super::controller_export::fis(&g).map_err(|e| super::input(anyhow!(e)))?,
         f => render(&g, f),
     };
     write_out(&a, &text)

@@ -38,14 +38,6 @@ pub fn constant_currents(ev: &Evaluator, rig: &RigConfig) -> Vec<(String, Score)
         .collect()
 }
 
-/// Whether a file is a `pareto.json`.
-pub fn is_pareto(path: &Path) -> bool {
-    read_text(path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v["kind"] == "pareto")
-}
-
 /// Reads a `pareto.json`, checking its format and every member's two copies of the gains.
 pub fn load(path: &Path) -> Result<ParetoSet, Failure> {
     let text = read_text(path)?;
@@ -72,31 +64,55 @@ pub fn load(path: &Path) -> Result<ParetoSet, Failure> {
     Ok(p)
 }
 
-/// `pareto.csv`: one row per member, the terms, J, then the parameters.
-pub fn csv(set: &ParetoSet) -> String {
+/// One member's row of `pareto.csv`: its terms, its cost, its parameters (name, value).
+struct CsvRow {
+    objectives: Vec<f64>,
+    cost: f64,
+    parameters: Vec<(String, f64)>,
+}
+
+/// `pareto.csv`: `index`, `knee`, the terms, `cost`, then every parameter, one row per member
+/// (the header's parameter names are the first member's).
+fn csv_table(terms: &[String], knee: usize, rows: &[CsvRow]) -> String {
     let mut s = String::from("index,knee");
-    for t in &set.terms {
+    for t in terms {
         let _ = write!(s, ",{t}");
     }
     s.push_str(",cost");
-    if let Some(m) = set.members.first() {
-        for p in &m.parameters {
-            let _ = write!(s, ",{}", p.name);
-        }
+    for (name, _) in rows.first().map_or(&[][..], |r| &r.parameters[..]) {
+        let _ = write!(s, ",{name}");
     }
     s.push('\n');
-    for (k, m) in set.members.iter().enumerate() {
-        let _ = write!(s, "{k},{}", k == set.knee);
-        for x in &m.objective.objectives {
+    for (k, r) in rows.iter().enumerate() {
+        let _ = write!(s, "{k},{}", k == knee);
+        for x in &r.objectives {
             let _ = write!(s, ",{x:e}");
         }
-        let _ = write!(s, ",{:e}", m.objective.cost);
-        for p in &m.parameters {
-            let _ = write!(s, ",{:e}", p.value);
+        let _ = write!(s, ",{:e}", r.cost);
+        for (_, v) in &r.parameters {
+            let _ = write!(s, ",{v:e}");
         }
         s.push('\n');
     }
     s
+}
+
+/// `pareto.csv` of a simulator front.
+pub fn csv(set: &ParetoSet) -> String {
+    let rows: Vec<CsvRow> = set
+        .members
+        .iter()
+        .map(|m| CsvRow {
+            objectives: m.objective.objectives.clone(),
+            cost: m.objective.cost,
+            parameters: m
+                .parameters
+                .iter()
+                .map(|p| (p.name.clone(), p.value))
+                .collect(),
+        })
+        .collect();
+    csv_table(&set.terms, set.knee, &rows)
 }
 
 /// The front's section of `summary.md`: the members as a table with the knee marked, the
@@ -381,16 +397,15 @@ pub fn external_set(
     front: &[mrtune::ga::Individual],
     gain_set: impl Fn(&mrtune::ga::Individual) -> serde_json::Value,
 ) -> ExternalParetoSet {
-    let evals: Vec<mrtune::ga::Evaluation> = front.iter().map(|i| i.eval.clone()).collect();
-    let keep = mrtune::ga::nsga2::thin(&evals, p.members);
-    let objs: Vec<Vec<f64>> = keep.iter().map(|&k| evals[k].objectives.clone()).collect();
+    let (keep, hypervolume, knee) =
+        mrtune::objective::run::select_front(front, p.members, &p.reference);
     ExternalParetoSet {
         format: PARETO_FORMAT,
         kind: "pareto-external".into(),
         terms: p.terms.clone(),
         reference: p.reference.clone(),
-        hypervolume: mrtune::ga::nsga2::hypervolume(&objs, &p.reference),
-        knee: mrtune::objective::run::knee(&objs),
+        hypervolume,
+        knee,
         front_size: front.len(),
         members: keep.iter().map(|&k| gain_set(&front[k])).collect(),
     }
@@ -400,43 +415,35 @@ pub fn external_set(
 pub fn write_external(dir: &Path, set: &ExternalParetoSet) -> Result<(), Failure> {
     let json = serde_json::to_string_pretty(set).map_err(io)?;
     write_atomic(&dir.join(PARETO_JSON), format!("{json}\n").as_bytes())?;
-    let mut s = String::from("index,knee");
-    for t in &set.terms {
-        let _ = write!(s, ",{t}");
-    }
-    s.push_str(",cost");
-    let names: Vec<String> = set.members[0]["parameters"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|p| p["name"].as_str().map(String::from))
-                .collect()
+    let num = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    let rows: Vec<CsvRow> = set
+        .members
+        .iter()
+        .map(|m| CsvRow {
+            objectives: m["objectives"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(num)
+                .collect(),
+            cost: num(&m["cost"]),
+            parameters: m["parameters"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .map(|p| {
+                    (
+                        p["name"].as_str().unwrap_or("").to_string(),
+                        num(&p["value"]),
+                    )
+                })
+                .collect(),
         })
-        .unwrap_or_default();
-    for n in &names {
-        let _ = write!(s, ",{n}");
-    }
-    s.push('\n');
-    for (k, m) in set.members.iter().enumerate() {
-        let _ = write!(s, "{k},{}", k == set.knee);
-        for x in m["objectives"].as_array().into_iter().flatten() {
-            let _ = write!(s, ",{:e}", x.as_f64().unwrap_or(f64::NAN));
-        }
-        let _ = write!(s, ",{:e}", m["cost"].as_f64().unwrap_or(f64::NAN));
-        for p in m["parameters"].as_array().into_iter().flatten() {
-            let _ = write!(s, ",{:e}", p["value"].as_f64().unwrap_or(f64::NAN));
-        }
-        s.push('\n');
-    }
-    write_atomic(&dir.join(PARETO_CSV), s.as_bytes())
-}
-
-/// Whether a file is the `pareto.json` of an external objective.
-pub fn is_external_pareto(path: &Path) -> bool {
-    read_text(path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v["kind"] == "pareto-external")
+        .collect();
+    write_atomic(
+        &dir.join(PARETO_CSV),
+        csv_table(&set.terms, set.knee, &rows).as_bytes(),
+    )
 }
 
 /// Reads the `pareto.json` of an external objective.

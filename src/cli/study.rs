@@ -9,7 +9,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 
-use super::util::{load_rig, read_text};
+use super::util::{load_rig, read_text, result_kind, ResultKind};
 use super::{input, CliResult};
 use mrtune::config::{
     BalanceConfig, ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, ScheduledConfig,
@@ -49,13 +49,14 @@ pub fn run(a: Args) -> CliResult {
         .gainsets
         .iter()
         .map(|p| {
-            if super::verify::is_external(p) || super::pareto::is_external_pareto(p) {
+            let kind = result_kind(p);
+            if matches!(kind, ResultKind::External | ResultKind::ExternalPareto) {
                 return Err(input(anyhow::anyhow!(
                     "{}: a gain set of an external objective has no controller to simulate; `study` compares mrtune's controllers (use `mrtune verify` to re-run its command)",
                     p.display()
                 )));
             }
-            if super::pareto::is_pareto(p) {
+            if kind == ResultKind::Pareto {
                 // a front: its knee and the member at each term's minimum
                 let set = super::pareto::load(p)?;
                 let mut picks = vec![(set.knee, "Pareto knee".to_string())];

@@ -17,6 +17,34 @@ pub fn read_text(path: &Path) -> Result<String, Failure> {
         .map_err(input)
 }
 
+/// What a results JSON file holds, from its `kind` field.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResultKind {
+    /// A `best.json` of the simulator objective (no `kind`), or a file that is not JSON at
+    /// all (its loader then names the problem).
+    GainSet,
+    /// `kind: "external"`: the `best.json` of an external objective.
+    External,
+    /// `kind: "pareto"`: the `pareto.json` of a simulator objective.
+    Pareto,
+    /// `kind: "pareto-external"`: the `pareto.json` of an external objective.
+    ExternalPareto,
+}
+
+/// Reads a results file's `kind` once, so that a command dispatches on it without parsing
+/// the file for every possible kind.
+pub fn result_kind(path: &Path) -> ResultKind {
+    let v = read_text(path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    match v.as_ref().and_then(|v| v["kind"].as_str()) {
+        Some("external") => ResultKind::External,
+        Some("pareto") => ResultKind::Pareto,
+        Some("pareto-external") => ResultKind::ExternalPareto,
+        _ => ResultKind::GainSet,
+    }
+}
+
 /// Reads and validates a rig config file.
 pub fn load_rig(path: &Path) -> Result<RigConfig, Failure> {
     let text = read_text(path)?;

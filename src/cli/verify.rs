@@ -6,7 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{anyhow, Context};
 
-use super::util::read_text;
+use super::util::{read_text, result_kind, ResultKind};
 use super::{input, CliResult, Failure};
 use mrtune::objective::run::{compare, GainSet, GAIN_SET_FORMAT};
 
@@ -60,74 +60,43 @@ pub fn run(a: Args) -> CliResult {
         bad.get_or_insert(e);
     };
     for path in &a.gainsets {
-        if is_external(path) {
-            match verify_external(path, a.rtol) {
-                Ok(true) => {}
-                Ok(false) => regressions += 1,
+        let label = |k: usize| format!("{}[{k}]", path.display());
+        // every gain set in the file, checked in order (a front has one per member)
+        let checks: Result<Vec<Result<bool, Failure>>, Failure> = match result_kind(path) {
+            ResultKind::External => Ok(vec![verify_external(path, a.rtol)]),
+            ResultKind::GainSet => {
+                Ok(vec![load(path).and_then(|g| {
+                    check(&path.display().to_string(), &g, a.rtol)
+                })])
+            }
+            ResultKind::Pareto => super::pareto::load(path).map(|set| {
+                set.members
+                    .iter()
+                    .enumerate()
+                    .map(|(k, m)| check(&label(k), m, a.rtol))
+                    .collect()
+            }),
+            ResultKind::ExternalPareto => super::pareto::load_external(path).map(|set| {
+                set.members
+                    .iter()
+                    .enumerate()
+                    .map(|(k, m)| {
+                        serde_json::from_value::<ExternalGainSet>(m.clone())
+                            .map_err(|e| input(anyhow!("{}: {e}", label(k))))
+                            .and_then(|g| check_external(&label(k), &g, a.rtol))
+                    })
+                    .collect()
+            }),
+        };
+        let mut regressed = false;
+        for r in checks.unwrap_or_else(|e| vec![Err(e)]) {
+            match r {
+                Ok(ok) => regressed |= !ok,
                 Err(e) => fail(e, &mut errors),
             }
-            continue;
         }
-        // a front: every member, each like its best.json
-        let front: Option<Result<Vec<Result<bool, Failure>>, Failure>> =
-            if super::pareto::is_external_pareto(path) {
-                Some(super::pareto::load_external(path).map(|set| {
-                    let label = |k: usize| format!("{}[{k}]", path.display());
-                    set.members
-                        .iter()
-                        .enumerate()
-                        .map(|(k, m)| {
-                            serde_json::from_value::<ExternalGainSet>(m.clone())
-                                .map_err(|e| input(anyhow!("{}: {e}", label(k))))
-                                .and_then(|g| check_external(&label(k), &g, a.rtol))
-                        })
-                        .collect()
-                }))
-            } else if super::pareto::is_pareto(path) {
-                Some(super::pareto::load(path).map(|set| {
-                    set.members
-                        .iter()
-                        .enumerate()
-                        .map(|(k, m)| check(&format!("{}[{k}]", path.display()), m, a.rtol))
-                        .collect()
-                }))
-            } else {
-                None
-            };
-        match front {
-            Some(Ok(results)) => {
-                let mut all = true;
-                for r in results {
-                    match r {
-                        Ok(ok) => all &= ok,
-                        Err(e) => {
-                            fail(e, &mut errors);
-                            all = false;
-                        }
-                    }
-                }
-                if !all {
-                    regressions += 1;
-                }
-                continue;
-            }
-            Some(Err(e)) => {
-                fail(e, &mut errors);
-                continue;
-            }
-            None => {}
-        }
-        let g = match load(path) {
-            Ok(g) => g,
-            Err(e) => {
-                fail(e, &mut errors);
-                continue;
-            }
-        };
-        match check(&path.display().to_string(), &g, a.rtol) {
-            Ok(true) => {}
-            Ok(false) => regressions += 1,
-            Err(e) => fail(e, &mut errors),
+        if regressed {
+            regressions += 1;
         }
     }
     if let Some(e) = bad {
@@ -194,14 +163,6 @@ fn check(label: &str, g: &GainSet, a_rtol: f64) -> Result<bool, Failure> {
         }
     }
     Ok(failed.is_empty())
-}
-
-/// Whether a file is the `best.json` of a run with an external objective (`kind: "external"`).
-pub fn is_external(path: &std::path::Path) -> bool {
-    read_text(path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v["kind"] == "external")
 }
 
 /// The gain set of an external-objective run.

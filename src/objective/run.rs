@@ -555,6 +555,24 @@ pub fn knee(objectives: &[Vec<f64>]) -> usize {
     best.0
 }
 
+/// The members a `pareto.json` keeps of `front`: at most `cap`, thinned by crowding
+/// distance ([`crate::ga::nsga2::thin`]), with their hypervolume against `reference` and the
+/// index of their [`knee`]. Shared by the simulator and the external-objective fronts.
+pub fn select_front(
+    front: &[crate::ga::Individual],
+    cap: usize,
+    reference: &[f64],
+) -> (Vec<usize>, f64, usize) {
+    let evals: Vec<crate::ga::Evaluation> = front.iter().map(|i| i.eval.clone()).collect();
+    let keep = crate::ga::nsga2::thin(&evals, cap);
+    let objs: Vec<Vec<f64>> = keep.iter().map(|&k| evals[k].objectives.clone()).collect();
+    (
+        keep,
+        crate::ga::nsga2::hypervolume(&objs, reference),
+        knee(&objs),
+    )
+}
+
 impl ParetoSet {
     /// The gain sets of the front `front` (thinned to `[pareto] members`), with their
     /// hypervolume and knee.
@@ -564,27 +582,22 @@ impl ParetoSet {
         front: &[crate::ga::Individual],
         r: &GaResult,
     ) -> Self {
-        let evals: Vec<crate::ga::Evaluation> = front.iter().map(|i| i.eval.clone()).collect();
-        let cap = run.objective.pareto.as_ref().map_or(40, |p| p.members);
-        let members: Vec<GainSet> = crate::ga::nsga2::thin(&evals, cap)
-            .into_iter()
-            .map(|k| GainSet::from_genome(run, problem, &front[k].genes, r))
-            .collect();
-        let objs: Vec<Vec<f64>> = members
-            .iter()
-            .map(|m| m.objective.objectives.clone())
-            .collect();
         let pc = run.objective.pareto.clone();
         let reference = pc.as_ref().map_or(Vec::new(), |p| p.reference_point());
+        let cap = pc.as_ref().map_or(40, |p| p.members);
+        let (keep, hypervolume, knee) = select_front(front, cap, &reference);
         ParetoSet {
             format: PARETO_FORMAT,
             kind: "pareto".into(),
             terms: pc.map_or(Vec::new(), |p| p.terms),
-            hypervolume: crate::ga::nsga2::hypervolume(&objs, &reference),
+            hypervolume,
             reference,
-            knee: knee(&objs),
+            knee,
             front_size: front.len(),
-            members,
+            members: keep
+                .iter()
+                .map(|&k| GainSet::from_genome(run, problem, &front[k].genes, r))
+                .collect(),
         }
     }
 }
