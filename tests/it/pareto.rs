@@ -164,9 +164,16 @@ fn nsga2_refuses_a_polish_and_restarts() {
         step: 0.05,
     });
     assert!(c.validate().unwrap_err().to_string().contains("polish"));
-    let mut c = config(3, 5);
-    c.polish = None;
-    assert!(c.validate().unwrap_err().to_string().contains("population"));
+    let mut c = config(20, 5);
+    c.restarts = Some(mrtune::ga::restarts::Restarts { runs: 3 });
+    assert!(c.validate().unwrap_err().to_string().contains("restarts"));
+    // too small a population for NSGA-II; the plain config is valid
+    assert!(config(3, 5)
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("population"));
+    assert!(config(20, 5).validate().is_ok());
 }
 
 /// configs/pareto_pid.toml made small: population 16, `generations`, no plots.
