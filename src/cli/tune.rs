@@ -1027,7 +1027,6 @@ fn finish(
     Ok(())
 }
 
-/// best.json and summary.md of an external-objective run.
 /// The `best.json` of an external-objective run for one genome and its evaluation.
 fn external_gain_set(
     ext: &ResolvedExternal,
@@ -1056,6 +1055,8 @@ fn external_gain_set(
     v
 }
 
+/// best.json, summary.md (and a front's pareto.json / pareto.csv) of an external-objective
+/// run.
 #[allow(clippy::too_many_arguments)]
 fn finish_external(
     dir: &Path,

@@ -787,11 +787,12 @@ pub fn report_of(score: &Score, labels: &[String]) -> Report {
 }
 
 fn evaluation_of(s: Score, labels: &[String]) -> Evaluation {
+    let report = report_of(&s, labels);
     Evaluation {
         cost: s.cost,
-        objectives: s.objectives.clone(),
+        objectives: s.objectives,
         violation: s.violation,
-        report: report_of(&s, labels),
+        report,
         failure: s.failure,
     }
 }
