@@ -7,6 +7,7 @@
 //! - 3: I/O failure while writing results
 //! - 130 / 143: interrupted by SIGINT / SIGTERM (state saved)
 
+mod cluster;
 mod controller_export;
 mod eval;
 mod export;
@@ -15,6 +16,8 @@ mod fit;
 mod folder;
 mod html_report;
 mod mat;
+#[cfg(feature = "mpi")]
+mod mpi;
 mod pareto;
 mod plots;
 mod report;
@@ -174,6 +177,27 @@ fn default_sigpipe() {
 #[cfg(not(unix))]
 fn default_sigpipe() {}
 
+/// `tune`, as rank 0 or a worker rank when an MPI launcher started this process (feature
+/// `mpi`), or in one process.
+#[cfg(feature = "mpi")]
+fn run_tune(a: tune::Args) -> CliResult {
+    match mpi::launch()? {
+        mpi::Launch::Single => tune::run(a, None),
+        mpi::Launch::Worker(u) => mpi::serve(u),
+        mpi::Launch::Leader(l) => {
+            // every way out of `tune` (done, interrupted, refused) releases the other ranks
+            let r = tune::run(a, Some(&l));
+            l.stop();
+            r
+        }
+    }
+}
+
+#[cfg(not(feature = "mpi"))]
+fn run_tune(a: tune::Args) -> CliResult {
+    tune::run(a, None)
+}
+
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
     if std::env::args().nth(1).is_none_or(|a| a != "tune") {
@@ -189,7 +213,7 @@ pub fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Simulate(a) => simulate::run(a),
-        Command::Tune(a) => tune::run(a),
+        Command::Tune(a) => run_tune(a),
         Command::Verify(a) => verify::run(a),
         Command::Export(a) => export::run(a),
         Command::Study(a) => study::run(a),

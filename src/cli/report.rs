@@ -44,6 +44,9 @@ pub fn summary_markdown(
         r.cache_hits,
         best.termination
     ));
+    if let Some(isl) = &island_line(best) {
+        s.push_str(isl);
+    }
     s.push_str(&format!(
         "- objective J = {:.6} (fitness C_p − J = {:.6}), violation {}, {}\n",
         best.objective.cost,
@@ -169,4 +172,10 @@ pub fn summary_markdown(
         );
     }
     s
+}
+
+/// The island-model line of the summary, when the run had islands.
+fn island_line(best: &GainSet) -> Option<String> {
+    best.best_island
+        .map(|k| format!("- island model: the best was found by island {k}\n"))
 }

@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use super::cluster::Cluster;
 use super::external::CommandProblem;
 use super::folder::{self, FolderLock};
 use super::util::{load_damper, load_rig, read_text, write_atomic};
@@ -374,25 +375,29 @@ fn new_engine(job: &Job, source: &Path) -> Result<Engine, Failure> {
 
 /// Reads a results folder's `config.resolved.toml`.
 fn read_resolved(path: &Path) -> Result<Resolved, Failure> {
-    let text = read_text(path)?;
-    let v: toml::Value = mrtune::config::parse_toml(&text)
-        .with_context(|| format!("invalid {}", path.display()))
+    parse_resolved(&read_text(path)?, &path.display().to_string())
+}
+
+/// Parses the text of a `config.resolved.toml`; `origin` names it in errors.
+pub(super) fn parse_resolved(text: &str, origin: &str) -> Result<Resolved, Failure> {
+    let v: toml::Value = mrtune::config::parse_toml(text)
+        .with_context(|| format!("invalid {origin}"))
         .map_err(input)?;
     let r = if v.get("external").is_some() {
         Resolved::External(
-            mrtune::config::parse_toml(&text)
-                .with_context(|| format!("invalid {}", path.display()))
+            mrtune::config::parse_toml(text)
+                .with_context(|| format!("invalid {origin}"))
                 .map_err(input)?,
         )
     } else {
         Resolved::Model(
-            mrtune::config::parse_toml(&text)
-                .with_context(|| format!("invalid {}", path.display()))
+            mrtune::config::parse_toml(text)
+                .with_context(|| format!("invalid {origin}"))
                 .map_err(input)?,
         )
     };
     r.validate()
-        .with_context(|| format!("invalid {}", path.display()))
+        .with_context(|| format!("invalid {origin}"))
         .map_err(input)?;
     Ok(r)
 }
@@ -636,7 +641,8 @@ fn mismatch_reason(bytes: &[u8], job: &Job) -> String {
     }
 }
 
-pub fn run(a: Args) -> CliResult {
+/// `mrtune tune`; with a `cluster`, this process is its rank 0 and the other ranks evaluate.
+pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
     let max_time = a.max_time.as_deref().map(parse_budget).transpose()?;
     let resuming = a.resume.is_some();
     let threads = check_threads(a.threads)?;
@@ -853,7 +859,32 @@ pub fn run(a: Args) -> CliResult {
         .num_threads(threads)
         .build()
         .map_err(|e| input(anyhow!("--threads: {e}")))?;
-    let result = pool.install(|| engine.run(problem, &mut obs, Some(&cancel)));
+    let spread = match cluster {
+        Some(c) => {
+            c.start(&job.to_toml(), a.threads)?;
+            say!(
+                "mpi: {} ranks evaluate each generation ({} thread(s) on rank 0)",
+                c.ranks(),
+                threads
+            );
+            Some(c.spread(problem))
+        }
+        None => None,
+    };
+    let run_problem: &dyn Problem = spread.as_deref().unwrap_or(problem);
+    let wall = Instant::now();
+    let generation0 = engine.state.generation;
+    let result = pool.install(|| engine.run(run_problem, &mut obs, Some(&cancel)));
+    drop(spread);
+    if let Some(c) = cluster {
+        say!(
+            "{}",
+            c.summary(
+                wall.elapsed().as_secs_f64(),
+                engine.state.generation.saturating_sub(generation0) + 1
+            )
+        );
+    }
     if let Some(b) = &obs.bar {
         b.finish_and_clear();
     }

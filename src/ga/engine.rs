@@ -254,6 +254,10 @@ pub struct GaConfig {
     /// the best of all is kept and the local phase polishes it ([`super::restarts`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub restarts: Option<super::restarts::Restarts>,
+    /// The island model of the GA ([`super::islands`]): sub-populations that breed apart
+    /// and exchange migrants; `elitism` then counts per island.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub islands: Option<super::islands::Islands>,
 }
 
 /// Which algorithm proposes the genomes of each generation.
@@ -317,6 +321,7 @@ impl Default for GaConfig {
             cache_capacity: default_cache(),
             algorithm: Algorithm::Ga,
             restarts: None,
+            islands: None,
         }
     }
 }
@@ -447,6 +452,20 @@ impl GaConfig {
                      termination.max_evaluations"
                         .into(),
                 );
+            }
+        }
+        if let Some(isl) = &self.islands {
+            if !matches!(self.algorithm, Algorithm::Ga) {
+                return bad(
+                    "islands",
+                    format!(
+                        "the island model is the GA's; the {} algorithm does not use it (remove it)",
+                        self.algorithm.name()
+                    ),
+                );
+            }
+            if let Some((key, what)) = isl.check(self.population, self.elitism) {
+                return bad(key, what);
             }
         }
         if let Some(r) = self.restarts {
@@ -580,6 +599,9 @@ pub struct GaState {
     pub run_start_evaluations: u64,
     #[serde(default)]
     pub run_start_generation: u64,
+    /// With islands: the island whose generation found the best (see [`GaResult`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_island: Option<u32>,
 }
 
 /// What happened, for observers.
@@ -681,6 +703,10 @@ pub struct GaResult {
     pub evaluations: u64,
     pub cache_hits: u64,
     pub seed: u64,
+    /// With islands: the island whose generation found the best (`None` without islands,
+    /// or when the local phase or the polish found it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_island: Option<u32>,
 }
 
 /// RNG purposes (part of the stream key).
@@ -802,6 +828,7 @@ impl Engine {
                 run: 0,
                 run_start_evaluations: 0,
                 run_start_generation: 0,
+                best_island: None,
             },
         })
     }
@@ -935,6 +962,7 @@ impl Engine {
 
     fn complete_generation(&mut self) -> (GenerationStats, bool) {
         let c = self.config.constraints;
+        let (islands, local) = (self.config.islands, self.state.local.is_some());
         let st = &mut self.state;
         // best of generation: serial scan, ties to the lower index
         let mut bi = 0;
@@ -962,6 +990,10 @@ impl Engine {
         if improved {
             st.best = Some(cand);
             st.best_generation = st.generation;
+            st.best_island = match islands {
+                Some(isl) if !local => Some(isl.island_of(st.genomes.len(), bi) as u32),
+                _ => None,
+            };
         }
         if significant {
             st.since_improvement = 0;
@@ -1026,9 +1058,14 @@ impl Engine {
 impl Engine {
     /// Ranking of the current generation, best first (stable: ties keep index order).
     pub(super) fn ranking(&self) -> Vec<usize> {
+        self.ranking_in(0, self.state.evals.len())
+    }
+
+    /// The indices `lo..hi`, best first (ties to the lower index).
+    pub(super) fn ranking_in(&self, lo: usize, hi: usize) -> Vec<usize> {
         let c = self.config.constraints;
         let ev = &self.state.evals;
-        let mut idx: Vec<usize> = (0..ev.len()).collect();
+        let mut idx: Vec<usize> = (lo..hi).collect();
         idx.sort_by(|&a, &b| {
             if better(&c, &ev[a], &ev[b]) {
                 std::cmp::Ordering::Less
@@ -1041,13 +1078,14 @@ impl Engine {
         idx
     }
 
-    pub(super) fn tournament(&self, rng: &mut ChaCha8Rng) -> usize {
+    /// A tournament among the members `lo..hi`; returns the winner's index.
+    pub(super) fn tournament_in(&self, rng: &mut ChaCha8Rng, lo: usize, hi: usize) -> usize {
         let Selection::Tournament { size } = self.config.selection;
-        let n = self.state.genomes.len();
+        let n = hi - lo;
         let c = self.config.constraints;
-        let mut best = rng.gen_range(0..n);
+        let mut best = lo + rng.gen_range(0..n);
         for _ in 1..size {
-            let k = rng.gen_range(0..n);
+            let k = lo + rng.gen_range(0..n);
             let ev = &self.state.evals;
             if better(&c, &ev[k], &ev[best]) || (!better(&c, &ev[best], &ev[k]) && k < best) {
                 best = k;
@@ -1281,6 +1319,7 @@ impl Engine {
             evaluations: self.state.evaluations,
             cache_hits: self.state.cache_hits,
             seed: self.state.seed,
+            best_island: self.state.best_island,
         }
     }
 }

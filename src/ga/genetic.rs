@@ -51,28 +51,79 @@ impl Engine {
         }
     }
 
-    /// The GA's breeding step.
+    /// The GA's breeding step: each island (the whole population without islands) breeds
+    /// its own slots from its own members, after the migration that is due, if any.
     pub(super) fn breed_ga(&mut self) {
         let n = self.config.population;
         let gen_next = self.state.generation + 1;
-        let seed = self.state.seed;
-        let rank = self.ranking();
-        let nf = self.free.len();
         let adaptive = match self.config.mutation {
             Mutation::SelfAdaptive { sigma0, .. } => Some(sigma0),
             _ => None,
         };
-        let parents_sigma: Vec<f64> = match (&self.state.algo, adaptive) {
+        let mut parents_sigma: Vec<f64> = match (&self.state.algo, adaptive) {
             (AlgoState::Ga(a), Some(_)) if a.sigmas.len() == self.state.genomes.len() => {
                 a.sigmas.clone()
             }
             (_, Some(s0)) => vec![s0; self.state.genomes.len()],
             _ => Vec::new(),
         };
+        if let Some(isl) = self.config.islands {
+            self.migrate(&isl, &mut parents_sigma);
+        }
+        let demes = self.demes();
+        let stall_due = match (self.config.stall, self.state.best.as_ref()) {
+            (Some(s), Some(_)) => self.stall_due(&s),
+            _ => false,
+        };
+        let mut next: Vec<Vec<f64>> = Vec::with_capacity(n);
+        let mut sigmas: Vec<f64> = Vec::new();
+        let mut reseeded = 0;
+        for (k, &(lo, hi)) in demes.iter().enumerate() {
+            let (g, s, r) = self.breed_deme(k as u64, lo, hi, &parents_sigma, adaptive, stall_due);
+            next.extend(g);
+            sigmas.extend(s);
+            reseeded += r;
+        }
+        self.state.reseeded = false;
+        if stall_due {
+            self.state.since_reseed = 0;
+            self.state.last_reseed = gen_next;
+            self.state.reseeded = reseeded > 0;
+            self.state.reseeded_count = reseeded;
+        }
+        if adaptive.is_some() {
+            self.state.algo = AlgoState::Ga(GaAdapt { sigmas });
+        }
+        self.state.genomes = next;
+        self.state.evals.clear();
+        self.state.generation = gen_next;
+    }
+
+    /// Breeds the slots `lo..hi` of island `island` from its members alone: its elites, then
+    /// offspring of tournaments among its members, then (when a stall is due) a share of
+    /// re-seeded slots. Island `k`'s streams are indexed `k << 40 | i`, so island 0 (and a
+    /// run without islands) draws exactly the streams of the single-population GA. Returns the
+    /// genomes, their steps (self-adaptive mutation only) and how many were re-seeded.
+    fn breed_deme(
+        &self,
+        island: u64,
+        lo: usize,
+        hi: usize,
+        parents_sigma: &[f64],
+        adaptive: Option<f64>,
+        stall_due: bool,
+    ) -> (Vec<Vec<f64>>, Vec<f64>, usize) {
+        let n = hi - lo;
+        let gen_next = self.state.generation + 1;
+        let seed = self.state.seed;
+        let base = island << 40;
+        let rank = self.ranking_in(lo, hi);
+        let nf = self.free.len();
+        let elitism = self.config.elitism;
         let tau = 1.0 / (nf.max(1) as f64).sqrt();
         let mut next: Vec<Vec<f64>> = Vec::with_capacity(n);
         let mut sigmas: Vec<f64> = Vec::new();
-        for &i in rank.iter().take(self.config.elitism) {
+        for &i in rank.iter().take(elitism) {
             next.push(self.state.genomes[i].clone());
             if adaptive.is_some() {
                 sigmas.push(parents_sigma[i]);
@@ -80,9 +131,12 @@ impl Engine {
         }
         let mut pair = 0u64;
         while next.len() < n {
-            let mut rng = stream(seed, gen_next, pair, P_BREED);
+            let mut rng = stream(seed, gen_next, base | pair, P_BREED);
             pair += 1;
-            let (pa, pb) = (self.tournament(&mut rng), self.tournament(&mut rng));
+            let (pa, pb) = (
+                self.tournament_in(&mut rng, lo, hi),
+                self.tournament_in(&mut rng, lo, hi),
+            );
             let (ga, gb) = (&self.state.genomes[pa], &self.state.genomes[pb]);
             let (mut ua, mut ub) = (self.units(ga), self.units(gb));
             let (mut ta, mut tb) = (vec![false; nf], vec![false; nf]);
@@ -118,41 +172,32 @@ impl Engine {
             }
         }
         // stall: re-seed part of the offspring around the best and at random
-        self.state.reseeded = false;
-        if let (Some(s), Some(best)) = (self.config.stall, self.state.best.as_ref()) {
-            if self.stall_due(&s) {
-                let slots = n - self.config.elitism;
-                let count = ((slots as f64) * s.fraction).round() as usize;
-                let bu = self.units(&best.genes);
-                for k in 0..count {
-                    let mut rng = stream(seed, gen_next, k as u64, P_RESEED);
-                    let u: Vec<f64> = if k % 2 == 0 {
-                        (0..nf)
-                            .map(|j| {
-                                let z: f64 = rng.sample(StandardNormal);
-                                (bu[j] + s.sigma * z).clamp(0.0, 1.0)
-                            })
-                            .collect()
-                    } else {
-                        (0..nf).map(|_| rng.gen()).collect()
-                    };
-                    let g = self.child(&best.genes, &u, &vec![true; nf]);
-                    next[self.config.elitism + k] = g;
-                    if let Some(s0) = adaptive {
-                        sigmas[self.config.elitism + k] = s0;
-                    }
+        let mut count = 0;
+        if let (true, Some(s), Some(best)) =
+            (stall_due, self.config.stall, self.state.best.as_ref())
+        {
+            let slots = n - elitism;
+            count = ((slots as f64) * s.fraction).round() as usize;
+            let bu = self.units(&best.genes);
+            for k in 0..count {
+                let mut rng = stream(seed, gen_next, base | k as u64, P_RESEED);
+                let u: Vec<f64> = if k % 2 == 0 {
+                    (0..nf)
+                        .map(|j| {
+                            let z: f64 = rng.sample(StandardNormal);
+                            (bu[j] + s.sigma * z).clamp(0.0, 1.0)
+                        })
+                        .collect()
+                } else {
+                    (0..nf).map(|_| rng.gen()).collect()
+                };
+                let g = self.child(&best.genes, &u, &vec![true; nf]);
+                next[elitism + k] = g;
+                if let Some(s0) = adaptive {
+                    sigmas[elitism + k] = s0;
                 }
-                self.state.since_reseed = 0;
-                self.state.last_reseed = gen_next;
-                self.state.reseeded = count > 0;
-                self.state.reseeded_count = count;
             }
         }
-        if adaptive.is_some() {
-            self.state.algo = AlgoState::Ga(GaAdapt { sigmas });
-        }
-        self.state.genomes = next;
-        self.state.evals.clear();
-        self.state.generation = gen_next;
+        (next, sigmas, count)
     }
 }

@@ -394,6 +394,7 @@ impl Engine {
                 let ind = Individual { genes: g, eval: e };
                 observer.on_new_best(&ind, self.state.generation);
                 self.state.best = Some(ind);
+                self.state.best_island = None;
             }
         }
         self.state.polished = true;

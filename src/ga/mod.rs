@@ -4,15 +4,17 @@
 //! the [`Engine`] owns population, operators, cache, history and termination; [`checkpoint`]
 //! turns its state into bytes and back. Parallelism lives in [`Problem::evaluate_batch`] only.
 //!
-//! Designed to grow without interface changes: an island model is several engines exchanging
-//! individuals between `tell` and `breed`; a multi-objective engine reads
-//! [`Evaluation::objectives`]; a CMA-ES engine implements the same ask/tell over a `Problem`.
+//! Every algorithm sits in its own file behind the one executor ([`engine`]): the GA
+//! ([`genetic`], with its island model in [`islands`]), CMA-ES, SHADE, NSGA-II, the local phase
+//! and restarts. Islands are slots of one population, so all islands' genomes are one batch
+//! for [`Problem::evaluate_batch`], whatever runs it (threads, or MPI ranks in the CLI).
 
 pub mod checkpoint;
 pub mod cmaes;
 pub mod engine;
 pub mod genes;
 pub mod genetic;
+pub mod islands;
 pub mod local;
 pub mod nsga2;
 pub mod operators;

@@ -621,6 +621,10 @@ pub struct GainSet {
     /// The algorithm that found these gains, with its settings.
     #[serde(default)]
     pub optimizer: crate::ga::Algorithm,
+    /// With `[ga.islands]`: the island whose generation found these gains (`None` when the
+    /// local phase or the polish did).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_island: Option<u32>,
     pub rig: RigConfig,
     pub objective_config: ObjectiveConfig,
 }
@@ -692,6 +696,7 @@ impl GainSet {
             termination: r.reason.to_string(),
             config_hash: run.hash(),
             optimizer: run.ga.algorithm,
+            best_island: r.best_island,
             rig: run.rig.clone(),
             objective_config: run.objective.clone(),
         }
