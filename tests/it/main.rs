@@ -12,6 +12,7 @@ mod fit;
 mod ga;
 mod ga_local;
 mod hardening;
+mod islands;
 mod isolation;
 mod pareto;
 mod physics;
