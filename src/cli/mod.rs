@@ -183,6 +183,11 @@ fn default_sigpipe() {}
 fn run_tune(a: tune::Args) -> CliResult {
     match mpi::launch()? {
         mpi::Launch::Single => tune::run(a, None),
+        mpi::Launch::Alone(universe) => {
+            let r = tune::run(a, None);
+            drop(universe);
+            r
+        }
         mpi::Launch::Worker(u) => mpi::serve(u),
         mpi::Launch::Leader(l) => {
             // every way out of `tune` (done, interrupted, refused) releases the other ranks
@@ -195,6 +200,16 @@ fn run_tune(a: tune::Args) -> CliResult {
 
 #[cfg(not(feature = "mpi"))]
 fn run_tune(a: tune::Args) -> CliResult {
+    // one of several ranks of an MPI launcher: N copies of the same job would race for one
+    // results folder (the lock stops all but one) and waste N - 1 allocations
+    for var in ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "MV2_COMM_WORLD_SIZE"] {
+        let ranks = std::env::var(var).ok().and_then(|v| v.parse::<u64>().ok());
+        if let Some(n) = ranks.filter(|&n| n > 1) {
+            return Err(input(anyhow::anyhow!(
+                "started as one of {n} MPI ranks ({var} = {n}), but this mrtune was built without MPI; rebuild it with `cargo build --release --features mpi`, or run a single process"
+            )));
+        }
+    }
     tune::run(a, None)
 }
 

@@ -59,8 +59,10 @@ const LAUNCHER_VARS: [&str; 6] = [
 
 /// How this process takes part in a `tune`.
 pub enum Launch {
-    /// Not started by an MPI launcher, or the only rank: an ordinary run.
+    /// Not started by an MPI launcher: an ordinary run.
     Single,
+    /// The only rank: an ordinary run, with MPI finalised when it ends (as launchers expect).
+    Alone(Universe),
     /// Rank 0 of several.
     Leader(Leader),
     /// Any other rank.
@@ -83,12 +85,7 @@ pub fn launch() -> Result<Launch, Failure> {
     }
     let world = universe.world();
     Ok(match (world.rank(), world.size()) {
-        (_, 1) => {
-            drop(world);
-            // keep MPI initialised (and finalised at exit) for the launcher's sake
-            std::mem::forget(universe);
-            Launch::Single
-        }
+        (_, 1) => Launch::Alone(universe),
         (0, n) => Launch::Leader(Leader {
             _universe: universe,
             ranks: n as usize,

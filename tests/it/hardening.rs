@@ -14,7 +14,13 @@ fn root() -> PathBuf {
 }
 
 /// A Rosenbrock run through the fixture worker in `mode` (extra arguments after it).
-fn worker_config(dir: &Path, name: &str, mode: &[&str], gens: u32, timeout: f64) -> PathBuf {
+pub(super) fn worker_config(
+    dir: &Path,
+    name: &str,
+    mode: &[&str],
+    gens: u32,
+    timeout: f64,
+) -> PathBuf {
     let worker = root().join("tests/fixtures/rosenbrock_worker.py");
     let mut cmd = vec![
         "\"python3\"".to_string(),

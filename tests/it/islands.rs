@@ -112,7 +112,7 @@ impl Observer for Migration {
     fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
         let bounds = self.isl.bounds(e.state.genomes.len());
         if let Some(prev) = &self.previous {
-            let migrated = s.generation % self.isl.migration_every == 0;
+            let migrated = s.generation.is_multiple_of(self.isl.migration_every);
             for (i, best) in self.previous_best.iter().enumerate() {
                 let (lo, hi) = bounds[(i + 1) % bounds.len()];
                 let here = e.state.genomes[lo..hi].contains(best);

@@ -14,6 +14,7 @@ mod ga_local;
 mod hardening;
 mod islands;
 mod isolation;
+mod mpi;
 mod pareto;
 mod physics;
 mod tune;
