@@ -183,11 +183,6 @@ fn default_sigpipe() {}
 fn run_tune(a: tune::Args) -> CliResult {
     match mpi::launch()? {
         mpi::Launch::Single => tune::run(a, None),
-        mpi::Launch::Alone(universe) => {
-            let r = tune::run(a, None);
-            drop(universe);
-            r
-        }
         mpi::Launch::Worker(u) => mpi::serve(u),
         mpi::Launch::Leader(l) => {
             // every way out of `tune` (done, interrupted, refused) releases the other ranks

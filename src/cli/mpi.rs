@@ -61,9 +61,7 @@ const LAUNCHER_VARS: [&str; 6] = [
 pub enum Launch {
     /// Not started by an MPI launcher: an ordinary run.
     Single,
-    /// The only rank: an ordinary run, with MPI finalised when it ends (as launchers expect).
-    Alone(Universe),
-    /// Rank 0 of several.
+    /// Rank 0 (of one rank or more).
     Leader(Leader),
     /// Any other rank.
     Worker(Universe),
@@ -85,7 +83,6 @@ pub fn launch() -> Result<Launch, Failure> {
     }
     let world = universe.world();
     Ok(match (world.rank(), world.size()) {
-        (_, 1) => Launch::Alone(universe),
         (0, n) => Launch::Leader(Leader {
             _universe: universe,
             ranks: n as usize,
@@ -186,7 +183,8 @@ impl Leader {
             ldispl.push(total);
             total += l;
         }
-        let mut bytes = vec![0u8; total as usize];
+        // never empty: see NOTHING
+        let mut bytes = vec![0u8; (total as usize).max(1)];
         {
             let mut part = PartitionMut::new(&mut bytes[..], &lens[..], &ldispl[..]);
             root.gather_varcount_into_root(&NOTHING[..0], &mut part);
@@ -249,7 +247,8 @@ impl Cluster for Leader {
             displs.push(total);
             total += l;
         }
-        let mut bytes = vec![0u8; total as usize];
+        // never empty: see NOTHING
+        let mut bytes = vec![0u8; (total as usize).max(1)];
         {
             let mut part = PartitionMut::new(&mut bytes[..], &lens[..], &displs[..]);
             root.gather_varcount_into_root(&NOTHING[..0], &mut part);
@@ -278,12 +277,13 @@ impl Cluster for Leader {
         let per = |b: u64, k: u64| if k == 0 { 0.0 } else { b as f64 / k as f64 };
         let serial = (wall_s - s.batch_s).max(0.0);
         format!(
-            "mpi: {} ranks, {} batches of {:.1} genomes on average; {:.0} bytes sent per genome, \
-             {:.0} bytes received per result; outside the batches (engine, files) {:.2} ms per \
-             generation",
+            "mpi: {} ranks, {} batches of {:.1} genomes on average, {:.2} ms each; {:.0} bytes \
+             sent per genome, {:.0} bytes received per result; outside the batches (engine, \
+             files) {:.2} ms per generation",
             self.ranks,
             s.batches,
             per(s.genomes, s.batches),
+            1e3 * s.batch_s / s.batches.max(1) as f64,
             per(s.sent_bytes, s.sent_genomes),
             per(s.recv_bytes, s.recv_results),
             1e3 * serial / generations.max(1) as f64,
