@@ -137,6 +137,38 @@ fn partition(n: usize, ranks: usize, d: usize) -> (Vec<Count>, Vec<Count>) {
     (counts, displs)
 }
 
+/// Rank 0's side of a gather of one byte message per rank (its own is empty): the messages,
+/// indexed by rank.
+fn gather_replies(ranks: usize) -> Vec<Vec<u8>> {
+    let world = SimpleCommunicator::world();
+    let root = world.process_at_rank(0);
+    let mut lens: Vec<Count> = vec![0; ranks];
+    root.gather_into_root(&0 as &Count, &mut lens[..]);
+    let mut displs = Vec::with_capacity(ranks);
+    let mut total = 0;
+    for &l in &lens {
+        displs.push(total);
+        total += l;
+    }
+    // never empty: see NOTHING
+    let mut bytes = vec![0u8; (total as usize).max(1)];
+    {
+        let mut part = PartitionMut::new(&mut bytes[..], &lens[..], &displs[..]);
+        root.gather_varcount_into_root(&NOTHING[..0], &mut part);
+    }
+    (0..ranks)
+        .map(|r| bytes[displs[r] as usize..(displs[r] + lens[r]) as usize].to_vec())
+        .collect()
+}
+
+/// A worker rank's side of that gather.
+fn send_reply(bytes: &[u8]) {
+    let world = SimpleCommunicator::world();
+    let root = world.process_at_rank(0);
+    root.gather_into(&(bytes.len() as Count));
+    root.gather_varcount_into(bytes);
+}
+
 fn encode(evals: &Option<Vec<Evaluation>>) -> Vec<u8> {
     let mut out = Vec::new();
     // writing into a Vec cannot fail
@@ -175,30 +207,16 @@ impl Leader {
             Some(c) => inner.evaluate_batch_cancellable(&genomes[..own_n], c),
             None => Some(inner.evaluate_batch(&genomes[..own_n])),
         };
-        let mut lens: Vec<Count> = vec![0; self.ranks];
-        root.gather_into_root(&0 as &Count, &mut lens[..]);
-        let mut ldispl = Vec::with_capacity(self.ranks);
-        let mut total = 0;
-        for &l in &lens {
-            ldispl.push(total);
-            total += l;
-        }
-        // never empty: see NOTHING
-        let mut bytes = vec![0u8; (total as usize).max(1)];
-        {
-            let mut part = PartitionMut::new(&mut bytes[..], &lens[..], &ldispl[..]);
-            root.gather_varcount_into_root(&NOTHING[..0], &mut part);
-        }
+        let replies = gather_replies(self.ranks);
         let mut out = own?;
         out.reserve(n - own_n);
         let mut cancelled = false;
-        for r in 1..self.ranks {
+        for (r, reply) in replies.iter().enumerate().skip(1) {
             let (lo, hi) = (
                 share_start(n, self.ranks, r),
                 share_start(n, self.ranks, r + 1),
             );
-            let b = &bytes[ldispl[r] as usize..(ldispl[r] + lens[r]) as usize];
-            match ciborium::from_reader::<Option<Vec<Evaluation>>, _>(b) {
+            match ciborium::from_reader::<Option<Vec<Evaluation>>, _>(&reply[..]) {
                 Ok(Some(e)) if e.len() == hi - lo => out.extend(e),
                 Ok(None) => cancelled = true,
                 Ok(Some(e)) => out.extend((lo..hi).map(|_| {
@@ -218,7 +236,7 @@ impl Leader {
         s.sent_genomes += (n - own_n) as u64;
         s.sent_bytes += ((n - own_n) * d * 8) as u64;
         s.recv_results += (n - own_n) as u64;
-        s.recv_bytes += total as u64;
+        s.recv_bytes += replies.iter().map(|b| b.len() as u64).sum::<u64>();
         s.batch_s += t0.elapsed().as_secs_f64();
         (!cancelled).then_some(out)
     }
@@ -239,22 +257,8 @@ impl Cluster for Leader {
         );
         let mut text = resolved_toml.as_bytes().to_vec();
         root.broadcast_into(&mut text[..]);
-        let mut lens: Vec<Count> = vec![0; self.ranks];
-        root.gather_into_root(&0 as &Count, &mut lens[..]);
-        let mut displs = Vec::with_capacity(self.ranks);
-        let mut total = 0;
-        for &l in &lens {
-            displs.push(total);
-            total += l;
-        }
-        // never empty: see NOTHING
-        let mut bytes = vec![0u8; (total as usize).max(1)];
-        {
-            let mut part = PartitionMut::new(&mut bytes[..], &lens[..], &displs[..]);
-            root.gather_varcount_into_root(&NOTHING[..0], &mut part);
-        }
-        for r in 1..self.ranks {
-            let b = &bytes[displs[r] as usize..(displs[r] + lens[r]) as usize];
+        let replies = gather_replies(self.ranks);
+        for (r, b) in replies.iter().enumerate().skip(1) {
             if b.first() != Some(&0) {
                 return Err(input(anyhow!(
                     "MPI rank {r} could not set the run up: {}",
@@ -305,14 +309,12 @@ impl Problem for Spread<'_> {
         self.inner.evaluate(genome)
     }
     fn evaluate_batch(&self, genomes: &[Vec<f64>]) -> Vec<Evaluation> {
+        // a rank whose external workers were told to stop (a signal to that rank alone)
+        // answers nothing; this batch may not be cut short, so rank 0 evaluates it: the
+        // same bits, later
         self.leader
             .batch(self.inner, genomes, None)
-            .unwrap_or_else(|| {
-                genomes
-                    .iter()
-                    .map(|_| Evaluation::failed(f64::INFINITY, "cancelled"))
-                    .collect()
-            })
+            .unwrap_or_else(|| self.inner.evaluate_batch(genomes))
     }
     fn evaluate_batch_cancellable(
         &self,
@@ -363,8 +365,7 @@ pub fn serve(universe: Universe) -> CliResult {
                         b
                     }
                 };
-                root.gather_into(&(err.len() as Count));
-                root.gather_varcount_into(&err[..]);
+                send_reply(&err);
             }
             BATCH => {
                 let (n, d) = (h[1] as usize, h[2] as usize);
@@ -387,9 +388,7 @@ pub fn serve(universe: Universe) -> CliResult {
                             .collect(),
                     ),
                 };
-                let bytes = encode(&evals);
-                root.gather_into(&(bytes.len() as Count));
-                root.gather_varcount_into(&bytes[..]);
+                send_reply(&encode(&evals));
             }
             _ => break,
         }

@@ -97,6 +97,15 @@ mod ranks {
                 serde_json::from_slice(&std::fs::read(one.join("best.json")).unwrap()).unwrap();
             assert_eq!(best["best_island"].is_u64(), !extra.is_empty(), "{name}");
         }
+        // a run rank 0 refuses (the folder holds a run) releases the other ranks: exit 2,
+        // not a hang, and the folder is left as it was
+        let cfg = tmp.path().join("plain.toml");
+        let out = tmp.path().join("plain-2");
+        let before = std::fs::read(out.join("best.json")).unwrap();
+        let o = tune_mpi(2, &cfg, &out);
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains("not empty"), "{}", stderr(&o));
+        assert_eq!(std::fs::read(out.join("best.json")).unwrap(), before);
     }
 
     /// External objectives start their workers on every rank.
@@ -119,6 +128,27 @@ mod ranks {
                 .replace("plots = true", "plots = false")
                 + "\n[ga.islands]\ncount = 2\nmigration_every = 4\nmigrants = 1\n"
         })
+    }
+
+    /// A `ranks`-rank job on `cfg`, once it has checkpointed after a few generations.
+    fn started(ranks: usize, cfg: &Path, out: &Path) -> std::process::Child {
+        let mut job = mpirun(
+            ranks,
+            &[
+                "tune",
+                cfg.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--threads",
+                "1",
+            ],
+        )
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+        super::super::tune::wait_for_progress(out, 6, &mut job);
+        job
     }
 
     /// Rank 0's pid, from the run.json it writes.
@@ -171,22 +201,7 @@ mod ranks {
         assert!(o.status.success(), "{}", stderr(&o));
 
         let cut = tmp.path().join("cut");
-        let mut job = mpirun(
-            3,
-            &[
-                "tune",
-                cfg.to_str().unwrap(),
-                "--out",
-                cut.to_str().unwrap(),
-                "--threads",
-                "1",
-            ],
-        )
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-        super::super::tune::wait_for_progress(&cut, 6, &mut job);
+        let mut job = started(3, &cfg, &cut);
         let leader = rank0_pid(&cut);
         let worker = children(job.id())
             .into_iter()
@@ -214,22 +229,7 @@ mod ranks {
         let full = tmp.path().join("full");
         assert!(tune_one(&cfg, &full).status.success());
         let dir = tmp.path().join("term");
-        let mut job = mpirun(
-            2,
-            &[
-                "tune",
-                cfg.to_str().unwrap(),
-                "--out",
-                dir.to_str().unwrap(),
-                "--threads",
-                "1",
-            ],
-        )
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-        super::super::tune::wait_for_progress(&dir, 6, &mut job);
+        let mut job = started(2, &cfg, &dir);
         kill("TERM", rank0_pid(&dir));
         let st = job.wait().unwrap();
         assert_eq!(st.code(), Some(143), "the job ends with rank 0's status");
