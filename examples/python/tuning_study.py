@@ -5,7 +5,8 @@ best J any run found (README, "Search algorithms"). Needs `cargo build --release
 
     python3 examples/python/tuning_study.py fuzzy_pid --evals 2400 --seeds 1-5 [--jobs 2]
 
-Variants: `ga` (the config's own [ga] operators and polish), `ga-local` (self-adaptive
+Variants: `shipped` (the config exactly as shipped, at --evals), `ga` (the config's own [ga]
+operators and polish, without restarts), `ga-local` (self-adaptive
 mutation, relative stall rule, 50 % of the budget to the local CMA-ES phase), `cmaes`, `shade`.
 `--wide` replaces the genome bounds by the widened ones of `configs/<name>.toml` (no-op when
 the config already ships them). Writes study-<config>.json next to the working folder.
@@ -28,10 +29,16 @@ def make_config(base, algo, evals, pop, out_dir, overrides):
     t = t.replace('"../objectives/', '"' + os.path.join(ROOT, "objectives") + "/")
     t = t.replace('"rig.toml"', '"' + os.path.join(ROOT, "configs", "rig.toml") + '"')
     t = re.sub(r"(?m)^max_generations = \d+", "max_generations = 100000", t)
-    t = re.sub(r"(?m)^max_evaluations = \d+\n", "", t)
+    t = re.sub(r"(?m)^max_evaluations = \d+.*\n", "", t)
     t = t.replace("[ga.termination]", f"[ga.termination]\nmax_evaluations = {evals}")
     t = t.replace("plots = true", "plots = false")
+    if algo == "shipped":
+        p = os.path.join(out_dir, f"{base}-{algo}.toml")
+        open(p, "w").write(t)
+        return p
     t = re.sub(r'(?m)^\[optimizer\]\nkind = "\w+"\n', "", t)
+    # the other variants are single runs of one algorithm
+    t = re.sub(r"(?m)^restarts = .*\n", "", t)
     if algo == "ga-local":
         for key, line in GA_LOCAL.items():
             if re.search(rf"(?m)^{key} = .*$", t):

@@ -281,7 +281,7 @@ impl Cluster for Leader {
         let per = |b: u64, k: u64| if k == 0 { 0.0 } else { b as f64 / k as f64 };
         let serial = (wall_s - s.batch_s).max(0.0);
         format!(
-            "mpi: {} ranks, {} batches of {:.1} genomes on average, {:.2} ms each; {:.0} bytes \
+            "mpi: {} rank(s), {} batches of {:.1} genomes on average, {:.2} ms each; {:.0} bytes \
              sent per genome, {:.0} bytes received per result; outside the batches (engine, \
              files) {:.2} ms per generation",
             self.ranks,

@@ -863,7 +863,7 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
         Some(c) => {
             c.start(&job.to_toml(), a.threads)?;
             say!(
-                "mpi: {} ranks evaluate each generation ({} thread(s) on rank 0)",
+                "mpi: {} rank(s) evaluate each generation ({} thread(s) on rank 0)",
                 c.ranks(),
                 threads
             );

@@ -90,7 +90,7 @@ mod ranks {
                 same_results(&one, &out, &format!("{name}, {ranks} ranks"));
                 if ranks > 1 {
                     let said = String::from_utf8_lossy(&o.stderr);
-                    assert!(said.contains(&format!("mpi: {ranks} ranks")), "{said}");
+                    assert!(said.contains(&format!("mpi: {ranks} rank(s)")), "{said}");
                 }
             }
             let best: serde_json::Value =
