@@ -373,6 +373,16 @@ fn new_engine(job: &Job, source: &Path) -> Result<Engine, Failure> {
     .map_err(input)
 }
 
+/// Removes what this run wrote into a folder it created, and the folder, when the run ends
+/// before it computed anything worth keeping.
+fn abandon_new_folder(dir: &Path, created: bool) {
+    if created {
+        let _ = folder::clear_run_files(dir);
+        let _ = fs::remove_file(dir.join(folder::LOCK));
+        let _ = fs::remove_dir(dir);
+    }
+}
+
 /// Reads a results folder's `config.resolved.toml`.
 fn read_resolved(path: &Path) -> Result<Resolved, Failure> {
     parse_resolved(&read_text(path)?, &path.display().to_string())
@@ -861,7 +871,12 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
         .map_err(|e| input(anyhow!("--threads: {e}")))?;
     let spread = match cluster {
         Some(c) => {
-            c.start(&job.to_toml(), a.threads)?;
+            if let Err(e) = c.start(&job.to_toml(), a.threads) {
+                // a rank could not set the run up: nothing ran, so no folder is left behind
+                drop(obs);
+                abandon_new_folder(&dir, created);
+                return Err(e);
+            }
             say!(
                 "mpi: {} rank(s) evaluate each generation ({} thread(s) on rank 0)",
                 c.ranks(),
@@ -895,11 +910,7 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
         if let Some(why) = problem.fatal() {
             // nothing worth keeping was computed: leave the folder as it was before this run
             drop(obs);
-            if created {
-                let _ = folder::clear_run_files(&dir);
-                let _ = fs::remove_file(dir.join(folder::LOCK));
-                let _ = fs::remove_dir(&dir);
-            }
+            abandon_new_folder(&dir, created);
             return Err(input(anyhow!("{why}")));
         }
     }
