@@ -10,9 +10,11 @@ use super::Failure;
 pub trait Cluster {
     /// Number of processes, this one included.
     fn ranks(&self) -> usize;
+    /// This process's threads when `--threads` is not given: its share of its node's cores.
+    fn default_threads(&self) -> usize;
     /// Hands the resolved run config (`config.resolved.toml`) and the `--threads` choice to
-    /// every other rank, which set the same problem up. An error names the rank that could
-    /// not.
+    /// every other rank (without one, each rank takes its share of its node's cores), which
+    /// set the same problem up. An error names the rank that could not.
     fn start(&self, resolved_toml: &str, threads: Option<usize>) -> Result<(), Failure>;
     /// `problem`, with each batch split among the ranks (results in input order, the same
     /// bits as one process would give).

@@ -183,7 +183,7 @@ fn default_sigpipe() {}
 fn run_tune(a: tune::Args) -> CliResult {
     match mpi::launch()? {
         mpi::Launch::Single => tune::run(a, None),
-        mpi::Launch::Worker(u) => mpi::serve(u),
+        mpi::Launch::Worker(u, threads) => mpi::serve(u, threads),
         mpi::Launch::Leader(l) => {
             // every way out of `tune` (done, interrupted, refused) releases the other ranks
             let r = tune::run(a, Some(&l));

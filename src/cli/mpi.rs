@@ -63,8 +63,15 @@ pub enum Launch {
     Single,
     /// Rank 0 (of one rank or more).
     Leader(Leader),
-    /// Any other rank.
-    Worker(Universe),
+    /// Any other rank, with its default thread count.
+    Worker(Universe, usize),
+}
+
+/// The default threads of a rank: its node's cores shared among the node's ranks, so that
+/// `mpirun -n 4` on one 32-core node gives each rank 8 threads, not 32.
+fn node_share(node_ranks: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (cores / node_ranks.max(1)).max(1)
 }
 
 /// Initialises MPI when an MPI launcher started this process.
@@ -82,13 +89,17 @@ pub fn launch() -> Result<Launch, Failure> {
         )));
     }
     let world = universe.world();
+    // the ranks that share this node (a collective: every rank calls it here)
+    let node_ranks = world.split_shared(world.rank()).size() as usize;
+    let threads = node_share(node_ranks);
     Ok(match (world.rank(), world.size()) {
         (0, n) => Launch::Leader(Leader {
             _universe: universe,
             ranks: n as usize,
+            threads,
             stats: Mutex::new(Stats::default()),
         }),
-        _ => Launch::Worker(universe),
+        _ => Launch::Worker(universe, threads),
     })
 }
 
@@ -111,6 +122,8 @@ struct Stats {
 pub struct Leader {
     _universe: Universe,
     ranks: usize,
+    /// Rank 0's default thread count (see `node_share`).
+    threads: usize,
     stats: Mutex<Stats>,
 }
 
@@ -247,6 +260,10 @@ impl Cluster for Leader {
         self.ranks
     }
 
+    fn default_threads(&self) -> usize {
+        self.threads
+    }
+
     fn start(&self, resolved_toml: &str, threads: Option<usize>) -> Result<(), Failure> {
         let world = SimpleCommunicator::world();
         let root = world.process_at_rank(0);
@@ -333,7 +350,7 @@ impl Problem for Spread<'_> {
 
 /// The loop of every rank but 0: set the problem up when told, evaluate shares, stop when
 /// told. Prints nothing unless its problem cannot be set up (rank 0 reports that too).
-pub fn serve(universe: Universe) -> CliResult {
+pub fn serve(universe: Universe, default_threads: usize) -> CliResult {
     let world = universe.world();
     let rank = world.rank() as usize;
     let ranks = world.size() as usize;
@@ -352,7 +369,11 @@ pub fn serve(universe: Universe) -> CliResult {
             START => {
                 let mut text = vec![0u8; h[1] as usize];
                 root.broadcast_into(&mut text[..]);
-                let threads = (h[2] > 0).then_some(h[2] as usize);
+                let threads = if h[2] > 0 {
+                    h[2] as usize
+                } else {
+                    default_threads
+                };
                 // a leading byte: 0 = ready, 1 = the error text follows
                 let err = match set_up(&text, threads, &cancel) {
                     Ok(j) => {
@@ -399,11 +420,11 @@ pub fn serve(universe: Universe) -> CliResult {
 /// Builds a worker rank's problem from the resolved config rank 0 sent.
 fn set_up(
     text: &[u8],
-    threads: Option<usize>,
+    threads: usize,
     cancel: &Arc<AtomicBool>,
 ) -> Result<(super::tune::Job, rayon::ThreadPool), Failure> {
     let text = std::str::from_utf8(text).map_err(|e| input(anyhow!("config: {e}")))?;
-    let threads = super::tune::check_threads(threads)?;
+    let threads = super::tune::check_threads(Some(threads))?;
     let job = super::tune::parse_resolved(text, "the resolved config from rank 0")?
         .into_job(threads, Arc::clone(cancel))?;
     let pool = rayon::ThreadPoolBuilder::new()

@@ -655,7 +655,10 @@ fn mismatch_reason(bytes: &[u8], job: &Job) -> String {
 pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
     let max_time = a.max_time.as_deref().map(parse_budget).transpose()?;
     let resuming = a.resume.is_some();
-    let threads = check_threads(a.threads)?;
+    let threads = match (a.threads, cluster) {
+        (None, Some(c)) => c.default_threads(),
+        (t, _) => check_threads(t)?,
+    };
     // set by SIGINT/SIGTERM, and by an external objective that can never answer
     let cancel = Arc::new(AtomicBool::new(false));
     let (job, dir, mut engine, _lock, created) = if let Some(dir) = &a.resume {

@@ -108,6 +108,37 @@ mod ranks {
         assert_eq!(std::fs::read(out.join("best.json")).unwrap(), before);
     }
 
+    /// Without `--threads`, the ranks on one node share its cores instead of each taking
+    /// all of them; threads never change results.
+    #[test]
+    fn without_threads_the_ranks_of_a_node_share_its_cores() {
+        let tmp = tempfile::tempdir().unwrap();
+        let cfg = quick(tmp.path(), "q.toml", "");
+        let one = tmp.path().join("single");
+        assert!(tune_one(&cfg, &one).status.success());
+        let out = tmp.path().join("two");
+        let o = mpirun(
+            2,
+            &[
+                "tune",
+                cfg.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        )
+        .output()
+        .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let share = (cores / 2).max(1);
+        let said = stderr(&o);
+        assert!(
+            said.contains(&format!("({share} thread(s) on rank 0)")),
+            "{cores} cores: {said}"
+        );
+        same_results(&one, &out, "2 ranks, default threads");
+    }
+
     /// External objectives start their workers on every rank.
     #[test]
     fn an_external_objective_runs_under_mpi_with_workers_on_every_rank() {
