@@ -78,6 +78,7 @@ fn write_run_info(
     termination: Option<&str>,
     wall_s: f64,
     threads: usize,
+    ranks: usize,
 ) {
     let v = serde_json::json!({
         "status": status,
@@ -86,6 +87,7 @@ fn write_run_info(
         "updated": humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
         "mrtune_version": env!("CARGO_PKG_VERSION"),
         "threads": threads,
+        "ranks": ranks,
         "pid": std::process::id(),
     });
     let _ = write_atomic(&dir.join(RUN), format!("{v:#}\n").as_bytes());
@@ -794,6 +796,7 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
         None,
         engine.elapsed().as_secs_f64(),
         threads,
+        cluster.map_or(1, |c| c.ranks()),
     );
 
     // evaluations.jsonl continues where the checkpoint stands
@@ -929,6 +932,7 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
         Some(&result.reason.to_string()),
         engine.elapsed().as_secs_f64(),
         threads,
+        cluster.map_or(1, |c| c.ranks()),
     );
     let plots = !interrupted && job.output().plots;
     if engine.best().is_none() {

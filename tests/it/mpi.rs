@@ -137,6 +137,10 @@ mod ranks {
             "{cores} cores: {said}"
         );
         same_results(&one, &out, "2 ranks, default threads");
+        let info: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+        assert_eq!(info["ranks"], 2);
+        assert_eq!(info["threads"], share as u64);
     }
 
     /// External objectives start their workers on every rank.
