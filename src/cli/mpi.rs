@@ -5,8 +5,8 @@
 //! The protocol is a loop of collectives on the world communicator, led by rank 0:
 //! - a header broadcast `[tag, a, b]`;
 //! - `START` (a = length of the resolved config, b = `--threads` or 0): the config's bytes are
-//!   broadcast, each rank sets the same problem up, and a gather of error texts (empty = ready)
-//!   tells rank 0 whether every rank could;
+//!   broadcast, each rank sets the same problem up, and a gather of replies (a 0 byte = ready,
+//!   or a 1 byte and the error text) tells rank 0 whether every rank could;
 //! - `BATCH` (a = genomes, b = genes each): a scatter of each rank's genomes (raw `f64`), then a
 //!   gather of each rank's evaluations, CBOR-encoded (ciborium, as the checkpoints: every `f64`
 //!   keeps its bits);
