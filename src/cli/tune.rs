@@ -548,10 +548,13 @@ impl RunObserver<'_> {
             t.evals_per_s,
             s.cache_hits,
             s.best_cost,
-            if best.is_some_and(|b| !b.eval.is_feasible()) {
-                " (infeasible)"
-            } else {
-                ""
+            match (
+                best.is_some_and(|b| !b.eval.is_feasible()),
+                engine.state.best_island
+            ) {
+                (true, _) => " (infeasible)".to_string(),
+                (false, Some(k)) => format!(" (island {k})"),
+                (false, None) => String::new(),
             },
         )
     }

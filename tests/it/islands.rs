@@ -271,3 +271,49 @@ fn bad_island_settings_name_their_key() {
     // isolated islands need no migrants
     assert!(Engine::new(config(20, 5, Some(ring(4, 0, 0))), genes, 1, &[]).is_ok());
 }
+
+/// `[ga.islands]` in a run config: the CLI names the best's island in the progress line,
+/// `best.json` and `summary.md`, and the results verify.
+#[test]
+fn a_tune_run_with_islands_names_the_island_of_the_best() {
+    use super::cli::{run, stderr};
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = super::tune::quick(tmp.path(), "isl.toml", |t| {
+        t.replace("plots = true", "plots = false")
+            + "\n[ga.islands]\ncount = 2\nmigration_every = 3\nmigrants = 1\n"
+    });
+    let out = tmp.path().join("r");
+    let o = run(&[
+        "tune",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains(" (island "), "{}", stderr(&o));
+    let best: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("best.json")).unwrap()).unwrap();
+    let k = best["best_island"].as_u64().expect("best_island");
+    assert!(k < 2);
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        summary.contains(&format!("the best was found by island {k}")),
+        "{summary}"
+    );
+    let o = run(&["verify", out.join("best.json").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // a bad island setting names its key and writes nothing
+    let bad = super::tune::quick(tmp.path(), "bad.toml", |t| {
+        t + "\n[ga.islands]\ncount = 9\n"
+    });
+    let out = tmp.path().join("bad");
+    let o = run(&[
+        "tune",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("ga.islands.count"), "{}", stderr(&o));
+    assert!(!out.exists());
+}

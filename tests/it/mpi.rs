@@ -96,6 +96,13 @@ mod ranks {
             let best: serde_json::Value =
                 serde_json::from_slice(&std::fs::read(one.join("best.json")).unwrap()).unwrap();
             assert_eq!(best["best_island"].is_u64(), !extra.is_empty(), "{name}");
+            // the progress line names the island of the best
+            let said = stderr(&o);
+            assert_eq!(
+                said.contains(" (island "),
+                !extra.is_empty(),
+                "{name}: {said}"
+            );
         }
         // a run rank 0 refuses (the folder holds a run) releases the other ranks: exit 2,
         // not a hang, and the folder is left as it was
