@@ -38,10 +38,10 @@ pub fn constant_currents(ev: &Evaluator, rig: &RigConfig) -> Vec<(String, Score)
         .collect()
 }
 
-/// Reads a `pareto.json`, checking its format and every member's two copies of the gains.
-pub fn load(path: &Path) -> Result<ParetoSet, Failure> {
+/// Reads a `pareto.json` of either kind, checking its format and that it has members.
+fn read_front<M: serde::de::DeserializeOwned>(path: &Path) -> Result<ParetoSet<M>, Failure> {
     let text = read_text(path)?;
-    let p: ParetoSet = serde_json::from_str(&text)
+    let p: ParetoSet<M> = serde_json::from_str(&text)
         .with_context(|| format!("{} is not a valid pareto.json", path.display()))
         .map_err(input)?;
     if p.format != PARETO_FORMAT {
@@ -57,6 +57,12 @@ pub fn load(path: &Path) -> Result<ParetoSet, Failure> {
             path.display()
         )));
     }
+    Ok(p)
+}
+
+/// Reads a `pareto.json`, checking its format and every member's two copies of the gains.
+pub fn load(path: &Path) -> Result<ParetoSet, Failure> {
+    let p: ParetoSet = read_front(path)?;
     for (k, m) in p.members.iter().enumerate() {
         m.check_consistent()
             .map_err(|e| input(anyhow!("{}: member {k}: {e}", path.display())))?;
@@ -379,17 +385,7 @@ where
 /// The front of a multi-objective run over an external objective (`pareto.json` with `kind:
 /// "pareto-external"`): each member is that run's `best.json` for one point, with its
 /// `objectives`.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-pub struct ExternalParetoSet {
-    pub format: u32,
-    pub kind: String,
-    pub terms: Vec<String>,
-    pub reference: Vec<f64>,
-    pub hypervolume: f64,
-    pub knee: usize,
-    pub front_size: usize,
-    pub members: Vec<serde_json::Value>,
-}
+pub type ExternalParetoSet = ParetoSet<serde_json::Value>;
 
 /// Thins the front to `objective.pareto.members` and renders each member with `gain_set`.
 pub fn external_set(
@@ -397,18 +393,14 @@ pub fn external_set(
     front: &[mrtune::ga::Individual],
     gain_set: impl Fn(&mrtune::ga::Individual) -> serde_json::Value,
 ) -> ExternalParetoSet {
-    let (keep, hypervolume, knee) =
-        mrtune::objective::run::select_front(front, p.members, &p.reference);
-    ExternalParetoSet {
-        format: PARETO_FORMAT,
-        kind: "pareto-external".into(),
-        terms: p.terms.clone(),
-        reference: p.reference.clone(),
-        hypervolume,
-        knee,
-        front_size: front.len(),
-        members: keep.iter().map(|&k| gain_set(&front[k])).collect(),
-    }
+    ParetoSet::from_front(
+        "pareto-external",
+        p.terms.clone(),
+        p.reference.clone(),
+        p.members,
+        front,
+        gain_set,
+    )
 }
 
 /// Writes the external front as `pareto.json` and `pareto.csv`.
@@ -448,15 +440,5 @@ pub fn write_external(dir: &Path, set: &ExternalParetoSet) -> Result<(), Failure
 
 /// Reads the `pareto.json` of an external objective.
 pub fn load_external(path: &Path) -> Result<ExternalParetoSet, Failure> {
-    let text = read_text(path)?;
-    let p: ExternalParetoSet = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a valid pareto.json", path.display()))
-        .map_err(input)?;
-    if p.members.is_empty() {
-        return Err(input(anyhow!(
-            "{}: the front has no members",
-            path.display()
-        )));
-    }
-    Ok(p)
+    read_front(path)
 }

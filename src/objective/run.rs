@@ -501,11 +501,13 @@ pub const GAIN_SET_FORMAT: u32 = 1;
 pub const PARETO_FORMAT: u32 = 1;
 
 /// The front of a multi-objective run (`pareto.json`): every feasible non-dominated gain set,
-/// each a complete gain set that verifies and exports like `best.json`.
+/// each a complete gain set that verifies and exports like `best.json`. Over an external
+/// objective the members are that run's own `best.json` documents (`M` = a JSON value, kind
+/// `"pareto-external"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ParetoSet {
+pub struct ParetoSet<M = GainSet> {
     pub format: u32,
-    /// Always `"pareto"` (tells the file from a `best.json`).
+    /// `"pareto"`, or `"pareto-external"` (tells the file from a `best.json`).
     pub kind: String,
     /// The objective file's `[pareto]` terms; member k's values are
     /// `members[k].objective.objectives`.
@@ -519,7 +521,7 @@ pub struct ParetoSet {
     /// thinned by crowding distance ([`crate::ga::nsga2::thin`]).
     pub front_size: usize,
     /// Ordered by the first term (then the next ones).
-    pub members: Vec<GainSet>,
+    pub members: Vec<M>,
 }
 
 /// The knee of a front: objectives normalised to [0, 1] over the front (a constant objective
@@ -573,6 +575,31 @@ pub fn select_front(
     )
 }
 
+impl<M> ParetoSet<M> {
+    /// The members `member` renders of the front `front`, thinned to `cap` by crowding, with
+    /// the hypervolume against `reference` and the knee.
+    pub fn from_front(
+        kind: &str,
+        terms: Vec<String>,
+        reference: Vec<f64>,
+        cap: usize,
+        front: &[crate::ga::Individual],
+        member: impl Fn(&crate::ga::Individual) -> M,
+    ) -> Self {
+        let (keep, hypervolume, knee) = select_front(front, cap, &reference);
+        ParetoSet {
+            format: PARETO_FORMAT,
+            kind: kind.into(),
+            terms,
+            reference,
+            hypervolume,
+            knee,
+            front_size: front.len(),
+            members: keep.iter().map(|&k| member(&front[k])).collect(),
+        }
+    }
+}
+
 impl ParetoSet {
     /// The gain sets of the front `front` (thinned to `[pareto] members`), with their
     /// hypervolume and knee.
@@ -585,20 +612,14 @@ impl ParetoSet {
         let pc = run.objective.pareto.clone();
         let reference = pc.as_ref().map_or(Vec::new(), |p| p.reference_point());
         let cap = pc.as_ref().map_or(40, |p| p.members);
-        let (keep, hypervolume, knee) = select_front(front, cap, &reference);
-        ParetoSet {
-            format: PARETO_FORMAT,
-            kind: "pareto".into(),
-            terms: pc.map_or(Vec::new(), |p| p.terms),
-            hypervolume,
+        ParetoSet::from_front(
+            "pareto",
+            pc.map_or(Vec::new(), |p| p.terms),
             reference,
-            knee,
-            front_size: front.len(),
-            members: keep
-                .iter()
-                .map(|&k| GainSet::from_genome(run, problem, &front[k].genes, r))
-                .collect(),
-        }
+            cap,
+            front,
+            |ind| GainSet::from_genome(run, problem, &ind.genes, r),
+        )
     }
 }
 
