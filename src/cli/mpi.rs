@@ -111,8 +111,7 @@ struct Stats {
     /// Genomes sent to the other ranks, and their bytes.
     sent_genomes: u64,
     sent_bytes: u64,
-    /// Results received from the other ranks, and their bytes.
-    recv_results: u64,
+    /// Bytes of the results received for those genomes.
     recv_bytes: u64,
     /// Wall time inside batches (scatter, evaluation, gather) [s].
     batch_s: f64,
@@ -248,7 +247,6 @@ impl Leader {
         s.genomes += n as u64;
         s.sent_genomes += (n - own_n) as u64;
         s.sent_bytes += ((n - own_n) * d * 8) as u64;
-        s.recv_results += (n - own_n) as u64;
         s.recv_bytes += replies.iter().map(|b| b.len() as u64).sum::<u64>();
         s.batch_s += t0.elapsed().as_secs_f64();
         (!cancelled).then_some(out)
@@ -306,7 +304,7 @@ impl Cluster for Leader {
             per(s.genomes, s.batches),
             1e3 * s.batch_s / s.batches.max(1) as f64,
             per(s.sent_bytes, s.sent_genomes),
-            per(s.recv_bytes, s.recv_results),
+            per(s.recv_bytes, s.sent_genomes),
             1e3 * serial / generations.max(1) as f64,
         )
     }

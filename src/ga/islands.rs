@@ -15,7 +15,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::engine::{AlgoState, Engine};
+use super::engine::Engine;
 
 /// How migrants travel between islands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -117,15 +117,15 @@ impl Engine {
     /// The breeding units of the GA: one range of slots per island, or the whole population.
     pub(super) fn demes(&self) -> Vec<(usize, usize)> {
         let n = self.state.genomes.len();
-        match self.config.islands {
-            Some(isl) if self.state.local.is_none() => isl.bounds(n),
-            _ => vec![(0, n)],
-        }
+        self.config
+            .islands
+            .map_or_else(|| vec![(0, n)], |isl| isl.bounds(n))
     }
 
     /// The migration due after the current (evaluated) generation, if any: every island's
     /// `migrants` best members, chosen before anything moves, replace the worst members of the
-    /// next island on the ring, with their evaluations and (self-adaptive mutation) steps.
+    /// next island on the ring, with their evaluations and (self-adaptive mutation) steps in
+    /// `sigmas`, the parents' steps that breeding reads.
     pub(super) fn migrate(&mut self, isl: &Islands, sigmas: &mut [f64]) {
         let g = self.state.generation + 1;
         if isl.count < 2 || isl.migration_every == 0 || !g.is_multiple_of(isl.migration_every) {
@@ -163,11 +163,6 @@ impl Engine {
             self.state.evals[d] = evals[k].clone();
             if d < sigmas.len() {
                 sigmas[d] = steps[k];
-            }
-        }
-        if let AlgoState::Ga(a) = &mut self.state.algo {
-            if a.sigmas.len() == sigmas.len() {
-                a.sigmas.copy_from_slice(sigmas);
             }
         }
     }

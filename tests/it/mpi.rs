@@ -29,8 +29,9 @@ mod ranks {
         c
     }
 
-    fn tune_mpi(ranks: usize, cfg: &Path, out: &Path) -> std::process::Output {
-        let o = mpirun(
+    /// `mpirun -n ranks mrtune tune cfg --out out --threads 1`.
+    fn tune_cmd(ranks: usize, cfg: &Path, out: &Path) -> Command {
+        mpirun(
             ranks,
             &[
                 "tune",
@@ -41,9 +42,12 @@ mod ranks {
                 "1",
             ],
         )
-        .output()
-        .expect("mpirun (install Open MPI: apt-get install openmpi-bin libopenmpi-dev)");
-        o
+    }
+
+    fn tune_mpi(ranks: usize, cfg: &Path, out: &Path) -> std::process::Output {
+        tune_cmd(ranks, cfg, out)
+            .output()
+            .expect("mpirun (install Open MPI: apt-get install openmpi-bin libopenmpi-dev)")
     }
 
     fn tune_one(cfg: &Path, out: &Path) -> std::process::Output {
@@ -174,21 +178,11 @@ mod ranks {
 
     /// A `ranks`-rank job on `cfg`, once it has checkpointed after a few generations.
     fn started(ranks: usize, cfg: &Path, out: &Path) -> std::process::Child {
-        let mut job = mpirun(
-            ranks,
-            &[
-                "tune",
-                cfg.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--threads",
-                "1",
-            ],
-        )
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+        let mut job = tune_cmd(ranks, cfg, out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
         super::super::tune::wait_for_progress(out, 6, &mut job);
         job
     }
