@@ -11,14 +11,16 @@ fn main() {
     let d = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 190.0,
+        preload_n: 0.0,
+        inertia_kg: 0.0,
         model: DamperModelConfig::Polynomial(ls.clone()),
     };
     let (r, _) = report(&d, &s, "polynomial", "ls").unwrap();
     println!(
         "LS poly on BW: rms {:.3} max {:.3} r2 {:.5}",
-        r.rms_error_n, r.max_error_n, r.r2
+        r.fit.rms_error_n, r.fit.max_error_n, r.fit.r2
     );
-    for p in &r.per_current {
+    for p in &r.fit.per_current {
         println!(
             "  {:.2} A rms {:.2} N ({:.1}%) max {:.2}",
             p.current_a, p.rms_error_n, p.rms_error_pct, p.max_error_n
@@ -53,11 +55,13 @@ fn main() {
     let d = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 190.0,
+        preload_n: 0.0,
+        inertia_kg: 0.0,
         model: DamperModelConfig::HardPoint(hp),
     };
     let (r, _) = report(&d, &s, "hard-point", "ls").unwrap();
     println!(
         "HP on BW: rms {:.3} max {:.3} r2 {:.5}",
-        r.rms_error_n, r.max_error_n, r.r2
+        r.fit.rms_error_n, r.fit.max_error_n, r.fit.r2
     );
 }

@@ -269,10 +269,25 @@ pub struct MountConfig {
 pub struct DamperConfig {
     /// Maximum coil current I_max \[A\].
     pub i_max_a: f64,
-    /// First-order coil lag rate η [1/s]; `0` turns the lag off (I = I_cmd).
+    /// First-order coil lag rate η [1/s]; `0` turns the lag off (I = I_cmd). This is also
+    /// Spencer's command filter u̇ = −η(u − v) of a fitted damper: `fit` and `score` filter the
+    /// record's command with it, the simulator its commanded current.
     pub coil_lag_per_s: f64,
+    /// Static force offset \[N\] (a gas accumulator's preload, Spencer's −k1·x0), added to the
+    /// model's force on a test machine (`fit`, `score`). The rig drops it: a constant force only
+    /// moves the static equilibrium, which the equations of motion are written about.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub preload_n: f64,
+    /// Mass between the load cell and the moving end \[kg\]: a test machine measures
+    /// F + m·ẍ. `fit` and `score` add it; the rig drops it (kilograms beside the engine's mass).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub inertia_kg: f64,
     /// The force model.
     pub model: DamperModelConfig,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for DamperConfig {
@@ -300,6 +315,8 @@ impl DamperConfig {
         };
         positive(&p("i_max_a"), self.i_max_a)?;
         non_negative(&p("coil_lag_per_s"), self.coil_lag_per_s)?;
+        finite(&p("preload_n"), self.preload_n)?;
+        non_negative(&p("inertia_kg"), self.inertia_kg)?;
         self.model.validate(&p("model"))
     }
 }

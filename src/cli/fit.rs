@@ -7,17 +7,22 @@ use std::process::ExitCode;
 
 use anyhow::{anyhow, Context};
 use clap::ValueEnum;
-use plotters::prelude::*;
 
-use super::plots::ensure_font;
+use super::fit_plots::{fit_plots, Part};
 use super::util::{read_text, write_atomic};
-use super::{input, io, CliResult};
+use super::{input, io, CliResult, Failure};
 use mrtune::config::{parse_toml, DamperConfig, DamperModelConfig};
-use mrtune::fit::data::{current_levels, parse_csv, same_level, to_csv, Sample, COLUMNS};
-use mrtune::fit::models::{
-    fit_bouc_wen_ga, fit_hard_point, fit_polynomial_ga, fit_polynomial_ls, report,
+use mrtune::fit::data::{
+    check_levels, dwell_levels, is_levelled, parse_record, to_csv, Dataset, ReadOptions, Sample,
+    COLUMNS,
 };
+use mrtune::fit::models::{
+    fit_hard_point, fit_polynomial_ga, fit_polynomial_joint, fit_polynomial_ls, report,
+};
+use mrtune::fit::plan::{DataSource, FitPlan, ModelFit, Validation};
+use mrtune::fit::predict::{filtered_currents, score_damper, Drive};
 use mrtune::fit::rig::{characterize, RigTestConfig};
+use mrtune::fit::spencer::{self, BoucWenFit};
 use mrtune::ga::{Control, Engine, GenerationStats, Observer, Timing};
 
 #[derive(clap::Args, Debug)]
@@ -97,31 +102,49 @@ pub enum Model {
 pub enum Method {
     Ls,
     Ga,
+    Cmaes,
 }
 
 #[derive(clap::Args, Debug)]
 pub struct FitArgs {
-    /// Test data (CSV: test_id,time_s,displacement_m,[velocity_m_s,acceleration_m_s2,]current_a,force_n).
-    data: PathBuf,
-    /// Damper model to fit: the thesis' sixth-order polynomial with positive/negative
-    /// acceleration branches, a hard-point (look-up) table, or a Bouc–Wen model.
-    #[arg(long, value_enum, default_value = "polynomial")]
-    model: Model,
-    /// Fitting method (default: ls, except bouc-wen which needs ga).
+    /// Test data (CSV; see docs/formats.md: test-data CSV). Overrides the config's data.file.
+    data: Option<PathBuf>,
+    /// A fit config (TOML): the record, how to read it, validation and the models to fit.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Damper model to fit without a config: the thesis' sixth-order polynomial with
+    /// positive/negative acceleration branches, a hard-point (look-up) table, or Spencer's
+    /// modified Bouc–Wen with command filter and preload.
+    #[arg(long, value_enum)]
+    model: Option<Model>,
+    /// Fitting method (default: ls, except bouc-wen: cmaes).
     #[arg(long, value_enum)]
     method: Option<Method>,
-    /// Seed of a GA fit.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Population of a GA fit (default: 80 for the polynomial, per branch; 40 for Bouc–Wen).
+    /// Seed of a GA or CMA-ES fit.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Population of a GA fit (polynomial: per branch, default 80; Bouc–Wen: default 16).
     #[arg(long)]
     population: Option<usize>,
-    /// Generations of a GA fit (default: 400 for the polynomial, per branch; 60 for Bouc–Wen).
+    /// Generations of a GA fit (polynomial: per branch, default 400; Bouc–Wen: the budget is
+    /// population × generations evaluations, default 3000 evaluations).
     #[arg(long)]
     generations: Option<u64>,
     /// Cut-off of the zero-phase low-pass used when velocity/acceleration must be derived [Hz].
-    #[arg(long, default_value_t = 50.0)]
-    cutoff_hz: f64,
+    #[arg(long)]
+    cutoff_hz: Option<f64>,
+    /// Command voltage per coil current [V/A], for a `command_v` column.
+    #[arg(long)]
+    volts_per_amp: Option<f64>,
+    /// The driver's range [A]: the damper's I_max; larger currents are clamped.
+    #[arg(long)]
+    i_max: Option<f64>,
+    /// Score the fitted damper on this record too (data the fit never sees).
+    #[arg(long, conflicts_with = "holdout")]
+    validate: Option<PathBuf>,
+    /// Hold out the last fraction of the record's samples for validation, in (0, 0.9].
+    #[arg(long)]
+    holdout: Option<f64>,
     /// Output folder for damper.toml, fit_report.json and the plots.
     #[arg(long)]
     out: PathBuf,
@@ -130,26 +153,55 @@ pub struct FitArgs {
     force: bool,
 }
 
-/// The GA fit's log: which fit (a branch of the polynomial, or Bouc–Wen), generation,
-/// evaluations, best RMS residual and speed, every 20 generations.
+/// The fit's log: which fit, generation, evaluations, best RMS residual, speed and an ETA
+/// against the evaluation budget: every 20 generations, or every 2 s for a fit with an
+/// evaluation budget (Bouc–Wen, whose generations are few and slow).
 struct Progress {
+    algorithm: &'static str,
     labels: &'static [&'static str],
     run: usize,
+    every: u64,
+    budget: Option<u64>,
+    last: Option<std::time::Instant>,
 }
 
 impl Progress {
-    fn new(labels: &'static [&'static str]) -> Self {
-        Progress { labels, run: 0 }
+    fn new(
+        algorithm: &'static str,
+        labels: &'static [&'static str],
+        every: u64,
+        budget: Option<u64>,
+    ) -> Self {
+        Progress {
+            algorithm,
+            labels,
+            run: 0,
+            every,
+            budget,
+            last: None,
+        }
     }
 }
 
 impl Observer for Progress {
     fn on_generation(&mut self, s: &GenerationStats, _: &Engine, t: &Timing) -> Control {
-        if s.generation.is_multiple_of(20) {
+        // a line every `every` generations, or (with a budget) every 2 s and at the start
+        let due = match self.budget {
+            Some(_) => self.last.is_none_or(|t| t.elapsed().as_secs_f64() >= 2.0),
+            None => s.generation.is_multiple_of(self.every),
+        };
+        if due {
+            self.last = Some(std::time::Instant::now());
             let label = self.labels.get(self.run).copied().unwrap_or("fit");
+            let eta = match self.budget {
+                Some(b) if t.evals_per_s > 0.0 && b > s.evaluations => {
+                    format!(", ETA {:.0} s", (b - s.evaluations) as f64 / t.evals_per_s)
+                }
+                _ => String::new(),
+            };
             eprintln!(
-                "  GA fit, {label}: generation {}, {} evaluations, best RMS residual {:.4} N ({:.0} evaluations/s)",
-                s.generation, s.evaluations, s.best_cost, t.evals_per_s
+                "  {} fit, {label}: generation {}, {} evaluations, best RMS error {:.2} N ({:.0} evaluations/s{eta})",
+                self.algorithm, s.generation, s.evaluations, s.best_cost, t.evals_per_s
             );
         }
         Control::Continue
@@ -159,42 +211,152 @@ impl Observer for Progress {
     }
 }
 
-pub fn fit_cmd(a: FitArgs) -> CliResult {
-    let method = a.method.unwrap_or(if a.model == Model::BoucWen {
-        Method::Ga
-    } else {
-        Method::Ls
-    });
-    match (a.model, method) {
-        (Model::HardPoint, Method::Ga) => {
-            return Err(input(anyhow!(
-                "--model hard-point is fitted by --method ls only"
-            )))
+/// The plan from a config file, with the command line's overrides; or from the command line.
+fn plan_of(a: &FitArgs) -> Result<(FitPlan, PathBuf, Option<PathBuf>), Failure> {
+    let (mut plan, base) = match &a.config {
+        Some(p) => {
+            let plan: FitPlan = parse_toml(&read_text(p)?)
+                .with_context(|| format!("invalid fit config {}", p.display()))
+                .map_err(input)?;
+            let base = p.parent().map(Path::to_path_buf).unwrap_or_default();
+            (plan, base)
         }
-        (Model::BoucWen, Method::Ls) => {
-            return Err(input(anyhow!(
-                "--model bouc-wen is nonlinear in its parameters: use --method ga"
-            )))
+        None => {
+            let Some(d) = &a.data else {
+                return Err(input(anyhow!(
+                    "give a data file (mrtune fit DATA.csv --out DIR) or --config FILE"
+                )));
+            };
+            let model = a.model.unwrap_or(Model::Polynomial);
+            let method = a.method.unwrap_or(if model == Model::BoucWen {
+                Method::Cmaes
+            } else {
+                Method::Ls
+            });
+            let model = match (model, method) {
+                (Model::HardPoint, Method::Ls) => ModelFit::HardPoint {
+                    coil_lag_per_s: 0.0,
+                },
+                (Model::HardPoint, _) => {
+                    return Err(input(anyhow!(
+                        "--model hard-point is fitted by --method ls only"
+                    )))
+                }
+                (Model::Polynomial, Method::Cmaes) => {
+                    return Err(input(anyhow!(
+                        "--model polynomial is fitted by --method ls or ga"
+                    )))
+                }
+                (Model::Polynomial, _) => ModelFit::Polynomial {
+                    coil_lag_per_s: 0.0,
+                },
+                (Model::BoucWen, Method::Ls) => {
+                    return Err(input(anyhow!(
+                        "--model bouc-wen is nonlinear in its parameters: use --method cmaes or ga"
+                    )))
+                }
+                (Model::BoucWen, m) => {
+                    let mut b = BoucWenFit::default();
+                    if m == Method::Ga {
+                        b.algorithm = mrtune::ga::Algorithm::Ga;
+                        b.population = 40;
+                        b.max_evaluations = 40 * 60;
+                    }
+                    ModelFit::BoucWen(b)
+                }
+            };
+            let plan = FitPlan {
+                data: DataSource {
+                    file: d.display().to_string(),
+                    volts_per_amp: 1.0,
+                    i_max_a: None,
+                    cutoff_hz: 50.0,
+                },
+                validation: Default::default(),
+                model,
+            };
+            (plan, PathBuf::new())
         }
-        _ => {}
-    }
-    if !(a.cutoff_hz.is_finite() && a.cutoff_hz > 0.0) {
-        return Err(input(anyhow!("--cutoff-hz {}: must be > 0", a.cutoff_hz)));
-    }
-    let (population, generations) = match a.model {
-        Model::Polynomial => (a.population.unwrap_or(80), a.generations.unwrap_or(400)),
-        _ => (a.population.unwrap_or(40), a.generations.unwrap_or(60)),
     };
-    if population < 2 {
-        return Err(input(anyhow!("--population {population}: must be >= 2")));
+    let data = match &a.data {
+        Some(d) => d.clone(),
+        None => base.join(&plan.data.file),
+    };
+    if let Some(v) = a.cutoff_hz {
+        plan.data.cutoff_hz = v;
     }
-    if generations == 0 {
-        return Err(input(anyhow!("--generations 0: must be >= 1")));
+    if let Some(v) = a.volts_per_amp {
+        plan.data.volts_per_amp = v;
     }
-    let text = read_text(&a.data)?;
-    let ds = parse_csv(&text, a.cutoff_hz)
-        .with_context(|| format!("invalid data file {}", a.data.display()))
+    if a.i_max.is_some() {
+        plan.data.i_max_a = a.i_max;
+    }
+    if let Some(h) = a.holdout {
+        plan.validation = Validation {
+            file: None,
+            holdout: Some(h),
+        };
+    }
+    let validate = match (&a.validate, &plan.validation.file) {
+        (Some(v), _) => {
+            plan.validation.holdout = None;
+            Some(v.clone())
+        }
+        (None, Some(f)) => Some(base.join(f)),
+        (None, None) => None,
+    };
+    if let ModelFit::BoucWen(b) = &mut plan.model {
+        if let Some(s) = a.seed {
+            b.seed = s;
+        }
+        if let Some(p) = a.population {
+            b.population = p;
+        }
+        if let Some(g) = a.generations {
+            b.max_evaluations = b.population as u64 * g;
+        }
+        b.volts_per_amp = plan.data.volts_per_amp;
+    }
+    let what = a
+        .config
+        .as_deref()
+        .map_or("command line".to_string(), |p| p.display().to_string());
+    plan.validate()
+        .with_context(|| format!("invalid fit settings ({what})"))
         .map_err(input)?;
+    Ok((plan, data, validate))
+}
+
+fn read_record(path: &Path, opt: &ReadOptions) -> Result<Dataset, Failure> {
+    let text = read_text(path)?;
+    let ds = parse_record(&text, opt)
+        .with_context(|| format!("invalid data file {}", path.display()))
+        .map_err(input)?;
+    if ds.clamped > 0 {
+        eprintln!(
+            "warning: {}: {} of {} samples had a current (or command) outside the driver's range [0, {}] A and were clamped",
+            path.display(),
+            ds.clamped,
+            ds.samples.len(),
+            opt.i_max_a.map_or("∞".to_string(), |i| format!("{i}"))
+        );
+    }
+    Ok(ds)
+}
+
+pub fn fit_cmd(a: FitArgs) -> CliResult {
+    let (plan, data_path, validate) = plan_of(&a)?;
+    let method = a.method;
+    let opt = plan.data.options();
+    let ds = read_record(&data_path, &opt)?;
+    if matches!(
+        plan.model,
+        ModelFit::Polynomial { .. } | ModelFit::HardPoint { .. }
+    ) {
+        check_levels(&ds)
+            .with_context(|| format!("invalid data file {}", data_path.display()))
+            .map_err(input)?;
+    }
     let target = a.out.join("damper.toml");
     if target.exists() && !a.force {
         return Err(input(anyhow!(
@@ -202,93 +364,103 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
             target.display()
         )));
     }
-    let s = &ds.samples;
-    let levels = current_levels(s);
+    let all = &ds.samples;
+    let (est, held): (&[Sample], &[Sample]) = match plan.validation.holdout {
+        Some(h) => {
+            let cut = ((1.0 - h) * all.len() as f64).round() as usize;
+            all.split_at(cut.clamp(1, all.len()))
+        }
+        None => (all, &[]),
+    };
+    let val_ds = match &validate {
+        Some(p) => Some(read_record(p, &opt)?),
+        None => None,
+    };
+    let val: &[Sample] = match &val_ds {
+        Some(v) => &v.samples,
+        None => held,
+    };
+    let levels = dwell_levels(est);
     eprintln!(
-        "{}: {} samples, {} current levels ({} A){}",
-        a.data.display(),
-        s.len(),
-        levels.len(),
+        "{}: {} samples ({} to fit{}), {} ({}), columns {}{}",
+        data_path.display(),
+        all.len(),
+        est.len(),
+        if val.is_empty() {
+            String::new()
+        } else {
+            format!(", {} to validate", val.len())
+        },
+        if is_levelled(est) {
+            format!("{} current levels", levels.len())
+        } else {
+            "a varying command".to_string()
+        },
         levels
             .iter()
-            .map(|c| format!("{c}"))
+            .map(|c| format!("{c:.3} A"))
             .collect::<Vec<_>>()
             .join(", "),
+        ds.columns.join(", "),
         if ds.derived {
-            ", velocity and acceleration derived from displacement"
+            "; velocity or acceleration derived"
         } else {
             ""
         }
     );
-    let (model, name, seed, evals) = match (a.model, method) {
-        (Model::Polynomial, Method::Ls) => (
-            DamperModelConfig::Polynomial(fit_polynomial_ls(s)),
-            "polynomial",
-            None,
-            None,
-        ),
-        (Model::Polynomial, Method::Ga) => {
-            let f = fit_polynomial_ga(
-                s,
-                a.seed,
-                population,
-                generations,
-                &mut Progress::new(&[
-                    "positive-acceleration branch",
-                    "negative-acceleration branch",
-                ]),
-            );
-            (f.model, "polynomial", Some(f.seed), Some(f.evaluations))
-        }
-        (Model::HardPoint, _) => (
-            DamperModelConfig::HardPoint(
-                fit_hard_point(s).map_err(|e| input(anyhow!("{}: {e}", a.data.display())))?,
-            ),
-            "hard-point",
-            None,
-            None,
-        ),
-        (Model::BoucWen, _) => {
-            let f = fit_bouc_wen_ga(
-                s,
-                a.seed,
-                population,
-                generations,
-                &mut Progress::new(&["Bouc–Wen"]),
-            );
-            (f.model, "bouc-wen", Some(f.seed), Some(f.evaluations))
-        }
-    };
-    let i_max = levels.last().copied().filter(|&c| c > 0.0).unwrap_or(1.5);
-    let damper = DamperConfig {
-        i_max_a: i_max,
-        coil_lag_per_s: 190.0,
-        model,
-    };
+    let i_max = plan
+        .data
+        .i_max_a
+        .unwrap_or_else(|| all.iter().map(|x| x.current).fold(0.0, f64::max))
+        .max(1e-3);
+    let started = std::time::Instant::now();
+    let (damper, name, method_name, seed, evals) = fit_model(&plan.model, method, &a, est, i_max)?;
+    let fit_time = started.elapsed().as_secs_f64();
     damper.validate("").map_err(|e| {
         input(anyhow!(
             "the fitted model is not valid ({e}); check the data"
         ))
     })?;
-    let (mut rep, pred) = report(
-        &damper,
-        s,
-        name,
-        if method == Method::Ls { "ls" } else { "ga" },
-    )
-    .ok_or_else(|| input(anyhow!("the fitted model diverges on the data")))?;
-    if !(rep.rms_error_n.is_finite() && rep.max_error_n.is_finite() && rep.r2.is_finite()) {
+    let (mut rep, pred) = report(&damper, est, name, method_name)
+        .ok_or_else(|| input(anyhow!("the fitted model diverges on the data")))?;
+    if !(rep.fit.rms_error_n.is_finite() && rep.fit.r2.is_finite()) {
         return Err(input(anyhow!(
             "{}: the fit has RMS error {} N and R² {}: the forces are out of the range a damper model can represent (largest |force| {:e} N); nothing written",
-            a.data.display(),
-            rep.rms_error_n,
-            rep.r2,
-            s.iter().map(|x| x.force.abs()).fold(0.0, f64::max)
+            data_path.display(),
+            rep.fit.rms_error_n,
+            rep.fit.r2,
+            est.iter().map(|x| x.force.abs()).fold(0.0, f64::max)
         )));
     }
     rep.derived_kinematics = ds.derived;
-    let v_max = s.iter().map(|x| x.v.abs()).fold(0.0, f64::max);
-    let branched = mrtune::model::damper::DamperModel::from_config(&damper.model).uses_branch();
+    rep.seed = seed;
+    rep.evaluations = evals;
+    let val_pred = if val.is_empty() {
+        None
+    } else {
+        let (sc, p) = score_damper(&damper, val).map_err(|e| {
+            input(anyhow!(
+                "the fitted damper diverges on the validation data at t = {} s",
+                e.t
+            ))
+        })?;
+        rep.validation = Some(sc);
+        Some(p)
+    };
+    // the same record at half the sub-step: the figure a converged integration must not move
+    let model = mrtune::model::DamperModel::from_config(&damper.model);
+    let fine = mrtune::fit::predict::rms_error(
+        &model,
+        &Drive {
+            step_factor: 0.5 * Drive::of(&damper).step_factor,
+            ..Drive::of(&damper)
+        },
+        est,
+    )
+    .unwrap_or(f64::NAN);
+    let step_change = (fine - rep.fit.rms_error_n).abs();
+    let v_max = est.iter().map(|x| x.v.abs()).fold(0.0, f64::max);
+    let branched = model.uses_branch();
     for (i, w, v0, v1) in mrtune::fit::models::non_monotonic(&damper.model, &levels, v_max) {
         eprintln!(
             "warning: the fitted force falls with velocity at {i} A{} between v = {v0:.4} and {v1:.4} m/s; a damper's force should grow with velocity, so check the data there (or try --model hard-point)",
@@ -299,37 +471,63 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
             }
         );
     }
-    rep.seed = seed;
-    rep.evaluations = evals;
     fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create {}", a.out.display()))
         .map_err(io)?;
+    let vtext = rep.validation.as_ref().map_or(String::new(), |v| {
+        format!(
+            "\n# validation ({} samples the fit never saw): RMS error {:.4} N, R² {:.6}",
+            v.samples, v.rms_error_n, v.r2
+        )
+    });
     let toml_text = format!(
-        "# damper model fitted by mrtune {} from {} ({name}, {})\n# RMS error {:.4} N, max {:.4} N, R² {:.6}\n{}",
+        "# damper model fitted by mrtune {} from {} ({name}, {})\n# RMS error {:.4} N, max {:.4} N, R² {:.6} on the {} samples fitted{vtext}\n{}",
         env!("CARGO_PKG_VERSION"),
-        a.data.display(),
+        data_path.display(),
         rep.method,
-        rep.rms_error_n,
-        rep.max_error_n,
-        rep.r2,
+        rep.fit.rms_error_n,
+        rep.fit.max_error_n,
+        rep.fit.r2,
+        rep.fit.samples,
         toml::to_string(&damper).map_err(io)?
     );
     write_atomic(&target, toml_text.as_bytes())?;
+    let mut json = serde_json::to_value(&rep).map_err(io)?;
+    json["fit_time_s"] = serde_json::json!(fit_time);
+    json["substep_halving_change_n"] = serde_json::json!(step_change);
+    json["clamped_samples"] = serde_json::json!(ds.clamped);
+    json["data"] = serde_json::json!(data_path.display().to_string());
+    json["plan"] = serde_json::to_value(&plan).map_err(io)?;
     write_atomic(
         &a.out.join("fit_report.json"),
-        format!("{}\n", serde_json::to_string_pretty(&rep).map_err(io)?).as_bytes(),
+        format!("{}\n", serde_json::to_string_pretty(&json).map_err(io)?).as_bytes(),
     )?;
-    plot_loops(&a.out, s, &pred).map_err(|e| io(e.context("rendering fit plots")))?;
-    println!(
-        "{name} fit ({}): RMS error {:.3} N, max {:.3} N, R² {:.5}",
-        rep.method, rep.rms_error_n, rep.max_error_n, rep.r2
-    );
-    for l in &rep.per_current {
-        println!(
-            "  {:>5.2} A: RMS {:>7.3} N ({:>5.1} %), max {:>7.3} N ({:>5.1} %)",
-            l.current_a, l.rms_error_n, l.rms_error_pct, l.max_error_n, l.max_error_pct
-        );
+    let mut parts = vec![Part {
+        name: "fitted",
+        samples: est,
+        pred: &pred,
+    }];
+    if let Some(p) = &val_pred {
+        parts.push(Part {
+            name: "validation",
+            samples: val,
+            pred: p,
+        });
     }
+    fit_plots(&a.out, &parts).map_err(|e| io(e.context("rendering fit plots")))?;
+    println!(
+        "{name} fit ({}, {fit_time:.1} s): RMS error {:.3} N, max {:.3} N, R² {:.5} on the {} samples fitted",
+        rep.method, rep.fit.rms_error_n, rep.fit.max_error_n, rep.fit.r2, rep.fit.samples
+    );
+    print_levels(&rep.fit);
+    if let Some(v) = &rep.validation {
+        println!(
+            "validation ({} samples the fit never saw): RMS error {:.3} N, max {:.3} N, R² {:.5}, E_t {:.4}, E_x {:.4}, E_v {:.4}",
+            v.samples, v.rms_error_n, v.max_error_n, v.r2, v.e_t, v.e_x, v.e_v
+        );
+        print_levels(v);
+    }
+    println!("integration: halving the sub-step moves the RMS error by {step_change:.2e} N");
     println!(
         "wrote {}, fit_report.json and plots in {}",
         target.display(),
@@ -338,190 +536,121 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
     Ok(ExitCode::SUCCESS)
 }
 
-fn err_at<E: std::fmt::Display>(path: &Path, e: E) -> anyhow::Error {
-    anyhow!("cannot write {}: {e}", path.display())
+fn print_levels(s: &mrtune::fit::predict::Score) {
+    for l in &s.per_current {
+        println!(
+            "  {:>6.3} A ({:>6} samples): RMS {:>8.3} N ({:>5.1} %), max {:>8.3} N ({:>5.1} %)",
+            l.current_a, l.samples, l.rms_error_n, l.rms_error_pct, l.max_error_n, l.max_error_pct
+        );
+    }
+    if let Some(l) = &s.between_levels {
+        println!(
+            "  between levels ({:>6} samples): RMS {:>8.3} N, max {:>8.3} N",
+            l.samples, l.rms_error_n, l.max_error_n
+        );
+    }
 }
 
-/// Force–velocity and force–displacement loops (fitted lines under measured dots, one colour
-/// per current), the residuals against velocity, and peak force against current.
-fn plot_loops(dir: &Path, s: &[Sample], pred: &[f64]) -> anyhow::Result<()> {
-    ensure_font();
-    let levels = current_levels(s);
-    let fmax = s
-        .iter()
-        .map(|x| x.force.abs())
-        .chain(pred.iter().map(|p| p.abs()))
-        .fold(0.0, f64::max)
-        * 1.1;
-    for (file, title, xname, pick) in [
-        (
-            "force_velocity.png",
-            "Force–velocity loops",
-            "velocity [m/s]",
-            0,
-        ),
-        (
-            "force_displacement.png",
-            "Force–displacement loops",
-            "displacement [m]",
-            1,
-        ),
-    ] {
-        let xs = |x: &Sample| if pick == 0 { x.v } else { x.x };
-        let xm = s.iter().map(|x| xs(x).abs()).fold(0.0, f64::max) * 1.05;
-        let path = dir.join(file);
-        let root = BitMapBackend::new(&path, (1000, 700)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err_at(&path, e))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!("{title}: measured (dots) and fitted (lines)"),
-                ("sans-serif", 22),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(-xm..xm, -fmax..fmax)
-            .map_err(|e| err_at(&path, e))?;
-        chart
-            .configure_mesh()
-            .x_desc(xname)
-            .y_desc("force [N]")
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(|e| err_at(&path, e))?;
-        for (k, &l) in levels.iter().enumerate() {
-            let col = Palette99::pick(k).to_rgba();
-            let idx: Vec<usize> = (0..s.len())
-                .filter(|&j| same_level(s[j].current, l))
-                .collect();
-            // the fitted loop as a line underneath, the measured samples as dots on top
-            chart
-                .draw_series(LineSeries::new(
-                    idx.iter().map(|&j| (xs(&s[j]), pred[j])),
-                    col.stroke_width(1),
-                ))
-                .map_err(|e| err_at(&path, e))?
-                .label(format!("{l} A"))
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
-                });
-            let stride = (idx.len() / 400).max(1);
-            chart
-                .draw_series(
-                    idx.iter()
-                        .step_by(stride)
-                        .map(|&j| Circle::new((xs(&s[j]), s[j].force), 2, col.mix(0.55).filled())),
-                )
-                .map_err(|e| err_at(&path, e))?;
+type Fitted = (
+    DamperConfig,
+    &'static str,
+    &'static str,
+    Option<u64>,
+    Option<u64>,
+);
+
+fn fit_model(
+    m: &ModelFit,
+    method: Option<Method>,
+    a: &FitArgs,
+    s: &[Sample],
+    i_max: f64,
+) -> Result<Fitted, Failure> {
+    let plain = |model, lag: f64| DamperConfig {
+        i_max_a: i_max,
+        coil_lag_per_s: lag,
+        preload_n: 0.0,
+        inertia_kg: 0.0,
+        model,
+    };
+    // the static models see the command through the coil lag they will be scored with
+    let filtered = |lag: f64| -> Vec<Sample> {
+        let c = filtered_currents(s, lag);
+        s.iter()
+            .zip(c)
+            .map(|(x, c)| Sample { current: c, ..*x })
+            .collect()
+    };
+    Ok(match m {
+        ModelFit::Polynomial { coil_lag_per_s } => {
+            let f = filtered(*coil_lag_per_s);
+            match method {
+                Some(Method::Ga) => {
+                    let r = fit_polynomial_ga(
+                        &f,
+                        a.seed.unwrap_or(1),
+                        a.population.unwrap_or(80),
+                        a.generations.unwrap_or(400),
+                        &mut Progress::new(
+                            "GA",
+                            &[
+                                "positive-acceleration branch",
+                                "negative-acceleration branch",
+                            ],
+                            20,
+                            None,
+                        ),
+                    );
+                    (
+                        plain(r.model, *coil_lag_per_s),
+                        "polynomial",
+                        "ga",
+                        Some(r.seed),
+                        Some(r.evaluations),
+                    )
+                }
+                _ => {
+                    let p = if is_levelled(&f) {
+                        fit_polynomial_ls(&f)
+                    } else {
+                        fit_polynomial_joint(&f)
+                    };
+                    (
+                        plain(DamperModelConfig::Polynomial(p), *coil_lag_per_s),
+                        "polynomial",
+                        "ls",
+                        None,
+                        None,
+                    )
+                }
+            }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(|e| err_at(&path, e))?;
-        root.present().map_err(|e| err_at(&path, e))?;
-    }
-    // residuals: measured − fitted against velocity, one colour per current
-    let path = dir.join("residuals.png");
-    let root = BitMapBackend::new(&path, (1000, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err_at(&path, e))?;
-    let vm = s.iter().map(|x| x.v.abs()).fold(0.0, f64::max).max(1e-9) * 1.05;
-    let rm = s
-        .iter()
-        .zip(pred)
-        .map(|(x, p)| (x.force - p).abs())
-        .filter(|r| r.is_finite())
-        .fold(0.0, f64::max)
-        .max(1e-9)
-        * 1.1;
-    let mut chart = ChartBuilder::on(&root)
-        .caption("Residuals: measured − fitted force", ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(-vm..vm, -rm..rm)
-        .map_err(|e| err_at(&path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("velocity [m/s]")
-        .y_desc("residual [N]")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| err_at(&path, e))?;
-    for (k, &l) in levels.iter().enumerate() {
-        let col = Palette99::pick(k).to_rgba();
-        let idx: Vec<usize> = (0..s.len())
-            .filter(|&j| same_level(s[j].current, l))
-            .collect();
-        let stride = (idx.len() / 600).max(1);
-        chart
-            .draw_series(
-                idx.iter().step_by(stride).map(|&j| {
-                    Circle::new((s[j].v, s[j].force - pred[j]), 2, col.mix(0.6).filled())
-                }),
+        ModelFit::HardPoint { coil_lag_per_s } => {
+            let f = filtered(*coil_lag_per_s);
+            let h = fit_hard_point(&f).map_err(|e| input(anyhow!("{e}")))?;
+            (
+                plain(DamperModelConfig::HardPoint(h), *coil_lag_per_s),
+                "hard-point",
+                "ls",
+                None,
+                None,
             )
-            .map_err(|e| err_at(&path, e))?
-            .label(format!("{l} A"))
-            .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled()));
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.8))
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| err_at(&path, e))?;
-    root.present().map_err(|e| err_at(&path, e))?;
-    let path = dir.join("force_current.png");
-    let root = BitMapBackend::new(&path, (800, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err_at(&path, e))?;
-    let imax = levels.last().copied().unwrap_or(1.0).max(1e-3) * 1.05;
-    let peaks: Vec<(f64, f64, f64)> = levels
-        .iter()
-        .map(|&l| {
-            let idx = (0..s.len()).filter(|&j| same_level(s[j].current, l));
-            let (m, p) = idx.fold((0.0_f64, 0.0_f64), |(m, p), j| {
-                (m.max(s[j].force.abs()), p.max(pred[j].abs()))
-            });
-            (l, m, p)
-        })
-        .collect();
-    let mut chart = ChartBuilder::on(&root)
-        .caption("Peak damping force against current", ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..imax, 0.0..fmax)
-        .map_err(|e| err_at(&path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("current [A]")
-        .y_desc("peak |force| [N]")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| err_at(&path, e))?;
-    chart
-        .draw_series(LineSeries::new(peaks.iter().map(|p| (p.0, p.1)), BLACK).point_size(4))
-        .map_err(|e| err_at(&path, e))?
-        .label("measured")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    chart
-        .draw_series(
-            LineSeries::new(peaks.iter().map(|p| (p.0, p.2)), BLUE.stroke_width(2)).point_size(3),
-        )
-        .map_err(|e| err_at(&path, e))?
-        .label("fitted")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| err_at(&path, e))?;
-    root.present().map_err(|e| err_at(&path, e))?;
-    Ok(())
+        }
+        ModelFit::BoucWen(b) => {
+            let algo = match b.algorithm {
+                mrtune::ga::Algorithm::Cmaes(_) => "CMA-ES",
+                mrtune::ga::Algorithm::Ga => "GA",
+                _ => "search",
+            };
+            let mut progress = Progress::new(algo, &["Bouc–Wen"], 1, Some(b.max_evaluations));
+            let r = spencer::fit(s, b, i_max, &mut progress).map_err(|e| input(anyhow!(e)))?;
+            (
+                r.damper,
+                "bouc-wen",
+                b.algorithm.name(),
+                Some(b.seed),
+                Some(r.result.evaluations),
+            )
+        }
+    })
 }

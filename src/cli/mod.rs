@@ -13,6 +13,7 @@ mod eval;
 mod export;
 mod external;
 mod fit;
+mod fit_plots;
 mod folder;
 mod html_report;
 mod mat;
@@ -21,6 +22,7 @@ mod mpi;
 mod pareto;
 mod plots;
 mod report;
+mod score;
 mod simulate;
 mod status;
 mod study;
@@ -119,9 +121,15 @@ enum Command {
     /// Fit a damper model (polynomial, hard-point, Bouc–Wen) to test data.
     #[command(
         allow_negative_numbers = true,
-        after_long_help = "Examples:\n  mrtune fit data/dataset.csv --model polynomial --method ls --out fit\n  mrtune fit data/dataset.csv --model bouc-wen --population 40 --generations 60 --out fit-bw"
+        after_long_help = "Examples:\n  mrtune fit --config configs/fit_sd1000.toml --out fit-sd1000\n  mrtune fit data/dataset.csv --model polynomial --method ls --out fit\n  mrtune fit data/dataset.csv --model bouc-wen --holdout 0.2 --out fit-bw"
     )]
     Fit(fit::FitArgs),
+    /// Score a damper file on a test record: RMS error, R², Spencer's E_t, E_x, E_v.
+    #[command(
+        allow_negative_numbers = true,
+        after_long_help = "Examples:\n  mrtune score fit-sd1000/damper.toml ../shared/data/sd1000/ranran_50_train.csv\n  mrtune score damper.toml record.csv --format json"
+    )]
+    Score(score::Args),
     /// Where a run stands (generation, best J and genes, running or not, ETA), from its files.
     #[command(after_long_help = "Examples:\n  mrtune status results/latest")]
     Status(status::Args),
@@ -229,6 +237,7 @@ pub fn main() -> ExitCode {
         Command::Study(a) => study::run(a),
         Command::Characterize(a) => fit::characterize_cmd(a),
         Command::Fit(a) => fit::fit_cmd(a),
+        Command::Score(a) => score::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Zn(a) => zn::run(a),
         Command::Sweep(a) => sweep::run(a),

@@ -5,4 +5,7 @@
 
 pub mod data;
 pub mod models;
+pub mod plan;
+pub mod predict;
 pub mod rig;
+pub mod spencer;

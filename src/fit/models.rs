@@ -9,8 +9,8 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::data::{current_levels, same_level, Sample};
-use super::rig::Driven;
+use super::data::{current_levels, dwell_levels, same_level, Sample};
+use super::predict::{score_damper, Score};
 use crate::config::{
     BoucWenConfig, BranchKind, DamperConfig, DamperModelConfig, HardPointConfig, PolynomialConfig,
 };
@@ -18,7 +18,6 @@ use crate::ga::{
     Engine, Evaluation, GaConfig, GaResult, Gene, GeneSet, Observer, Polish, Problem, Scale,
     Termination,
 };
-use crate::model::DamperModel;
 
 /// Polynomial order of the thesis model.
 pub const ORDER: usize = 6;
@@ -95,15 +94,56 @@ pub fn fit_polynomial_ls(s: &[Sample]) -> PolynomialConfig {
     }
 }
 
+/// The polynomial by joint (one-step) least squares per branch, F = Σ (b_i + c_i I) vⁱ over
+/// every sample at its own current: the fit for a varying command, where there are no
+/// constant-current tests to fit level by level. Solved in the Legendre basis of v/v_lim.
+pub fn fit_polynomial_joint(s: &[Sample]) -> PolynomialConfig {
+    let v_lim = velocity_range(s).max(1e-9);
+    let mut per_branch = Vec::new();
+    for pos in [true, false] {
+        let pts = branch_samples(s, pos, v_lim);
+        let a = DMatrix::from_fn(pts.len(), 2 * NC, |r, c| {
+            let base = legendre(pts[r].v / v_lim)[c % NC];
+            if c < NC {
+                base
+            } else {
+                base * pts[r].current
+            }
+        });
+        let b = DVector::from_iterator(pts.len(), pts.iter().map(|x| x.force));
+        let x = lstsq(a, b);
+        let g: Vec<f64> = (0..2 * NC)
+            .map(|i| x.get(i).copied().unwrap_or(0.0))
+            .collect();
+        let mb = legendre_to_monomial(&g[..NC]);
+        let mc = legendre_to_monomial(&g[NC..]);
+        let b: Vec<f64> = (0..NC).map(|i| mb[i] / v_lim.powi(i as i32)).collect();
+        let c: Vec<f64> = (0..NC).map(|i| mc[i] / v_lim.powi(i as i32)).collect();
+        per_branch.push((b, c));
+    }
+    let (pos, neg) = (per_branch[0].clone(), per_branch[1].clone());
+    PolynomialConfig {
+        branch: BranchKind::Tanh,
+        accel_scale_m_s2: 2.0,
+        dead_band_m_s2: 1e-3,
+        v_lim_m_s: v_lim,
+        c_post: tail_slope(s, v_lim),
+        pos_b: pos.0,
+        pos_c: pos.1,
+        neg_b: Some(neg.0),
+        neg_c: Some(neg.1),
+    }
+}
+
 /// Post-yield slope for the linear tail: the secant of the measured force between 80 % and
 /// 100 % of the velocity range per level, regressed in current and kept non-negative.
 fn tail_slope(s: &[Sample], v_lim: f64) -> [f64; 2] {
-    let levels = current_levels(s);
+    let levels = dwell_levels(s);
     let mut pts = Vec::new();
     for &l in &levels {
         let sel: Vec<&Sample> = s
             .iter()
-            .filter(|x| same_level(x.current, l) && x.v.abs() >= 0.8 * v_lim)
+            .filter(|x| nearest_level(x.current, &levels) == Some(l) && x.v.abs() >= 0.8 * v_lim)
             .collect();
         if sel.len() < 4 {
             continue;
@@ -120,6 +160,18 @@ fn tail_slope(s: &[Sample], v_lim: f64) -> [f64; 2] {
     let y = DVector::from_iterator(pts.len(), pts.iter().map(|p| p.1));
     let q = lstsq(a, y);
     [q[0].max(0.0), q[1]]
+}
+
+/// The level a current belongs to: itself on levelled data (within 1 mA), else the nearest of
+/// the dwell levels.
+fn nearest_level(c: f64, levels: &[f64]) -> Option<f64> {
+    if let Some(&l) = levels.iter().find(|&&l| same_level(c, l)) {
+        return Some(l);
+    }
+    levels
+        .iter()
+        .copied()
+        .min_by(|a, b| (a - c).abs().total_cmp(&(b - c).abs()))
 }
 
 /// Legendre polynomials P_0..P_6 at u.
@@ -313,114 +365,9 @@ pub fn fit_polynomial_ga(
     }
 }
 
-/// Splits samples into tests (contiguous runs of one test id).
-fn tests(s: &[Sample]) -> Vec<&[Sample]> {
-    let mut out = Vec::new();
-    let mut start = 0;
-    for k in 1..=s.len() {
-        if k == s.len() || s[k].test != s[start].test {
-            out.push(&s[start..k]);
-            start = k;
-        }
-    }
-    out
-}
-
-/// Predicted force of `model` for every sample, simulating internal states along each test's
-/// motion (sub-steps of at most `max_dt`). `None` if the model diverges.
-pub fn predict(model: &DamperModel, s: &[Sample], max_dt: f64) -> Option<Vec<f64>> {
-    let mut out = Vec::with_capacity(s.len());
-    for t in tests(s) {
-        let mut d = Driven::new(model, t[0].current);
-        for (k, x) in t.iter().enumerate() {
-            if k > 0 {
-                let p = &t[k - 1];
-                let dt = x.t - p.t;
-                let sub = ((dt / max_dt).ceil() as usize).clamp(1, 10_000);
-                d.advance(p.x, p.v, x.x, x.v, dt, sub);
-                if d.diverged() {
-                    return None;
-                }
-            }
-            out.push(d.force(x.x, x.v, x.a));
-        }
-    }
-    Some(out)
-}
-
-/// The Bouc–Wen genes: physically bounded, log-scaled, SI units with force_scale = 1 and
-/// u = I (1 V per A).
-pub fn bouc_wen_genes() -> GeneSet {
-    let g = |n: &str, u: &str, lo: f64, hi: f64| Gene::real(n, u, lo, hi, Scale::Log);
-    GeneSet {
-        genes: vec![
-            g("c0a", "N·s/m", 10.0, 1e4),
-            g("c0b", "N·s/(m·A)", 1.0, 1e4),
-            g("k0", "N/m", 1.0, 1e4),
-            g("c1a", "N·s/m", 100.0, 1e5),
-            g("c1b", "N·s/(m·A)", 1.0, 1e4),
-            g("k1", "N/m", 0.1, 1e3),
-            g("alpha_a", "N/m", 10.0, 1e5),
-            g("alpha_b", "N/(m·A)", 10.0, 1e5),
-            g("gamma", "1/m²", 1e4, 1e8),
-            g("beta", "1/m²", 1e4, 1e8),
-            g("a", "-", 10.0, 1e3),
-        ],
-        ordered: vec![],
-    }
-}
-
-fn bouc_wen_of(g: &[f64]) -> BoucWenConfig {
-    BoucWenConfig {
-        force_scale: 1.0,
-        volts_per_amp: 1.0,
-        c0a: g[0],
-        c0b: g[1],
-        k0: g[2],
-        c1a: g[3],
-        c1b: g[4],
-        k1: g[5],
-        alpha_a: g[6],
-        alpha_b: g[7],
-        gamma: g[8],
-        beta: g[9],
-        a: g[10],
-        n: 2.0,
-    }
-}
-
-struct BoucWenProblem<'a> {
-    genes: GeneSet,
-    samples: &'a [Sample],
-    max_dt: f64,
-}
-
-impl Problem for BoucWenProblem<'_> {
-    fn genes(&self) -> &GeneSet {
-        &self.genes
-    }
-    fn evaluate(&self, g: &[f64]) -> Evaluation {
-        let m = DamperModel::from_config(&DamperModelConfig::BoucWen(bouc_wen_of(g)));
-        match predict(&m, self.samples, self.max_dt) {
-            Some(p) => {
-                let e2: f64 = p
-                    .iter()
-                    .zip(self.samples)
-                    .map(|(y, x)| (x.force - y).powi(2))
-                    .sum();
-                let rms = (e2 / p.len() as f64).sqrt();
-                if rms.is_finite() {
-                    Evaluation::feasible(rms)
-                } else {
-                    Evaluation::failed(1.0, "non-finite force")
-                }
-            }
-            None => Evaluation::failed(1.0, "internal states diverged"),
-        }
-    }
-}
-
-/// Spencer's Bouc–Wen fitted by the GA: every candidate simulates the measured motion.
+/// Spencer's Bouc–Wen fitted by the GA (the `--method ga` of `fit --model bouc-wen`): the
+/// [`super::spencer`] problem with n = 2, no command filter and no preload, searched by the
+/// generational GA from the scaled published parameters.
 pub fn fit_bouc_wen_ga(
     s: &[Sample],
     seed: u64,
@@ -428,25 +375,33 @@ pub fn fit_bouc_wen_ga(
     generations: u64,
     observer: &mut dyn Observer,
 ) -> GaFit {
-    let p = BoucWenProblem {
-        genes: bouc_wen_genes(),
-        samples: s,
-        max_dt: 1e-4,
+    let f = super::spencer::BoucWenFit {
+        n: Some(2.0),
+        coil_lag_per_s: Some(0.0),
+        preload: false,
+        inertia: false,
+        population,
+        max_evaluations: population as u64 * generations,
+        algorithm: crate::ga::Algorithm::Ga,
+        seed,
+        ..Default::default()
     };
-    let mut e = Engine::new(
-        fit_ga_config(population, generations, 300),
-        p.genes.clone(),
-        seed,
-        &[],
-    )
-    .expect("static GA settings are valid");
-    let r = e.run(&p, observer, None);
-    GaFit {
-        model: DamperModelConfig::BoucWen(bouc_wen_of(&r.best.genes)),
-        seed,
-        evaluations: r.evaluations,
-        generations: r.generations,
-        best_rms: vec![r.best.eval.cost],
+    let i_max = s.iter().map(|x| x.current).fold(0.0, f64::max);
+    match super::spencer::fit(s, &f, i_max.max(1e-3), observer) {
+        Ok(r) => GaFit {
+            model: r.damper.model,
+            seed,
+            evaluations: r.result.evaluations,
+            generations: r.result.generations,
+            best_rms: vec![r.result.best.eval.cost],
+        },
+        Err(_) => GaFit {
+            model: DamperModelConfig::BoucWen(BoucWenConfig::default()),
+            seed,
+            evaluations: 0,
+            generations: 0,
+            best_rms: vec![f64::INFINITY],
+        },
     }
 }
 
@@ -466,13 +421,15 @@ pub fn fit_hard_point(s: &[Sample]) -> Result<HardPointConfig, String> {
     ];
     let mut grid: Vec<f64> = base.iter().map(|u| u * vmax).collect();
     grid.extend(base.iter().rev().skip(1).map(|u| -u * vmax));
-    let levels = current_levels(s);
+    let levels = dwell_levels(s);
     let mut rows = [Vec::new(), Vec::new()];
     for (b, pos) in [true, false].into_iter().enumerate() {
         for &l in &levels {
             let pts: Vec<&Sample> = s
                 .iter()
-                .filter(|x| same_level(x.current, l) && x.a != 0.0 && (x.a > 0.0) == pos)
+                .filter(|x| {
+                    nearest_level(x.current, &levels) == Some(l) && x.a != 0.0 && (x.a > 0.0) == pos
+                })
                 .collect();
             let mut row = Vec::new();
             for (k, &vg) in grid.iter().enumerate() {
@@ -523,27 +480,17 @@ pub fn fit_hard_point(s: &[Sample]) -> Result<HardPointConfig, String> {
     })
 }
 
-/// Error of one current level.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LevelError {
-    pub current_a: f64,
-    pub rms_error_n: f64,
-    pub max_error_n: f64,
-    /// RMS error relative to the RMS measured force, %.
-    pub rms_error_pct: f64,
-    pub max_error_pct: f64,
-}
-
-/// `fit_report.json`.
+/// `fit_report.json`: the fit's figures on the estimation data (flattened [`Score`]) and, with
+/// held-out data, on that.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FitReport {
     pub model: String,
     pub method: String,
-    pub rms_error_n: f64,
-    pub max_error_n: f64,
-    pub r2: f64,
-    pub per_current: Vec<LevelError>,
-    pub samples: usize,
+    #[serde(flatten)]
+    pub fit: Score,
+    /// The same figures on data the fit never saw.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation: Option<Score>,
     pub derived_kinematics: bool,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
@@ -552,47 +499,21 @@ pub struct FitReport {
     pub mrtune_version: String,
 }
 
-/// Errors of a fitted damper on the data.
+/// Errors of a fitted damper on the data, through the one scoring path
+/// ([`super::predict::score_damper`]); `None` if the model diverges on it.
 pub fn report(
     damper: &DamperConfig,
     s: &[Sample],
     model: &str,
     method: &str,
 ) -> Option<(FitReport, Vec<f64>)> {
-    let m = DamperModel::from_config(&damper.model);
-    let pred = predict(&m, s, 1e-4)?;
-    let err: Vec<f64> = pred.iter().zip(s).map(|(p, x)| x.force - p).collect();
-    let n = s.len().max(1) as f64;
-    let mean_f = s.iter().map(|x| x.force).sum::<f64>() / n;
-    let ss_tot: f64 = s.iter().map(|x| (x.force - mean_f).powi(2)).sum();
-    let ss_res: f64 = err.iter().map(|e| e * e).sum();
-    let mut per = Vec::new();
-    for l in current_levels(s) {
-        let idx: Vec<usize> = (0..s.len())
-            .filter(|&k| same_level(s[k].current, l))
-            .collect();
-        let m = idx.len().max(1) as f64;
-        let rms = (idx.iter().map(|&k| err[k] * err[k]).sum::<f64>() / m).sqrt();
-        let mx = idx.iter().map(|&k| err[k].abs()).fold(0.0, f64::max);
-        let frms = (idx.iter().map(|&k| s[k].force * s[k].force).sum::<f64>() / m).sqrt();
-        let fmax = idx.iter().map(|&k| s[k].force.abs()).fold(0.0, f64::max);
-        per.push(LevelError {
-            current_a: l,
-            rms_error_n: rms,
-            max_error_n: mx,
-            rms_error_pct: 100.0 * rms / frms.max(1e-12),
-            max_error_pct: 100.0 * mx / fmax.max(1e-12),
-        });
-    }
+    let (fit, pred) = score_damper(damper, s).ok()?;
     Some((
         FitReport {
             model: model.into(),
             method: method.into(),
-            rms_error_n: (ss_res / n).sqrt(),
-            max_error_n: err.iter().map(|e| e.abs()).fold(0.0, f64::max),
-            r2: 1.0 - ss_res / ss_tot.max(1e-300),
-            per_current: per,
-            samples: s.len(),
+            fit,
+            validation: None,
             derived_kinematics: false,
             seed: None,
             evaluations: None,

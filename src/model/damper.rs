@@ -154,6 +154,9 @@ pub struct BoucWen {
     pub a: f64,
     pub n: f64,
     pub volts_per_amp: f64,
+    /// n(γ+|β|) z_max^(n−1), the z equation's rate per unit relative speed (see
+    /// [`DamperModel::stiffness_bound`]).
+    pub kz: f64,
 }
 
 /// The damper models, selected in config by `kind`.
@@ -378,6 +381,21 @@ impl DamperModel {
         }
     }
 
+    /// An upper estimate of the stiffest local rate of the internal states \[1/s\] at the held
+    /// current and relative speed `speed` \[m/s\] (0 for static models): the z equation's
+    /// n(γ+|β|)|ẋ−ẏ| z_max^(n−1), with z_max = (A/(γ+|β|))^(1/n) and |ẋ−ẏ| ≤ 2|ẋ|, plus the
+    /// ẏ equation's (αA + k0)/(c0 + c1). A fixed-step integrator keeps rate × step near 1.
+    #[inline]
+    pub fn stiffness_bound(&self, h: &Held, speed: f64) -> f64 {
+        match self {
+            DamperModel::BoucWen(b) => {
+                let [alpha, c0, c1] = h.bw;
+                b.kz * 2.0 * speed + (alpha.abs() * b.a + b.k0) / (c0 + c1)
+            }
+            _ => 0.0,
+        }
+    }
+
     /// Convenience: force at current `i` without a held workspace (used by tests and fitting).
     pub fn force_at(&self, i: f64, x: f64, v: f64, w: f64, internal: &[f64]) -> f64 {
         let mut h = Held::default();
@@ -468,6 +486,14 @@ impl BoucWen {
             a: c.a,
             n: c.n,
             volts_per_amp: c.volts_per_amp,
+            kz: {
+                let g = c.gamma + c.beta.abs();
+                if g > 0.0 && c.a > 0.0 {
+                    c.n * g * libm::pow(c.a / g, (c.n - 1.0) / c.n)
+                } else {
+                    c.a.abs()
+                }
+            },
         }
     }
 }

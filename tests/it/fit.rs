@@ -29,6 +29,8 @@ fn least_squares_recovers_known_polynomial() {
         damper: DamperConfig {
             i_max_a: 1.5,
             coil_lag_per_s: 0.0,
+            preload_n: 0.0,
+            inertia_kg: 0.0,
             model: DamperModelConfig::Polynomial(truth.clone()),
         },
         ..RigTestConfig::default()
@@ -79,11 +81,14 @@ fn polynomial_fit_of_bouc_wen_matches_spec_quality() {
     let d = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 0.0,
+        preload_n: 0.0,
+        inertia_kg: 0.0,
         model: DamperModelConfig::Polynomial(fit_polynomial_ls(&s)),
     };
     let (r, _) = report(&d, &s, "polynomial", "ls").unwrap();
     let at = |c: f64| {
-        r.per_current
+        r.fit
+            .per_current
             .iter()
             .find(|l| (l.current_a - c).abs() < 1e-9)
             .unwrap()
@@ -92,9 +97,9 @@ fn polynomial_fit_of_bouc_wen_matches_spec_quality() {
     assert!((at(0.0) - 1.7).abs() < 0.15 * 1.7, "{}", at(0.0));
     assert!((at(1.0) - 6.7).abs() < 0.15 * 6.7, "{}", at(1.0));
     assert!(
-        (r.max_error_n - 21.0).abs() < 0.15 * 21.0,
+        (r.fit.max_error_n - 21.0).abs() < 0.15 * 21.0,
         "{}",
-        r.max_error_n
+        r.fit.max_error_n
     );
 }
 
@@ -105,6 +110,8 @@ fn noisy_polynomial_fit_stays_within_noise() {
     let truth = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 0.0,
+        preload_n: 0.0,
+        inertia_kg: 0.0,
         model: DamperModelConfig::Polynomial(spec_polynomial()),
     };
     let cfg = RigTestConfig {
@@ -119,7 +126,11 @@ fn noisy_polynomial_fit_stays_within_noise() {
         ..truth.clone()
     };
     let (r, pred) = report(&d, &s, "polynomial", "ls").unwrap();
-    assert!((r.rms_error_n - 1.0).abs() < 0.1, "{}", r.rms_error_n);
+    assert!(
+        (r.fit.rms_error_n - 1.0).abs() < 0.1,
+        "{}",
+        r.fit.rms_error_n
+    );
     let clean = characterize(&RigTestConfig {
         force_noise_n: 0.0,
         ..cfg
@@ -164,11 +175,13 @@ fn hard_point_table_from_data() {
     let d = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 0.0,
+        preload_n: 0.0,
+        inertia_kg: 0.0,
         model: DamperModelConfig::HardPoint(hp),
     };
     d.validate("").unwrap();
     let (r, _) = report(&d, &s, "hard-point", "ls").unwrap();
-    assert!(r.rms_error_n < 2.0, "{}", r.rms_error_n);
+    assert!(r.fit.rms_error_n < 2.0, "{}", r.fit.rms_error_n);
 }
 
 /// Displacement only: velocity and acceleration derived with the zero-phase filter give a fit
@@ -192,11 +205,14 @@ fn derived_kinematics_fit_nearly_as_well() {
         let d = DamperConfig {
             i_max_a: 1.5,
             coil_lag_per_s: 0.0,
+            preload_n: 0.0,
+            inertia_kg: 0.0,
             model: DamperModelConfig::Polynomial(fit_polynomial_ls(samples)),
         };
         report(&d, &full.samples, "polynomial", "ls")
             .unwrap()
             .0
+            .fit
             .rms_error_n
     };
     let (a, b) = (fit(&full.samples), fit(&ds.samples));
