@@ -11,8 +11,7 @@ fn main() {
     let d = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 190.0,
-        preload_n: 0.0,
-        inertia_kg: 0.0,
+        test_machine: Default::default(),
         model: DamperModelConfig::Polynomial(ls.clone()),
     };
     let (r, _) = report(&d, &s, "polynomial", "ls").unwrap();
@@ -55,8 +54,7 @@ fn main() {
     let d = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 190.0,
-        preload_n: 0.0,
-        inertia_kg: 0.0,
+        test_machine: Default::default(),
         model: DamperModelConfig::HardPoint(hp),
     };
     let (r, _) = report(&d, &s, "hard-point", "ls").unwrap();

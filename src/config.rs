@@ -273,17 +273,46 @@ pub struct DamperConfig {
     /// Spencer's command filter u̇ = −η(u − v) of a fitted damper: `fit` and `score` filter the
     /// record's command with it, the simulator its commanded current.
     pub coil_lag_per_s: f64,
-    /// Static force offset \[N\] (a gas accumulator's preload, Spencer's −k1·x0), added to the
-    /// model's force on a test machine (`fit`, `score`). The rig drops it: a constant force only
-    /// moves the static equilibrium, which the equations of motion are written about.
-    #[serde(default, skip_serializing_if = "is_zero")]
-    pub preload_n: f64,
-    /// Mass between the load cell and the moving end \[kg\]: a test machine measures
-    /// F + m·ẍ. `fit` and `score` add it; the rig drops it (kilograms beside the engine's mass).
-    #[serde(default, skip_serializing_if = "is_zero")]
-    pub inertia_kg: f64,
+    /// The terms of the test machine the damper was identified on (`fit`, `score`); the rig
+    /// drops them.
+    #[serde(default, skip_serializing_if = "TestMachine::is_none")]
+    pub test_machine: TestMachine,
     /// The force model.
     pub model: DamperModelConfig,
+}
+
+/// What a damper test machine measures beside the damper's own force, F + F₀ + m·ẍ, and
+/// how the record's acceleration was estimated for it. `fit` and `score` use these; the rig
+/// drops them: a constant force only moves the static equilibrium that the equations of
+/// motion are written about, and the fixture's kilograms are not part of the mount.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TestMachine {
+    /// Static force offset \[N\]: a gas accumulator's preload, Spencer's −k1·x0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub preload_n: f64,
+    /// Mass between the load cell and the moving end \[kg\] (its m·ẍ is in the measured force).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub inertia_kg: f64,
+    /// Cut-off of the zero-phase low-pass the acceleration was derived with \[Hz\]; `score`
+    /// derives it the same way unless told otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cutoff_hz: Option<f64>,
+}
+
+impl TestMachine {
+    fn is_none(&self) -> bool {
+        *self == TestMachine::default()
+    }
+
+    fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        finite(&format!("{key}.preload_n"), self.preload_n)?;
+        non_negative(&format!("{key}.inertia_kg"), self.inertia_kg)?;
+        if let Some(c) = self.cutoff_hz {
+            positive(&format!("{key}.cutoff_hz"), c)?;
+        }
+        Ok(())
+    }
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -315,8 +344,7 @@ impl DamperConfig {
         };
         positive(&p("i_max_a"), self.i_max_a)?;
         non_negative(&p("coil_lag_per_s"), self.coil_lag_per_s)?;
-        finite(&p("preload_n"), self.preload_n)?;
-        non_negative(&p("inertia_kg"), self.inertia_kg)?;
+        self.test_machine.validate(&p("test_machine"))?;
         self.model.validate(&p("model"))
     }
 }

@@ -211,8 +211,38 @@ impl Observer for Progress {
     }
 }
 
+/// The command line's numbers, checked under their own flags.
+fn check_flags(a: &FitArgs) -> Result<(), Failure> {
+    let pos = |flag: &str, v: Option<f64>| match v {
+        Some(x) if !(x.is_finite() && x > 0.0) => {
+            Err(input(anyhow!("{flag} {x}: must be finite and > 0")))
+        }
+        _ => Ok(()),
+    };
+    pos("--cutoff-hz", a.cutoff_hz)?;
+    pos("--volts-per-amp", a.volts_per_amp)?;
+    pos("--i-max", a.i_max)?;
+    if let Some(h) = a.holdout {
+        if !(h > 0.0 && h <= 0.9) {
+            return Err(input(anyhow!("--holdout {h}: must be in (0, 0.9]")));
+        }
+    }
+    if let Some(p) = a.population {
+        if !(2..=10_000).contains(&p) {
+            return Err(input(anyhow!("--population {p}: must be in [2, 10000]")));
+        }
+    }
+    if let Some(g) = a.generations {
+        if !(1..=1_000_000).contains(&g) {
+            return Err(input(anyhow!("--generations {g}: must be in [1, 1000000]")));
+        }
+    }
+    Ok(())
+}
+
 /// The plan from a config file, with the command line's overrides; or from the command line.
 fn plan_of(a: &FitArgs) -> Result<(FitPlan, PathBuf, Option<PathBuf>), Failure> {
+    check_flags(a)?;
     let (mut plan, base) = match &a.config {
         Some(p) => {
             let plan: FitPlan = parse_toml(&read_text(p)?)
@@ -414,7 +444,12 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         .unwrap_or_else(|| all.iter().map(|x| x.current).fold(0.0, f64::max))
         .max(1e-3);
     let started = std::time::Instant::now();
-    let (damper, name, method_name, seed, evals) = fit_model(&plan.model, method, &a, est, i_max)?;
+    let (mut damper, name, method_name, seed, evals) =
+        fit_model(&plan.model, method, &a, est, i_max)?;
+    if ds.derived {
+        // what the fitted terms were identified with; `score` derives the same way
+        damper.test_machine.cutoff_hz = Some(plan.data.cutoff_hz);
+    }
     let fit_time = started.elapsed().as_secs_f64();
     damper.validate("").map_err(|e| {
         input(anyhow!(
@@ -569,8 +604,7 @@ fn fit_model(
     let plain = |model, lag: f64| DamperConfig {
         i_max_a: i_max,
         coil_lag_per_s: lag,
-        preload_n: 0.0,
-        inertia_kg: 0.0,
+        test_machine: Default::default(),
         model,
     };
     // the static models see the command through the coil lag they will be scored with

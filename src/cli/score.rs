@@ -32,9 +32,10 @@ pub struct Args {
     /// Bouc–Wen model's own volts_per_amp, else 1).
     #[arg(long)]
     volts_per_amp: Option<f64>,
-    /// Cut-off of the low-pass used when velocity or acceleration is derived [Hz].
-    #[arg(long, default_value_t = 50.0)]
-    cutoff_hz: f64,
+    /// Cut-off of the low-pass used when velocity or acceleration is derived [Hz] (default:
+    /// the damper file's test_machine.cutoff_hz, the one it was fitted with, else 50).
+    #[arg(long)]
+    cutoff_hz: Option<f64>,
     /// Also write the sample-by-sample forces here (CSV: time_s, displacement_m,
     /// velocity_m_s, current_a, force_n, predicted_n, residual_n).
     #[arg(long)]
@@ -52,13 +53,17 @@ pub fn run(a: Args) -> CliResult {
     if !(vpa.is_finite() && vpa > 0.0) {
         return Err(input(anyhow!("--volts-per-amp {vpa}: must be > 0")));
     }
-    if !(a.cutoff_hz.is_finite() && a.cutoff_hz > 0.0) {
-        return Err(input(anyhow!("--cutoff-hz {}: must be > 0", a.cutoff_hz)));
+    let cutoff_hz = a
+        .cutoff_hz
+        .or(damper.test_machine.cutoff_hz)
+        .unwrap_or(50.0);
+    if !(cutoff_hz.is_finite() && cutoff_hz > 0.0) {
+        return Err(input(anyhow!("--cutoff-hz {cutoff_hz}: must be > 0")));
     }
     let ds = parse_record(
         &read_text(&a.data)?,
         &ReadOptions {
-            cutoff_hz: a.cutoff_hz,
+            cutoff_hz,
             volts_per_amp: vpa,
             i_max_a: Some(damper.i_max_a),
         },

@@ -86,6 +86,10 @@ pub enum DataError {
     },
     #[error("header: columns `{0}` and `{1}` hold the same quantity")]
     Duplicate(String, String),
+    #[error(
+        "header: columns `{0}` and `{1}`: give the coil current or the command voltage, not both"
+    )]
+    Both(String, String),
     #[error("line {line}: column `{column}`: {what}")]
     Bad {
         line: usize,
@@ -147,8 +151,11 @@ enum Quantity {
     SampleRate,
 }
 
+/// A unit's name in a header and its factor to SI.
+type Unit = (&'static str, f64);
+
 /// Quantity prefixes and their units with the factor to SI.
-const UNITS: [(&str, Quantity, &[(&str, f64)]); 8] = [
+const UNITS: [(&str, Quantity, &[Unit]); 8] = [
     ("time", Quantity::Time, &[("s", 1.0), ("ms", 1e-3)]),
     (
         "displacement",
@@ -244,7 +251,7 @@ impl Header {
     }
 }
 
-fn unit_error(column: &str, unit: &str, units: &[(&str, f64)]) -> DataError {
+fn unit_error(column: &str, unit: &str, units: &[Unit]) -> DataError {
     DataError::Unit {
         column: column.into(),
         unit: unit.into(),
@@ -292,7 +299,7 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
                 h.get(Quantity::Current).map_or(0, |c| c.0),
                 h.get(Quantity::Command).map_or(0, |c| c.0),
             );
-            return Err(DataError::Duplicate(names[a].into(), names[b].into()));
+            return Err(DataError::Both(names[a].into(), names[b].into()));
         }
         (None, None) => return Err(DataError::MissingColumn("current_a".into())),
     };
@@ -343,15 +350,19 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
             None => 0,
         };
         if let (Some(c), 0) = (cfs, k) {
-            let r = num((c, 1.0))?;
-            if r <= 0.0 {
-                return Err(DataError::Bad {
-                    line,
-                    column: names[c].to_string(),
-                    what: format!("sampling rate {r} must be > 0"),
-                });
+            if rec[c].is_empty() {
+                // a part cut from a record keeps the column but not the rate
+            } else {
+                let r = num((c, 1.0))?;
+                if r <= 0.0 {
+                    return Err(DataError::Bad {
+                        line,
+                        column: names[c].to_string(),
+                        what: format!("sampling rate {r} must be > 0"),
+                    });
+                }
+                fs = Some(r);
             }
-            fs = Some(r);
         }
         let mut current = num(ci)?;
         if current < 0.0 || current > i_max {
@@ -388,12 +399,19 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
         }
         last.insert(s.test, s.t);
     }
-    // a stated sampling rate is exact, the time column may be rounded: t = t₀ + j/fs per test
-    if let Some(fs) = fs {
-        for seg in split_tests_mut(&mut samples) {
-            let t0 = seg[0].t;
+    // A stated sampling rate is exact and the time column may be rounded: t = t₀ + j/fs per
+    // test. Without one, a time column within a quarter step of a uniform grid is taken as that
+    // grid (fitted by least squares): rounding the time to 4–5 digits must not jitter the step.
+    for seg in split_tests_mut(&mut samples) {
+        let t0 = seg[0].t;
+        if let Some(fs) = fs {
             for (j, s) in seg.iter_mut().enumerate() {
                 s.t = t0 + j as f64 / fs;
+            }
+        } else if let Some((mid, step)) = uniform_grid(seg) {
+            let kbar = (seg.len() - 1) as f64 / 2.0;
+            for (j, s) in seg.iter_mut().enumerate() {
+                s.t = mid + (j as f64 - kbar) * step;
             }
         }
     }
@@ -406,6 +424,36 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
     };
     derive_missing(&mut ds, opt.cutoff_hz, cv.is_none(), ca.is_none());
     Ok(ds)
+}
+
+/// The uniform grid t = t̄ + (j − j̄)·Δ that a test's time column follows to within Δ/4 at
+/// every sample, if it does and is not already exactly uniform: `(t̄, Δ)`.
+fn uniform_grid(seg: &[Sample]) -> Option<(f64, f64)> {
+    let n = seg.len();
+    if n < 3 {
+        return None;
+    }
+    let kbar = (n - 1) as f64 / 2.0;
+    let tbar = seg.iter().map(|s| s.t).sum::<f64>() / n as f64;
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for (j, s) in seg.iter().enumerate() {
+        let dk = j as f64 - kbar;
+        sxy += dk * (s.t - tbar);
+        sxx += dk * dk;
+    }
+    let step = sxy / sxx;
+    if !(step.is_finite() && step > 0.0) {
+        return None;
+    }
+    let mut worst: f64 = 0.0;
+    let mut exact = true;
+    for (j, s) in seg.iter().enumerate() {
+        worst = worst.max((s.t - (tbar + (j as f64 - kbar) * step)).abs());
+        if j > 0 && ((s.t - seg[j - 1].t) - step).abs() > 1e-9 * step {
+            exact = false;
+        }
+    }
+    (!exact && worst <= 0.25 * step).then_some((tbar, step))
 }
 
 /// Contiguous runs of one test id.
@@ -518,7 +566,7 @@ pub fn dwell_levels(s: &[Sample]) -> Vec<f64> {
         .filter(|(n, _)| *n * 20 >= s.len())
         .map(|&(n, sum)| (n, sum / n as f64))
         .collect();
-    lv.sort_by(|a, b| b.0.cmp(&a.0));
+    lv.sort_by_key(|l| std::cmp::Reverse(l.0));
     lv.truncate(8);
     let mut out: Vec<f64> = lv.into_iter().map(|(_, c)| c).collect();
     out.sort_by(f64::total_cmp);

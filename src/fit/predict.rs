@@ -41,8 +41,8 @@ impl Drive {
     pub fn of(d: &DamperConfig) -> Self {
         Drive {
             coil_lag_per_s: d.coil_lag_per_s,
-            preload_n: d.preload_n,
-            inertia_kg: d.inertia_kg,
+            preload_n: d.test_machine.preload_n,
+            inertia_kg: d.test_machine.inertia_kg,
             step_factor: 2.0,
         }
     }

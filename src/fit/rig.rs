@@ -61,8 +61,7 @@ impl Default for RigTestConfig {
             damper: DamperConfig {
                 i_max_a: 1.5,
                 coil_lag_per_s: 0.0,
-                preload_n: 0.0,
-                inertia_kg: 0.0,
+                test_machine: Default::default(),
                 model: DamperModelConfig::BoucWen(BoucWenConfig::default()),
             },
         }

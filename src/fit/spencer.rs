@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::data::Sample;
 use super::predict::{rms_error, Drive};
-use crate::config::{BoucWenConfig, DamperConfig, DamperModelConfig};
+use crate::config::{BoucWenConfig, DamperConfig, DamperModelConfig, TestMachine};
 use crate::ga::{
     Algorithm, Engine, Evaluation, GaConfig, GaResult, Gene, GeneSet, Observer, Problem, Scale,
     Termination,
@@ -255,11 +255,14 @@ pub fn damper_of(g: &[f64], volts_per_amp: f64, i_max_a: f64, rest: Rest) -> Dam
     DamperConfig {
         i_max_a,
         coil_lag_per_s: g[12],
-        preload_n: match rest {
-            Some((f, x)) => f - g[5] * x,
-            None => g[13],
+        test_machine: TestMachine {
+            preload_n: match rest {
+                Some((f, x)) => f - g[5] * x,
+                None => g[13],
+            },
+            inertia_kg: g[14],
+            cutoff_hz: None,
         },
-        inertia_kg: g[14],
         model: DamperModelConfig::BoucWen(BoucWenConfig {
             force_scale: 1.0,
             volts_per_amp,

@@ -29,8 +29,7 @@ fn least_squares_recovers_known_polynomial() {
         damper: DamperConfig {
             i_max_a: 1.5,
             coil_lag_per_s: 0.0,
-            preload_n: 0.0,
-            inertia_kg: 0.0,
+            test_machine: Default::default(),
             model: DamperModelConfig::Polynomial(truth.clone()),
         },
         ..RigTestConfig::default()
@@ -81,8 +80,7 @@ fn polynomial_fit_of_bouc_wen_matches_spec_quality() {
     let d = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 0.0,
-        preload_n: 0.0,
-        inertia_kg: 0.0,
+        test_machine: Default::default(),
         model: DamperModelConfig::Polynomial(fit_polynomial_ls(&s)),
     };
     let (r, _) = report(&d, &s, "polynomial", "ls").unwrap();
@@ -110,8 +108,7 @@ fn noisy_polynomial_fit_stays_within_noise() {
     let truth = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 0.0,
-        preload_n: 0.0,
-        inertia_kg: 0.0,
+        test_machine: Default::default(),
         model: DamperModelConfig::Polynomial(spec_polynomial()),
     };
     let cfg = RigTestConfig {
@@ -175,8 +172,7 @@ fn hard_point_table_from_data() {
     let d = DamperConfig {
         i_max_a: 1.5,
         coil_lag_per_s: 0.0,
-        preload_n: 0.0,
-        inertia_kg: 0.0,
+        test_machine: Default::default(),
         model: DamperModelConfig::HardPoint(hp),
     };
     d.validate("").unwrap();
@@ -205,8 +201,7 @@ fn derived_kinematics_fit_nearly_as_well() {
         let d = DamperConfig {
             i_max_a: 1.5,
             coil_lag_per_s: 0.0,
-            preload_n: 0.0,
-            inertia_kg: 0.0,
+            test_machine: Default::default(),
             model: DamperModelConfig::Polynomial(fit_polynomial_ls(samples)),
         };
         report(&d, &full.samples, "polynomial", "ls")

@@ -17,4 +17,5 @@ mod isolation;
 mod mpi;
 mod pareto;
 mod physics;
+mod sd1000;
 mod tune;
