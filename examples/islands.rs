@@ -1,5 +1,5 @@
 //! The island model against one population on multimodal sample functions: the median and
-//! worst best cost over seeds 0–9 at a fixed budget (README, "On a cluster").
+//! worst best cost over seeds 0–9 at a fixed budget (docs/clusters.md).
 //!
 //!     cargo run --release --example islands
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""mrtune's NSGA-II against pymoo's NSGA-II on the same simulator and budget (README, "Pareto
+"""mrtune's NSGA-II against pymoo's NSGA-II on the same simulator and budget (docs/guide.md, "Pareto
 fronts"): for each seed, `mrtune tune configs/pareto_pid.toml` with that seed, and pymoo's
 NSGA-II (population 40, SBX η=15 p=0.9, polynomial mutation η=20, constrained domination,
 duplicate elimination: its defaults) driving `mrtune eval` on the same genome, both stopped at

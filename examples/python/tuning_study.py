@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Each algorithm on a shipped tuning config over several seeds at one evaluation budget:
 median, best and worst J, and the evaluations each seed needed to come within 0.1 % of the
-best J any run found (README, "Search algorithms"). Needs `cargo build --release` (or MRTUNE).
+best J any run found (docs/algorithms.md, "Search algorithms"). Needs `cargo build --release` (or MRTUNE).
 
     python3 examples/python/tuning_study.py fuzzy_pid --evals 2400 --seeds 1-5 [--jobs 2]
 

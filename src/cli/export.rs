@@ -39,7 +39,7 @@ pub struct Args {
     #[arg(long, conflicts_with = "pick")]
     index: Option<usize>,
     /// With a pareto.json: pick a member by rule. `knee`: closest to the ideal point once
-    /// each term is scaled to [0, 1] over the front (README, "Pareto fronts").
+    /// each term is scaled to [0, 1] over the front (docs/guide.md, "Pareto fronts").
     #[arg(long, value_enum)]
     pick: Option<Pick>,
 }

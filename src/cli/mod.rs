@@ -1,6 +1,6 @@
 //! Command-line layer: argument parsing, files, terminal output and exit codes.
 //!
-//! Exit codes (documented in the README):
+//! Exit codes (documented in the README and docs/guide.md):
 //! - 0: success
 //! - 1: `verify` found a regression
 //! - 2: bad input: usage, unreadable or invalid config/data/checkpoint, refusing to overwrite

@@ -158,7 +158,7 @@ pub fn summary_markdown(
             s.push_str("\nThe tuned controller beats every baseline on this objective.\n");
         } else {
             s.push_str(&format!(
-                "\n**{} baseline(s) beat the tuned controller on this objective:** {}. The objective may reward something other than what the controller is meant to do (README, \"The study\").\n",
+                "\n**{} baseline(s) beat the tuned controller on this objective:** {}. The objective may reward something other than what the controller is meant to do (docs/guide.md, \"The study\").\n",
                 beaten.len(),
                 beaten
                     .iter()

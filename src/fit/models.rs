@@ -278,7 +278,7 @@ fn fit_ga_config(population: usize, generations: u64, polish: u64) -> GaConfig {
 
 /// The polynomial of [`fit_polynomial_ls`] fitted by the GA instead (per branch, 14 genes):
 /// `population` × `generations` per branch, with a Nelder–Mead polish of up to 6000
-/// evaluations (the README's figure used 80 × 400).
+/// evaluations (docs/fitting.md's figure used 80 × 400).
 pub fn fit_polynomial_ga(
     s: &[Sample],
     seed: u64,

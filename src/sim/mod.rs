@@ -414,7 +414,7 @@ impl Simulator {
             let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
             // Lanes of four dampers on fixed-size arrays (one bounds check per chunk), laid out
             // so the per-lane arithmetic can vectorise (the compiler packs part of it; the
-            // step is latency-bound either way, see README "Benchmarks"). Padding lanes have
+            // step is latency-bound either way, see docs/benchmarks.md). Padding lanes have
             // zero coefficients and add exact zeros, and the sums run in damper order.
             let chunks = nd.div_ceil(LANES).min(CHUNKS);
             let (vl, qd0, qd1, qd2) = (b.v_lim, qd[0], qd[1], qd[2]);

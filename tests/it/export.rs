@@ -324,7 +324,7 @@ fn the_matlab_script_holds_every_value_exactly() {
 }
 
 /// `simulate --mat` writes a MAT-file whose metrics read back to the gain set's bits (here with
-/// matrw; the README's scipy.io.loadmat check reads the same file), with every trace.
+/// matrw; the scipy.io.loadmat check of docs/formats.md reads the same file), with every trace.
 #[test]
 fn simulate_mat_reads_back_with_the_recorded_metrics() {
     use matrw::OwnedIndex;

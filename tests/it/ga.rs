@@ -24,7 +24,7 @@ fn solve(f: Function, seed: u64, cfg: GaConfig) -> (GaResult, TestProblem) {
 
 /// Default settings (population 40, 500 generations ≈ 18 000 evaluations after the cache),
 /// 10-D, seeds 0..10: every seed reaches the stated target. Targets were chosen from measured
-/// worst cases with a margin (README, "GA engine"): sphere 1.3e-6, Rosenbrock 7.2, Rastrigin
+/// worst cases with a margin (docs/algorithms.md): sphere 1.3e-6, Rosenbrock 7.2, Rastrigin
 /// 1.0e-4, Ackley 3.7e-3, bound optimum exact, constrained 8.1e-2.
 #[test]
 fn default_ga_reaches_stated_targets_on_ten_seeds() {

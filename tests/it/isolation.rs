@@ -353,7 +353,7 @@ fn band_run_writes_its_sweep_and_verifies() {
 
 /// `simulate --gains` re-simulates a gain set on its own rig and objective settings, so its
 /// JSON equals the gain set's recorded scenarios bit for bit, for every controller family;
-/// `--plot` draws the run-up picture of the README.
+/// `--plot` draws the run-up picture of docs/guide.md.
 #[test]
 fn simulate_gains_reproduces_the_recorded_metrics_bit_for_bit() {
     for name in [

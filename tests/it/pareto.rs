@@ -60,7 +60,7 @@ fn hv_history(e: &Engine) -> Vec<u64> {
 }
 
 /// Population 100, 100 generations (10 000 evaluations), seeds 0..10, the front of everything
-/// evaluated. Measured fractions of the optimal hypervolume (README, "Pareto fronts"): ZDT1
+/// evaluated. Measured fractions of the optimal hypervolume (docs/guide.md, "Pareto fronts"): ZDT1
 /// 0.955–0.972, BNH 0.9995–0.9996, ZDT2 0.876–0.920 on seven seeds, while three seeds (1, 2
 /// and 8) lose the front's extent early and end at 0.23–0.43 (NSGA-II's known weakness on
 /// ZDT2's concave front). The bounds sit below the measured worst cases.
