@@ -304,6 +304,7 @@ fn plan_of(a: &FitArgs) -> Result<(FitPlan, PathBuf, Option<PathBuf>), Failure> 
                 },
                 validation: Default::default(),
                 model,
+                compare: Vec::new(),
             };
             (plan, PathBuf::new())
         }
@@ -335,6 +336,11 @@ fn plan_of(a: &FitArgs) -> Result<(FitPlan, PathBuf, Option<PathBuf>), Failure> 
         (None, Some(f)) => Some(base.join(f)),
         (None, None) => None,
     };
+    for m in plan.compare.iter_mut() {
+        if let ModelFit::BoucWen(b) = m {
+            b.volts_per_amp = plan.data.volts_per_amp;
+        }
+    }
     if let ModelFit::BoucWen(b) = &mut plan.model {
         if let Some(s) = a.seed {
             b.seed = s;
@@ -482,6 +488,36 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         rep.validation = Some(sc);
         Some(p)
     };
+    // the models to compare, on the same parts
+    let mut comparison = vec![Compared {
+        model: name.to_string(),
+        method: method_name.to_string(),
+        fit_rms_error_n: rep.fit.rms_error_n,
+        validation_rms_error_n: rep.validation.as_ref().map(|v| v.rms_error_n),
+        validation_r2: rep.validation.as_ref().map(|v| v.r2),
+    }];
+    for m in &plan.compare {
+        let (d, n, meth, _, _) = fit_model(m, None, &a, est, i_max)?;
+        let (fit, _) = score_damper(&d, est)
+            .map_err(|e| input(anyhow!("the compared {n} fit diverges at t = {} s", e.t)))?;
+        let v = if val.is_empty() {
+            None
+        } else {
+            Some(score_damper(&d, val).map_err(|e| {
+                input(anyhow!(
+                    "the compared {n} fit diverges on the validation data at t = {} s",
+                    e.t
+                ))
+            })?)
+        };
+        comparison.push(Compared {
+            model: n.to_string(),
+            method: meth.to_string(),
+            fit_rms_error_n: fit.rms_error_n,
+            validation_rms_error_n: v.as_ref().map(|v| v.0.rms_error_n),
+            validation_r2: v.as_ref().map(|v| v.0.r2),
+        });
+    }
     // the same record at half the sub-step: the figure a converged integration must not move
     let model = mrtune::model::DamperModel::from_config(&damper.model);
     let fine = mrtune::fit::predict::rms_error(
@@ -533,6 +569,9 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
     json["clamped_samples"] = serde_json::json!(ds.clamped);
     json["data"] = serde_json::json!(data_path.display().to_string());
     json["plan"] = serde_json::to_value(&plan).map_err(io)?;
+    if comparison.len() > 1 {
+        json["comparison"] = serde_json::to_value(&comparison).map_err(io)?;
+    }
     write_atomic(
         &a.out.join("fit_report.json"),
         format!("{}\n", serde_json::to_string_pretty(&json).map_err(io)?).as_bytes(),
@@ -563,12 +602,59 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         print_levels(v);
     }
     println!("integration: halving the sub-step moves the RMS error by {step_change:.2e} N");
+    if comparison.len() > 1 {
+        print_comparison(&comparison);
+    }
     println!(
         "wrote {}, fit_report.json and plots in {}",
         target.display(),
         a.out.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// One row of the model comparison.
+#[derive(serde::Serialize)]
+struct Compared {
+    model: String,
+    method: String,
+    fit_rms_error_n: f64,
+    validation_rms_error_n: Option<f64>,
+    validation_r2: Option<f64>,
+}
+
+fn print_comparison(rows: &[Compared]) {
+    println!("model comparison (the first is the one written to damper.toml):");
+    println!("  model         method   RMS fitted [N]   RMS validation [N]   R² validation");
+    for r in rows {
+        println!(
+            "  {:<13} {:<8} {:>14.3}   {:>18}   {:>13}",
+            r.model,
+            r.method,
+            r.fit_rms_error_n,
+            r.validation_rms_error_n
+                .map_or("-".to_string(), |v| format!("{v:.3}")),
+            r.validation_r2
+                .map_or("-".to_string(), |v| format!("{v:.5}"))
+        );
+    }
+    let best = |key: &dyn Fn(&Compared) -> f64| {
+        rows.iter()
+            .min_by(|a, b| key(a).total_cmp(&key(b)))
+            .map(|r| r.model.clone())
+            .unwrap_or_default()
+    };
+    if rows.iter().all(|r| r.validation_rms_error_n.is_some()) {
+        println!(
+            "generalises best (lowest RMS error on the data the fits never saw): {}",
+            best(&|r| r.validation_rms_error_n.unwrap_or(f64::INFINITY))
+        );
+    } else {
+        println!(
+            "fits best (no validation data, so this says nothing of generalisation): {}",
+            best(&|r| r.fit_rms_error_n)
+        );
+    }
 }
 
 fn print_levels(s: &mrtune::fit::predict::Score) {

@@ -15,6 +15,10 @@ pub struct FitPlan {
     #[serde(default)]
     pub validation: Validation,
     pub model: ModelFit,
+    /// Other models fitted on the same data and scored on the same validation, for the
+    /// comparison in the fit's summary (`[[compare]]` tables, as `[model]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub compare: Vec<ModelFit>,
 }
 
 /// The record and how to read it.
@@ -87,6 +91,37 @@ fn default_lag() -> f64 {
     190.0
 }
 
+impl ModelFit {
+    /// The model's name in reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ModelFit::BoucWen(_) => "bouc-wen",
+            ModelFit::Polynomial { .. } => "polynomial",
+            ModelFit::HardPoint { .. } => "hard-point",
+        }
+    }
+
+    fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        match self {
+            ModelFit::BoucWen(b) => {
+                if let Some(e) = b.check() {
+                    let k = e.split(' ').next().unwrap_or("").to_string();
+                    return Err(ConfigError::range(format!("{key}.{k}"), "", &e));
+                }
+            }
+            ModelFit::Polynomial { coil_lag_per_s } | ModelFit::HardPoint { coil_lag_per_s } => {
+                range(
+                    &format!("{key}.coil_lag_per_s"),
+                    *coil_lag_per_s,
+                    coil_lag_per_s.is_finite() && *coil_lag_per_s >= 0.0,
+                    "must be finite and >= 0",
+                )?;
+            }
+        }
+        Ok(())
+    }
+}
+
 fn range(key: &str, v: f64, ok: bool, what: &str) -> Result<(), ConfigError> {
     if ok {
         Ok(())
@@ -134,21 +169,16 @@ impl FitPlan {
                 ));
             }
         }
-        match &self.model {
-            ModelFit::BoucWen(b) => {
-                if let Some(e) = b.check() {
-                    let key = e.split(' ').next().unwrap_or("").to_string();
-                    return Err(ConfigError::range(format!("model.{key}"), "", &e));
-                }
-            }
-            ModelFit::Polynomial { coil_lag_per_s } | ModelFit::HardPoint { coil_lag_per_s } => {
-                range(
-                    "model.coil_lag_per_s",
-                    *coil_lag_per_s,
-                    coil_lag_per_s.is_finite() && *coil_lag_per_s >= 0.0,
-                    "must be finite and >= 0",
-                )?;
-            }
+        self.model.validate("model")?;
+        if self.compare.len() > 8 {
+            return Err(ConfigError::range(
+                "compare",
+                self.compare.len(),
+                "at most 8 models to compare",
+            ));
+        }
+        for (k, m) in self.compare.iter().enumerate() {
+            m.validate(&format!("compare[{k}]"))?;
         }
         Ok(())
     }

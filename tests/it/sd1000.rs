@@ -344,6 +344,13 @@ fn the_shipped_sd1000_fit_validates_and_feeds_the_mount_damper() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains(
+            "generalises best (lowest RMS error on the data the fits never saw): bouc-wen"
+        ),
+        "{stdout}"
+    );
     let rep: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("fit_report.json")).unwrap())
             .unwrap();
@@ -352,6 +359,11 @@ fn the_shipped_sd1000_fit_validates_and_feeds_the_mount_damper() {
     assert!(rms < 135.0, "validation RMS {rms} N");
     assert!(val["r2"].as_f64().unwrap() > 0.97);
     assert!(rep["substep_halving_change_n"].as_f64().unwrap() < 0.05);
+    let cmp = rep["comparison"].as_array().unwrap();
+    assert_eq!(cmp.len(), 3);
+    assert!(cmp[1..]
+        .iter()
+        .all(|c| c["validation_rms_error_n"].as_f64().unwrap() > rms));
     for png in [
         "force_time.png",
         "force_velocity.png",
