@@ -133,7 +133,8 @@ impl RigConfig {
         self.plant.validate()?;
         self.damper.validate("damper")?;
         self.force_tracking.validate()?;
-        self.controller.validate("controller")?;
+        self.controller
+            .check("controller", self.damper.i_max_a)?;
         self.simulation.validate()?;
         self.excitation.validate()?;
         for (i, f) in self.excitation.frequencies().iter().enumerate() {
@@ -737,7 +738,8 @@ impl Default for ForceTrackingConfig {
 }
 
 impl ForceTrackingConfig {
-    fn validate(&self) -> Result<(), ConfigError> {
+    /// Non-negative gains, under the key `force_tracking`.
+    pub fn validate(&self) -> Result<(), ConfigError> {
         non_negative("force_tracking.kp_a_per_n", self.kp_a_per_n)?;
         non_negative("force_tracking.ki_a_per_n_s", self.ki_a_per_n_s)
     }
@@ -784,6 +786,36 @@ impl ControllerConfig {
             ControllerConfig::Skyhook(_) => "skyhook",
             ControllerConfig::Balance(_) => "balance",
             ControllerConfig::Scheduled(_) => "scheduled",
+        }
+    }
+
+    /// The physical limits of a controller of any family, under the key `key` (the rig's
+    /// `controller`, a run's `base`, a gain set's `controller_config`, a decoded genome):
+    /// non-negative gains, positive time constants, ordered breakpoints, a balance gain in
+    /// [0, 1], rule values in [0, 1], table shapes that match, and currents within
+    /// [0, `i_max`]. Every way into mrtune goes through this one function.
+    pub fn check(&self, key: &str, i_max: f64) -> Result<(), ConfigError> {
+        self.validate(key)?;
+        let over = |k: String, v: f64| {
+            if v > i_max {
+                Err(ConfigError::range(
+                    k,
+                    v,
+                    format!("must be within the coil's range [0, {i_max}] A (damper.i_max_a)"),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        match self {
+            ControllerConfig::Constant { current_a } => over(format!("{key}.current_a"), *current_a),
+            ControllerConfig::Scheduled(c) if c.output == ScheduleKind::Current => {
+                for (i, v) in c.values.iter().enumerate() {
+                    over(format!("{key}.values[{i}]"), *v)?;
+                }
+                Ok(())
+            }
+            _ => Ok(()),
         }
     }
 

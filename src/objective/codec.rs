@@ -450,12 +450,33 @@ impl Codec {
             }
         }
         if let ControllerConfig::FuzzyPid(z) = &base {
-            if z.accel_breakpoints.len() != 5 || z.vel_breakpoints.len() != 5 {
-                return Err(ConfigError::range(
-                    "controller.accel_breakpoints",
-                    "not 5 sets",
-                    "tuning the fuzzy PID needs 5 membership functions per input",
-                ));
+            for (name, bp) in [
+                ("accel_breakpoints", &z.accel_breakpoints),
+                ("vel_breakpoints", &z.vel_breakpoints),
+            ] {
+                if bp.len() != 5 {
+                    return Err(ConfigError::range(
+                        format!("base.{name}"),
+                        format!("{} sets", bp.len()),
+                        "tuning the fuzzy PID needs 5 membership functions per input",
+                    ));
+                }
+            }
+            for (name, r) in [("kp_rules", &z.kp_rules), ("ki_rules", &z.ki_rules)] {
+                if r.len() != 5 || r.iter().any(|row| row.len() != 5) {
+                    return Err(ConfigError::range(
+                        format!("base.{name}"),
+                        format!(
+                            "{} rows of {}",
+                            r.len(),
+                            r.iter()
+                                .map(|row| row.len().to_string())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                        "tuning the fuzzy PID needs a 5 × 5 rule table",
+                    ));
+                }
             }
         }
         let defs = params(family, &base);
@@ -533,6 +554,36 @@ impl Codec {
             base,
             base_force: *base_force,
         })
+    }
+
+    /// Every gene range within the parameter's physical limits: each free gene at its lower
+    /// and at its upper bound (the others at the base, ordered groups repaired) decodes to a
+    /// controller that [`ControllerConfig::check`] accepts. The error names the gene.
+    pub fn check_ranges(&self, i_max: f64) -> Result<(), ConfigError> {
+        let base = self.base_genome();
+        for i in self.genes.free() {
+            let GeneKind::Real { lo, hi, .. } = self.genes.genes[i].kind else {
+                continue;
+            };
+            for x in [lo, hi] {
+                let mut g = base.clone();
+                g[i] = x;
+                self.genes.repair(&mut g);
+                let (c, ft) = self.decode(&g);
+                let bad = c
+                    .check("controller", i_max)
+                    .and_then(|_| ft.validate())
+                    .err();
+                if let Some(e) = bad {
+                    return Err(ConfigError::range(
+                        format!("genome.{}", self.genes.genes[i].name),
+                        format!("[{lo}, {hi}]"),
+                        format!("the range reaches {x}, outside the parameter's physical limits ({e})"),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Controller and force-loop gains of a genome.

@@ -427,12 +427,14 @@ impl ResolvedRun {
             key: "ga".into(),
             what: e.to_string(),
         })?;
+        self.base.check("base", self.rig.damper.i_max_a)?;
         Codec::new(
             self.controller,
             &self.genome,
             &self.base,
             &self.rig.force_tracking,
-        )?;
+        )?
+        .check_ranges(self.rig.damper.i_max_a)?;
         Ok(())
     }
 
@@ -727,6 +729,12 @@ impl GainSet {
     /// writes) and `controller_config` with `force_tracking` (what `verify` simulates). The
     /// error names both values.
     pub fn check_consistent(&self) -> Result<(), String> {
+        self.controller_config
+            .check("controller_config", self.rig.damper.i_max_a)
+            .map_err(|e| format!("invalid controller: {e}"))?;
+        self.force_tracking
+            .validate()
+            .map_err(|e| format!("invalid force loop: {e}"))?;
         if !self.controller.holds(&self.controller_config) {
             return Err(format!(
                 "`controller` is {:?} but `controller_config` is another controller",
