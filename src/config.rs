@@ -133,8 +133,7 @@ impl RigConfig {
         self.plant.validate()?;
         self.damper.validate("damper")?;
         self.force_tracking.validate()?;
-        self.controller
-            .check("controller", self.damper.i_max_a)?;
+        self.controller.check("controller", self.damper.i_max_a)?;
         self.simulation.validate()?;
         self.excitation.validate()?;
         for (i, f) in self.excitation.frequencies().iter().enumerate() {
@@ -808,7 +807,9 @@ impl ControllerConfig {
             }
         };
         match self {
-            ControllerConfig::Constant { current_a } => over(format!("{key}.current_a"), *current_a),
+            ControllerConfig::Constant { current_a } => {
+                over(format!("{key}.current_a"), *current_a)
+            }
             ControllerConfig::Scheduled(c) if c.output == ScheduleKind::Current => {
                 for (i, v) in c.values.iter().enumerate() {
                     over(format!("{key}.values[{i}]"), *v)?;
@@ -1416,6 +1417,15 @@ pub struct RunUpConfig {
     pub ramp_s: f64,
 }
 
+impl RunUpConfig {
+    /// A start frequency ≥ 0 and a ramp that takes time (> 0 s: a ramp of 0 s is a jump, and
+    /// scored nothing); `key` is the table's path.
+    pub fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        non_negative(&format!("{key}.from_hz"), self.from_hz)?;
+        positive(&format!("{key}.ramp_s"), self.ramp_s)
+    }
+}
+
 impl ExcitationConfig {
     fn validate(&self) -> Result<(), ConfigError> {
         for (i, f) in self.frequencies_hz.iter().enumerate() {
@@ -1440,8 +1450,7 @@ impl ExcitationConfig {
             ));
         }
         if let Some(r) = &self.run_up {
-            non_negative("excitation.run_up.from_hz", r.from_hz)?;
-            non_negative("excitation.run_up.ramp_s", r.ramp_s)?;
+            r.validate("excitation.run_up")?;
         }
         Ok(())
     }

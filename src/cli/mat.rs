@@ -118,16 +118,33 @@ pub fn write(
         .to_str()
         .ok_or_else(|| anyhow!("the path {} is not UTF-8", path.display()))?
         .to_string();
-    let written = matrw::save_matfile_v7(&tmp_s, mat, true)
-        .map_err(|e| anyhow!("{e:?}"))
+    let written = contained(|| matrw::save_matfile_v7(&tmp_s, mat, true))
+        .and_then(|r| r.map_err(|e| anyhow!("{e:?}")))
         .and_then(|_| {
-            matrw::load_matfile(&tmp_s)
-                .map(|_| ())
-                .map_err(|e| anyhow!("{e:?}"))
+            contained(|| matrw::load_matfile(&tmp_s))
+                .and_then(|r| r.map(|_| ()).map_err(|e| anyhow!("{e:?}")))
         })
         .and_then(|_| std::fs::rename(&tmp, path).map_err(anyhow::Error::from));
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
-    written
+    written.map_err(|e| anyhow!("cannot write {}: {e}", path.display()))
+}
+
+/// Runs a third-party writer or reader that may panic on an I/O failure (matrw unwraps some
+/// of its writes: a full disk panicked inside it) and turns the panic into an error, without
+/// the panic message on stderr.
+fn contained<R>(f: impl FnOnce() -> R) -> Result<R> {
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    std::panic::set_hook(hook);
+    r.map_err(|p| {
+        let what = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "the MAT-file writer failed".into());
+        anyhow!("{what}")
+    })
 }

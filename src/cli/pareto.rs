@@ -51,22 +51,24 @@ fn read_front<M: serde::de::DeserializeOwned>(path: &Path) -> Result<ParetoSet<M
             p.format
         )));
     }
-    if p.members.is_empty() {
-        return Err(input(anyhow!(
-            "{}: the front has no members",
+    p.check_shape().map_err(|e| {
+        input(anyhow!(
+            "{} is not a valid pareto.json: {e}",
             path.display()
-        )));
-    }
+        ))
+    })?;
     Ok(p)
 }
 
 /// Reads a `pareto.json`, checking its format and every member's two copies of the gains.
 pub fn load(path: &Path) -> Result<ParetoSet, Failure> {
     let p: ParetoSet = read_front(path)?;
-    for (k, m) in p.members.iter().enumerate() {
-        m.check_consistent()
-            .map_err(|e| input(anyhow!("{}: member {k}: {e}", path.display())))?;
-    }
+    p.check().map_err(|e| {
+        input(anyhow!(
+            "{} is not a valid pareto.json: {e}",
+            path.display()
+        ))
+    })?;
     Ok(p)
 }
 

@@ -971,6 +971,32 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
             &engine.pareto_front(),
         )?,
     }
+    if !interrupted && !result.best.eval.is_feasible() {
+        // a run that found nothing feasible is not a result: say why, by count
+        let mut reasons: std::collections::BTreeMap<String, usize> = Default::default();
+        for e in &engine.state.evals {
+            let why = e.failure.clone().unwrap_or_else(|| {
+                if e.violation != 0.0 {
+                    format!("violation {}", e.violation)
+                } else {
+                    format!("cost {}", e.cost)
+                }
+            });
+            *reasons.entry(why).or_default() += 1;
+        }
+        let mut list: Vec<(String, usize)> = reasons.into_iter().collect();
+        list.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        eprintln!(
+            "error: no feasible point in {} evaluations; the results in {} describe the least infeasible one. Why the last generation's {} candidates failed:",
+            result.evaluations,
+            dir.display(),
+            engine.state.evals.len()
+        );
+        for (why, n) in list.iter().take(10) {
+            eprintln!("  {n:>6} × {why}");
+        }
+        return Ok(ExitCode::from(2));
+    }
     if interrupted {
         let code = if term.load(Ordering::SeqCst) {
             143
@@ -1002,6 +1028,19 @@ fn finish(
     let base = GainSet::from_genome(run, problem, &problem.codec.base_genome(), r);
     let json = serde_json::to_string_pretty(&best).map_err(io)?;
     write_atomic(&dir.join(BEST), format!("{json}\n").as_bytes())?;
+    if r.reason == mrtune::ga::TerminationReason::Cancelled {
+        // a signal: best.json and a short summary now; the baselines, the sensitivity and
+        // the report take seconds, so `mrtune report DIR` (or the resumed run) writes them
+        let mut summary =
+            super::report::summary_markdown(&best, &base, r, dir, problem.genes(), None);
+        summary.push_str(&format!(
+            "\nInterrupted: the baselines, the sensitivity and report.html were not computed; `mrtune report {}` writes them, and `mrtune tune --resume {}` goes on.\n",
+            dir.display(),
+            dir.display()
+        ));
+        write_atomic(&dir.join(SUMMARY), summary.as_bytes())?;
+        return Ok(());
+    }
     // the tuned controller against every baseline on the same objective, and its sensitivity
     let (tuned, (baselines, _, _), sens) = pool.install(|| {
         let tuned = problem.score(&r.best.genes);

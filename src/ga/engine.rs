@@ -113,6 +113,9 @@ pub(super) const CACHED_ONLY: usize = 50;
 /// Largest population a run may ask for (a bound against typos such as `1e11`).
 pub const MAX_POPULATION: usize = 1_000_000;
 
+/// Most independent runs of the global phase (`[ga] restarts.runs`).
+pub const MAX_RUNS: u32 = 1_000;
+
 /// How the first population is drawn (seed genomes, if any, come first).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -469,11 +472,46 @@ impl GaConfig {
             }
         }
         if let Some(r) = self.restarts {
-            if r.runs == 0 {
-                return bad("restarts.runs", "must be >= 1".into());
+            if !(1..=MAX_RUNS).contains(&r.runs) {
+                return bad(
+                    "restarts.runs",
+                    format!("{} must be in [1, {MAX_RUNS}]", r.runs),
+                );
+            }
+            if let Some(m) = self.termination.max_evaluations {
+                let need = r.runs as u64 * self.population as u64;
+                if need > m {
+                    return bad(
+                        "restarts.runs",
+                        format!(
+                            "{} runs of a population of {} need at least {need} evaluations, more than termination.max_evaluations = {m}",
+                            r.runs, self.population
+                        ),
+                    );
+                }
             }
         }
         let t = &self.termination;
+        if t.max_evaluations == Some(0) {
+            return bad("termination.max_evaluations", "0 must be >= 1".into());
+        }
+        if t.max_generations == Some(0) {
+            return bad("termination.max_generations", "0 must be >= 1".into());
+        }
+        if let Some(c) = t.target_cost {
+            if !c.is_finite() {
+                return bad(
+                    "termination.target_cost",
+                    format!("{c} must be a finite number"),
+                );
+            }
+        }
+        if !(t.stall_tolerance.is_finite() && t.stall_tolerance >= 0.0) {
+            return bad(
+                "termination.stall_tolerance",
+                format!("{} must be finite and >= 0", t.stall_tolerance),
+            );
+        }
         if t.max_generations.is_none() && t.max_evaluations.is_none() && t.max_time_s.is_none() {
             return bad(
                 "termination",
@@ -942,11 +980,15 @@ impl Engine {
                     self.state.cache_hits += 1;
                 }
                 e.clone()
-            } else {
+            } else if let Some(e) = self.cache.get(&k) {
                 self.state.cache_hits += 1;
-                self.cache.get(&k).cloned().unwrap_or_else(|| {
-                    Evaluation::failed(f64::INFINITY, "internal: missing evaluation")
-                })
+                e.clone()
+            } else {
+                // beyond the evaluation budget (see `budget_left`): never evaluated, never cached
+                Evaluation::failed(
+                    f64::INFINITY,
+                    "not evaluated: the evaluation budget was spent",
+                )
             };
             out.push(e);
         }
@@ -1205,6 +1247,33 @@ impl Engine {
         None
     }
 
+    /// Evaluations the next generation may still spend: the budget less what is spent and,
+    /// in the global phase, less the polish's reserve; with restarts, a run that is not the
+    /// last stops at its share. `None` without an evaluation budget.
+    fn budget_left(&self) -> Option<usize> {
+        let m = self.config.termination.max_evaluations?;
+        let st = &self.state;
+        if st.local.is_some() || st.polished {
+            return Some(m.saturating_sub(st.evaluations) as usize);
+        }
+        let reserve = match self.config.polish {
+            Some(Polish::NelderMead {
+                max_evaluations, ..
+            }) if !self.free.is_empty() => max_evaluations.min(m / 2),
+            Some(Polish::Cmaes { .. }) if !self.free.is_empty() => self.local_budget(),
+            _ => 0,
+        };
+        let mut left = m.saturating_sub(reserve).saturating_sub(st.evaluations);
+        if let Some(r) = self.config.restarts {
+            let share = m.saturating_sub(reserve) / r.runs.max(1) as u64;
+            if st.run + 1 < r.runs {
+                left = left.min(share.saturating_sub(st.evaluations - st.run_start_evaluations));
+            }
+        }
+        // a generation always evaluates something, so that a run moves on
+        Some(left.max(1) as usize)
+    }
+
     /// Sets the reference point of the hypervolume recorded in `history` (what
     /// [`Engine::run`] takes from [`Problem::reference_point`]), for callers of `tell`.
     pub fn set_reference(&mut self, reference: Option<Vec<f64>>) {
@@ -1231,7 +1300,12 @@ impl Engine {
         let reason = loop {
             let t0 = Instant::now();
             if self.state.evals.is_empty() {
-                let asked = self.ask();
+                let mut asked = self.ask();
+                // never past the budget: the genomes beyond it are left unevaluated (they
+                // fail as "not evaluated"), and the run ends with this generation
+                if let Some(cap) = self.budget_left() {
+                    asked.truncate(cap);
+                }
                 let evals = if asked.is_empty() {
                     Vec::new()
                 } else if let Some(c) = cancel {

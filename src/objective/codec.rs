@@ -578,7 +578,9 @@ impl Codec {
                     return Err(ConfigError::range(
                         format!("genome.{}", self.genes.genes[i].name),
                         format!("[{lo}, {hi}]"),
-                        format!("the range reaches {x}, outside the parameter's physical limits ({e})"),
+                        format!(
+                            "the range reaches {x}, outside the parameter's physical limits ({e})"
+                        ),
                     ));
                 }
             }

@@ -228,11 +228,11 @@ impl ParetoConfig {
                 ));
             }
             for (i, x) in r.iter().enumerate() {
-                if !x.is_finite() {
+                if !(x.is_finite() && *x > 0.0) {
                     return Err(ConfigError::range(
                         format!("pareto.reference[{i}]"),
                         x,
-                        "must be finite",
+                        "must be finite and > 0 (every term is >= 0, so a reference at or below 0 dominates nothing and the hypervolume is always 0)",
                     ));
                 }
             }
@@ -314,6 +314,13 @@ impl ObjectiveConfig {
             for (i, x) in w.iter().enumerate() {
                 nonneg(format!("frequency_weights[{i}]"), *x)?;
             }
+            if w.iter().all(|x| *x == 0.0) {
+                return Err(ConfigError::range(
+                    "frequency_weights",
+                    format!("{w:?}"),
+                    "at least one weight must be > 0 (with every weight 0, every J is 0 or NaN)",
+                ));
+            }
         }
         if let Some(s) = &self.simulation {
             s.validate()?;
@@ -330,6 +337,13 @@ impl ObjectiveConfig {
             nonneg(format!("variants[{i}].damping_scale"), v.damping_scale)?;
             nonneg(format!("variants[{i}].weight"), v.weight)?;
         }
+        if !self.variants.is_empty() && self.variants.iter().all(|v| v.weight == 0.0) {
+            return Err(ConfigError::range(
+                "variants",
+                "every weight 0",
+                "at least one variant's weight must be > 0",
+            ));
+        }
         for d in 0..3 {
             nonneg(format!("weights.rms[{d}]"), self.weights.rms[d])?;
             nonneg(format!("weights.peak[{d}]"), self.weights.peak[d])?;
@@ -345,8 +359,7 @@ impl ObjectiveConfig {
             self.weights.transmitted_peak,
         )?;
         if let Some(r) = &self.run_up {
-            nonneg("run_up.from_hz".into(), r.from_hz)?;
-            nonneg("run_up.ramp_s".into(), r.ramp_s)?;
+            r.validate("run_up")?;
         }
         if let Some(b) = self.constraints.max_force_tracking_rms_n {
             pos("constraints.max_force_tracking_rms_n".into(), b)?;

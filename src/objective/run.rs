@@ -526,6 +526,83 @@ pub struct ParetoSet<M = GainSet> {
     pub members: Vec<M>,
 }
 
+impl<M> ParetoSet<M> {
+    /// The front's own shape, whatever its members: members present, a knee among them, one
+    /// finite reference value per term, a finite hypervolume, a front at least as large as
+    /// the members kept. The message names the key.
+    pub fn check_shape(&self) -> Result<(), String> {
+        if self.members.is_empty() {
+            return Err("the front has no members".into());
+        }
+        if self.knee >= self.members.len() {
+            return Err(format!(
+                "`knee` = {} but the front keeps {} members (0 to {})",
+                self.knee,
+                self.members.len(),
+                self.members.len() - 1
+            ));
+        }
+        if self.terms.len() < 2 {
+            return Err(format!(
+                "`terms` has {} entries; a front has at least 2",
+                self.terms.len()
+            ));
+        }
+        if self.reference.len() != self.terms.len() {
+            return Err(format!(
+                "`reference` has {} values for {} terms",
+                self.reference.len(),
+                self.terms.len()
+            ));
+        }
+        if let Some(r) = self.reference.iter().find(|r| !r.is_finite()) {
+            return Err(format!("`reference` holds {r}; it must be finite"));
+        }
+        if !(self.hypervolume.is_finite() && self.hypervolume >= 0.0) {
+            return Err(format!(
+                "`hypervolume` = {}: must be finite and >= 0",
+                self.hypervolume
+            ));
+        }
+        if self.front_size < self.members.len() {
+            return Err(format!(
+                "`front_size` = {} is smaller than the {} members kept",
+                self.front_size,
+                self.members.len()
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl ParetoSet<GainSet> {
+    /// A simulator front: its shape, terms the objective knows, and each member's objective
+    /// vector one value per term, and its gains valid ([`GainSet::check_consistent`]).
+    pub fn check(&self) -> Result<(), String> {
+        self.check_shape()?;
+        for t in &self.terms {
+            if !super::PARETO_TERMS.contains(&t.as_str()) {
+                return Err(format!(
+                    "`terms` holds `{t}`; known terms: {}",
+                    super::PARETO_TERMS.join(", ")
+                ));
+            }
+        }
+        for (k, m) in self.members.iter().enumerate() {
+            if m.objective.objectives.len() != self.terms.len() {
+                return Err(format!(
+                    "member {k}: {} objective values for {} terms",
+                    m.objective.objectives.len(),
+                    self.terms.len()
+                ));
+            }
+            m.check_consistent()
+                .map_err(|e| format!("member {k}: {e}"))?;
+        }
+        Ok(())
+    }
+}
+
 /// The knee of a front: objectives normalised to [0, 1] over the front (a constant objective
 /// counts 0), then the member closest (Euclidean) to the ideal point, the origin; ties go to
 /// the lower index. It is the balanced compromise when every term matters equally per unit of
