@@ -915,11 +915,47 @@ impl Label {
 /// The consequent of one rule: a label of the output constants, or a number λ in [0, 1] that
 /// places the output between S and B (K = K_S + (K_B − K_S)·λ), which is what a tuned rule
 /// table holds.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum Rule {
     Label(Label),
     Value(f64),
+}
+
+impl<'de> Deserialize<'de> for Rule {
+    /// `"S"`, `"M"`, `"B"` or a number, with a message that says so (serde's untagged enums
+    /// only say "did not match any variant").
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = Rule;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(
+                    "a rule consequent: the label \"S\", \"M\" or \"B\", or a number λ in [0, 1]",
+                )
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Rule, E> {
+                match v {
+                    "S" => Ok(Rule::Label(Label::S)),
+                    "M" => Ok(Rule::Label(Label::M)),
+                    "B" => Ok(Rule::Label(Label::B)),
+                    _ => Err(E::custom(format!(
+                        "unknown rule label `{v}`: expected \"S\", \"M\" or \"B\", or a number λ in [0, 1]"
+                    ))),
+                }
+            }
+            fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<Rule, E> {
+                Ok(Rule::Value(v))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Rule, E> {
+                Ok(Rule::Value(v as f64))
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Rule, E> {
+                Ok(Rule::Value(v as f64))
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 impl Rule {

@@ -46,7 +46,15 @@ struct Worker {
     lines: Receiver<Line>,
     stderr_tail: Arc<Mutex<VecDeque<String>>>,
     next_id: u64,
+    /// Whether this process has answered once: until then its requests also wait for it to
+    /// start ([`STARTUP_ALLOWANCE_S`]).
+    started: bool,
 }
+
+/// What the first request of a new worker may wait beyond `timeout_s` [s]: an interpreter's
+/// or a model's start-up (a pyenv shim alone takes 0.5 s, Simulink far longer) is not the
+/// request's time, and on a loaded machine it varies.
+pub const STARTUP_ALLOWANCE_S: f64 = 10.0;
 
 /// Reads one line of at most `cap` bytes into `buf` (without the newline).
 /// `Ok(None)`: end of input with nothing read; `Ok(Some(false))`: the line exceeded `cap`.
@@ -214,6 +222,7 @@ fn spawn(cmd: &[String], cwd: &PathBuf, cap: usize) -> std::io::Result<Worker> {
         lines: rx,
         stderr_tail: tail,
         next_id: 0,
+        started: false,
     })
 }
 
@@ -312,18 +321,24 @@ impl CommandProblem {
         {
             return Attempt::Broken("worker closed its input (crashed?)".into());
         }
-        // the deadline belongs to the request: other lines do not extend it
-        let deadline = Instant::now() + Duration::from_secs_f64(self.cfg.timeout_s);
+        // the deadline belongs to the request: other lines do not extend it; a new worker's
+        // first request also waits for its start-up
+        let allowance = if w.started { 0.0 } else { STARTUP_ALLOWANCE_S };
+        let deadline = Instant::now() + Duration::from_secs_f64(self.cfg.timeout_s + allowance);
         loop {
             if self.cancel.load(Ordering::SeqCst) {
                 return Attempt::Cancelled;
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Attempt::Broken(format!(
-                    "no answer within {} s (killed)",
-                    self.cfg.timeout_s
-                ));
+                return Attempt::Broken(if allowance > 0.0 {
+                    format!(
+                        "no answer within {} s (and {allowance} s for its start-up; killed)",
+                        self.cfg.timeout_s
+                    )
+                } else {
+                    format!("no answer within {} s (killed)", self.cfg.timeout_s)
+                });
             }
             match w.lines.recv_timeout(left.min(CANCEL_POLL)) {
                 Ok(Line::Text(line)) => {
@@ -333,6 +348,7 @@ impl CommandProblem {
                     };
                     // answers to earlier (timed-out) requests are skipped
                     if v["id"].as_u64() == Some(id) {
+                        w.started = true;
                         return Attempt::Answer(v);
                     }
                 }

@@ -48,10 +48,10 @@ pub fn summary_markdown(
         s.push_str(isl);
     }
     s.push_str(&format!(
-        "- objective J = {:.6} (fitness C_p − J = {:.6}), violation {}, {}\n",
-        best.objective.cost,
-        best.objective.fitness,
-        best.objective.violation,
+        "- objective J = {} (fitness C_p − J = {}), violation {}, {}\n",
+        super::util::num(best.objective.cost, 6),
+        super::util::num(best.objective.fitness, 6),
+        super::util::num(best.objective.violation, 6),
         if best.objective.feasible {
             "feasible"
         } else {

@@ -38,6 +38,14 @@ fn modified(p: &Path) -> Option<SystemTime> {
 pub fn run(a: Args) -> CliResult {
     let dir = &a.dir;
     if !dir.join(RESOLVED).exists() {
+        if dir.join(super::folder::LOCK).exists() {
+            // `tune` locks the folder before it writes the resolved config
+            println!(
+                "{}: starting (locked by a run that has not written {RESOLVED} yet)",
+                dir.display()
+            );
+            return Ok(std::process::ExitCode::SUCCESS);
+        }
         return Err(input(anyhow!(
             "{} is not a results folder (no {RESOLVED})",
             dir.display()

@@ -276,6 +276,17 @@ pub fn resolve(path: &Path) -> Result<Resolved, Failure> {
                 path.display()
             )));
         }
+        let w = match &a {
+            mrtune::ga::Algorithm::Cmaes(c) => c.check(),
+            mrtune::ga::Algorithm::Shade(c) => c.check(),
+            _ => None,
+        };
+        if let Some(w) = w {
+            return Err(input(anyhow!(
+                "invalid run config {}: `optimizer`: {w}",
+                path.display()
+            )));
+        }
         rc.ga.algorithm = a;
     }
     let dir = path.parent().unwrap_or(Path::new("."));
@@ -542,12 +553,12 @@ impl RunObserver<'_> {
             })
             .unwrap_or_default();
         format!(
-            "gen {} evals {} ({:.0}/s, cache {}) best J = {:.5}{} {red} [{genes}]",
+            "gen {} evals {} ({:.0}/s, cache {}) best J = {}{} {red} [{genes}]",
             s.generation,
             s.evaluations,
             t.evals_per_s,
             s.cache_hits,
-            s.best_cost,
+            super::util::num(s.best_cost, 5),
             match (
                 best.is_some_and(|b| !b.eval.is_feasible()),
                 engine.state.best_island
@@ -1175,14 +1186,14 @@ fn finish_external(
         _ => None,
     };
     let mut s = format!(
-        "# mrtune run with an external objective\n\n- command `{}`\n- seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n- best cost {:.9} (violation {}, {})\n\n| parameter | value |\n|---|---:|\n",
+        "# mrtune run with an external objective\n\n- command `{}`\n- seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n- best cost {} (violation {}, {})\n\n| parameter | value |\n|---|---:|\n",
         ext.external.command.join(" "),
         r.seed,
         r.generations,
         r.evaluations,
         r.cache_hits,
         r.reason,
-        e.cost,
+        super::util::num(e.cost, 9),
         e.violation,
         if e.is_feasible() { "feasible" } else { "infeasible" }
     );
@@ -1228,6 +1239,15 @@ fn finish_external(
 /// SVG plots already in the folder are inlined. Refused while the run is live.
 pub fn report_cmd(a: ReportArgs) -> CliResult {
     let dir = &a.dir;
+    if !dir.is_dir() {
+        return Err(input(anyhow!("{}: no such results folder", dir.display())));
+    }
+    if !dir.join(RESOLVED).exists() {
+        return Err(input(anyhow!(
+            "{} is not a results folder (no {RESOLVED})",
+            dir.display()
+        )));
+    }
     let _lock = super::folder::FolderLock::acquire(dir)?;
     let resolved = read_resolved(&dir.join(RESOLVED))?;
     let Resolved::Model(run) = resolved else {

@@ -99,3 +99,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
     res.with_context(|| format!("cannot write {}", path.display()))
         .map_err(io)
 }
+
+/// A cost or metric for people: fixed point with `digits` decimals in the everyday range,
+/// scientific beyond it (a worker's J of −1e308 is 9 characters, not 309).
+pub fn num(x: f64, digits: usize) -> String {
+    if x.is_finite() && x != 0.0 && (x.abs() >= 1e7 || x.abs() < 1e-4) {
+        format!("{x:.digits$e}")
+    } else {
+        format!("{x:.digits$}")
+    }
+}

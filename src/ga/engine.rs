@@ -1247,31 +1247,13 @@ impl Engine {
         None
     }
 
-    /// Evaluations the next generation may still spend: the budget less what is spent and,
-    /// in the global phase, less the polish's reserve; with restarts, a run that is not the
-    /// last stops at its share. `None` without an evaluation budget.
+    /// Evaluations the next generation may still spend before the budget: a generation is
+    /// cut there (the global phase may spend into the polish's reserve, as it always has; the
+    /// local phase then gets what is left). `None` without an evaluation budget.
     fn budget_left(&self) -> Option<usize> {
         let m = self.config.termination.max_evaluations?;
-        let st = &self.state;
-        if st.local.is_some() || st.polished {
-            return Some(m.saturating_sub(st.evaluations) as usize);
-        }
-        let reserve = match self.config.polish {
-            Some(Polish::NelderMead {
-                max_evaluations, ..
-            }) if !self.free.is_empty() => max_evaluations.min(m / 2),
-            Some(Polish::Cmaes { .. }) if !self.free.is_empty() => self.local_budget(),
-            _ => 0,
-        };
-        let mut left = m.saturating_sub(reserve).saturating_sub(st.evaluations);
-        if let Some(r) = self.config.restarts {
-            let share = m.saturating_sub(reserve) / r.runs.max(1) as u64;
-            if st.run + 1 < r.runs {
-                left = left.min(share.saturating_sub(st.evaluations - st.run_start_evaluations));
-            }
-        }
-        // a generation always evaluates something, so that a run moves on
-        Some(left.max(1) as usize)
+        // a generation always evaluates something, so that a run moves on to its end
+        Some(m.saturating_sub(self.state.evaluations).max(1) as usize)
     }
 
     /// Sets the reference point of the hypervolume recorded in `history` (what

@@ -176,13 +176,39 @@ impl RunConfig {
 }
 
 /// Where the cost comes from.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum ObjectiveRef {
     /// An objective file scored by mrtune's simulator.
     File(String),
     /// An external program speaking the `mrtune eval` protocol.
     Command(CommandObjective),
+}
+
+impl<'de> Deserialize<'de> for ObjectiveRef {
+    /// A string is an objective file; a table is an external objective, whose own errors
+    /// (a missing or unknown key, a wrong type) are reported as they are, instead of serde's
+    /// "did not match any variant".
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = ObjectiveRef;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("an objective file path (a string) or an external objective table `{ kind = \"command\", command = [...], ... }`")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Self::Value, E> {
+                Ok(ObjectiveRef::File(v.to_string()))
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                m: A,
+            ) -> Result<Self::Value, A::Error> {
+                CommandObjective::deserialize(serde::de::value::MapAccessDeserializer::new(m))
+                    .map(ObjectiveRef::Command)
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 /// The only tag of an external objective table.
