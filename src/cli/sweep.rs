@@ -81,6 +81,9 @@ pub struct Sweep {
     pub curves: Vec<Curve>,
 }
 
+/// Most frequencies of a sweep (`--points`).
+pub const MAX_POINTS: usize = 10_000;
+
 /// The grid: `points` log-spaced frequencies from `from` to `to`.
 pub fn grid(from: f64, to: f64, points: usize) -> Vec<f64> {
     (0..points)
@@ -372,6 +375,12 @@ pub fn sweep_rig(rig: &RigConfig, duration: f64) -> RigConfig {
 }
 
 pub fn run(a: Args) -> CliResult {
+    if a.points > MAX_POINTS {
+        return Err(input(anyhow!(
+            "--points {}: at most {MAX_POINTS} frequencies (each is a simulation per controller)",
+            a.points
+        )));
+    }
     if a.points == 0 {
         return Err(input(anyhow!(
             "--points 0: a sweep needs at least one frequency"

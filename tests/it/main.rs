@@ -19,3 +19,4 @@ mod pareto;
 mod physics;
 mod sd1000;
 mod tune;
+mod validation;
