@@ -7,6 +7,7 @@ mod alloc;
 mod batch;
 mod cli;
 mod eval;
+mod fuzz;
 mod export;
 mod fit;
 mod ga;
