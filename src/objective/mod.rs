@@ -532,7 +532,20 @@ impl Evaluator {
         &self,
         candidates: &[(ControllerConfig, ForceTrackingConfig)],
     ) -> Vec<Score> {
+        self.score_batch_cancellable(candidates, None)
+            .expect("a batch without a cancel flag runs to its end")
+    }
+
+    /// [`Evaluator::score_batch`], given up (`None`) once `cancel` is set: lane batches not
+    /// yet started are skipped, so a signal ends a generation within one lane batch.
+    pub fn score_batch_cancellable(
+        &self,
+        candidates: &[(ControllerConfig, ForceTrackingConfig)],
+        cancel: Option<&std::sync::atomic::AtomicBool>,
+    ) -> Option<Vec<Score>> {
         use rayon::prelude::*;
+        use std::sync::atomic::Ordering;
+        let cancelled = || cancel.is_some_and(|c| c.load(Ordering::SeqCst));
         let n = candidates.len();
         let width = batch_width();
         let jobs: Vec<(usize, usize)> = (0..self.prepared.len())
@@ -541,6 +554,9 @@ impl Evaluator {
         let done: Vec<Vec<RunResult>> = jobs
             .par_iter()
             .map(|&(s, start)| {
+                if cancelled() {
+                    return Vec::new();
+                }
                 let p = &self.prepared[s];
                 let lanes: Vec<LaneParams> = candidates[start..(start + width).min(n)]
                     .iter()
@@ -558,11 +574,16 @@ impl Evaluator {
                 runs[start + k].push(r);
             }
         }
-        candidates
-            .par_iter()
-            .zip(runs)
-            .map(|((c, _), r)| self.score_runs(c, &r))
-            .collect()
+        if cancelled() {
+            return None;
+        }
+        Some(
+            candidates
+                .par_iter()
+                .zip(runs)
+                .map(|((c, _), r)| self.score_runs(c, &r))
+                .collect(),
+        )
     }
 
     /// The score of one controller from its run on each scenario, in order.
@@ -829,6 +850,24 @@ impl Problem for TuningProblem {
             .into_iter()
             .map(|s| evaluation_of(s, &labels))
             .collect()
+    }
+
+    /// As [`TuningProblem::evaluate_batch`], given up when `cancel` is set (a signal): the
+    /// engine then keeps the generation unevaluated, and a resume evaluates it again.
+    fn evaluate_batch_cancellable(
+        &self,
+        genomes: &[Vec<f64>],
+        cancel: &std::sync::atomic::AtomicBool,
+    ) -> Option<Vec<Evaluation>> {
+        let candidates: Vec<_> = genomes.iter().map(|g| self.codec.decode(g)).collect();
+        let labels = self.evaluator.labels();
+        Some(
+            self.evaluator
+                .score_batch_cancellable(&candidates, Some(cancel))?
+                .into_iter()
+                .map(|s| evaluation_of(s, &labels))
+                .collect(),
+        )
     }
 
     fn reference_point(&self) -> Option<Vec<f64>> {

@@ -50,7 +50,17 @@ const NUMBERS: [f64; 14] = [
     0.0, -0.0, -1.0, 1.0, 0.5, 2.0, 1e-300, 1e-9, 1e9, 1e308, -1e308, 4.0e15, 99.0, -5.0,
 ];
 const STRINGS: [&str; 12] = [
-    "", "nope", "pid", "fuzzy-pid", "scheduled", "balance", "hard", "mean", "log", "S", "B",
+    "",
+    "nope",
+    "pid",
+    "fuzzy-pid",
+    "scheduled",
+    "balance",
+    "hard",
+    "mean",
+    "log",
+    "S",
+    "B",
     "../nowhere.toml",
 ];
 
@@ -161,7 +171,7 @@ fn mutated_inputs_never_panic() {
         "isolation_fuzzy_pid.json",
         "isolation_fuzzy_rules.json",
     ];
-    for name in golden {
+    for (gi, name) in golden.iter().enumerate() {
         let v: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(root().join("results/golden").join(name)).unwrap(),
         )
@@ -169,9 +179,9 @@ fn mutated_inputs_never_panic() {
         for k in 0..55 {
             let mut m = v.clone();
             mutate(&mut m, &mut rng);
-            let p = t.path().join(format!("g{k}.json"));
+            let p = t.path().join(format!("g{gi}-{k}.json"));
             std::fs::write(&p, m.to_string()).unwrap();
-            let out = t.path().join(format!("g{k}.h"));
+            let out = t.path().join(format!("g{gi}-{k}.out"));
             let fmt = ["c", "matlab", "fis", "json"][k % 4];
             check(
                 &[
