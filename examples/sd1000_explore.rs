@@ -1,4 +1,11 @@
-//! Developer exploration: Spencer fits of the SD-1000 record under settings, split in time.
+//! Developer exploration behind docs/fitting.md: Spencer's published damper and Spencer fits of
+//! the SD-1000 record (`../shared/data/sd1000/ranran_50_train.csv`, run from the repository
+//! root), trained on its first 75 % and scored on the rest, with the sub-step convergence and a
+//! synthetic rest at the end.
+//!
+//! `cargo run --release --example sd1000_explore -- [EVALUATIONS] [nfree]`, with `CUTOFF=Hz`
+//! (the acceleration's derivation, default 50) and `REST=N` (pin the rest force) in the
+//! environment.
 use mrtune::fit::data::{parse_record, ReadOptions};
 use mrtune::fit::predict::{score_damper, Drive};
 use mrtune::fit::spencer::{self, BoucWenFit};

@@ -26,7 +26,7 @@ fn esc(s: &str) -> String {
 
 fn f(x: f64, digits: usize) -> String {
     if x.is_finite() {
-        format!("{x:.digits$}")
+        super::util::num(x, digits)
     } else if x.is_nan() {
         "–".into()
     } else {

@@ -468,8 +468,9 @@ fn defect_13_messages_name_what_was_expected() {
 /// SIGTERM during a tuning run of the band objective (whose baselines, sensitivity and
 /// report take seconds): exit 143 soon after the signal, with the checkpoint, best.json and a
 /// short summary written, and `mrtune report` completing the folder afterwards. The bound is
-/// generous (10 s; about 10 s before the change, 1.5 s measured after it: the generation in
-/// flight is finished and best.json re-scored), so a loaded machine does not make it flaky.
+/// generous (10 s; about 10 s before the change, 0.35 s measured after it: the lane batches
+/// already running finish, the rest of the generation is given up, best.json is re-scored),
+/// so a loaded machine does not make it flaky.
 #[test]
 fn defect_12_sigterm_ends_a_run_promptly_and_report_finishes_it() {
     use std::process::Stdio;
