@@ -315,6 +315,7 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
     let mut lines = Vec::new();
     let mut clamped = 0;
     let mut fs: Option<f64> = None;
+    let mut tres: Vec<f64> = Vec::new();
     for (k, rec) in rdr.records().enumerate() {
         let line = k + 2;
         let rec = rec.map_err(|e| DataError::Csv(format!("line {line}: {e}")))?;
@@ -369,6 +370,7 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
             current = current.clamp(0.0, i_max);
             clamped += 1;
         }
+        tres.push(resolution_of(&rec[ct.0]));
         samples.push(Sample {
             test,
             t: num(ct)?,
@@ -382,6 +384,33 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
     }
     if samples.is_empty() {
         return Err(DataError::Empty);
+    }
+    // A stated sampling rate is exact and the time column may be rounded: t = t₀ + j/fs per
+    // test. Without one, a time column within a quarter step (plus half its last printed
+    // digit) of a uniform grid is taken as that grid, fitted by least squares: rounding the
+    // time to 4–5 digits must neither jitter the step nor repeat a time. Rows out of order
+    // stay off any grid, and the check below names them.
+    let mut at = 0;
+    for seg in split_tests_mut(&mut samples) {
+        let res = &tres[at..at + seg.len()];
+        at += seg.len();
+        match fs {
+            Some(fs) => {
+                if on_grid(seg, res, seg[0].t, 1.0 / fs, 0.0).is_some() {
+                    let t0 = seg[0].t;
+                    for (j, s) in seg.iter_mut().enumerate() {
+                        s.t = t0 + j as f64 / fs;
+                    }
+                }
+            }
+            None => {
+                if let Some((t0, step, j0)) = uniform_grid(seg, res) {
+                    for (j, s) in seg.iter_mut().enumerate() {
+                        s.t = t0 + (j as f64 - j0) * step;
+                    }
+                }
+            }
+        }
     }
     // strictly increasing time within each test
     let mut last: std::collections::HashMap<u32, f64> = Default::default();
@@ -399,22 +428,6 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
         }
         last.insert(s.test, s.t);
     }
-    // A stated sampling rate is exact and the time column may be rounded: t = t₀ + j/fs per
-    // test. Without one, a time column within a quarter step of a uniform grid is taken as that
-    // grid (fitted by least squares): rounding the time to 4–5 digits must not jitter the step.
-    for seg in split_tests_mut(&mut samples) {
-        let t0 = seg[0].t;
-        if let Some(fs) = fs {
-            for (j, s) in seg.iter_mut().enumerate() {
-                s.t = t0 + j as f64 / fs;
-            }
-        } else if let Some((mid, step)) = uniform_grid(seg) {
-            let kbar = (seg.len() - 1) as f64 / 2.0;
-            for (j, s) in seg.iter_mut().enumerate() {
-                s.t = mid + (j as f64 - kbar) * step;
-            }
-        }
-    }
     let mut ds = Dataset {
         samples,
         derived: false,
@@ -426,9 +439,30 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
     Ok(ds)
 }
 
-/// The uniform grid t = t̄ + (j − j̄)·Δ that a test's time column follows to within Δ/4 at
-/// every sample, if it does and is not already exactly uniform: `(t̄, Δ)`.
-fn uniform_grid(seg: &[Sample]) -> Option<(f64, f64)> {
+/// Whether a test's times lie within Δ/4 plus half their last printed digit (`res`, per
+/// sample) of t = t₀ + (j − j₀)·Δ at every sample, and are not exactly that already:
+/// `(t₀, Δ, j₀)`.
+fn on_grid(seg: &[Sample], res: &[f64], t0: f64, step: f64, j0: f64) -> Option<(f64, f64, f64)> {
+    if !(step.is_finite() && step > 0.0) {
+        return None;
+    }
+    let mut worst: f64 = 0.0;
+    let mut exact = true;
+    for (j, s) in seg.iter().enumerate() {
+        // a last digit coarser than the step cannot hide more than the step: rows out of
+        // order (one step off) must stay off the grid
+        let off = (s.t - (t0 + (j as f64 - j0) * step)).abs() - 0.55 * res[j].min(step);
+        worst = worst.max(off);
+        if j > 0 && ((s.t - seg[j - 1].t) - step).abs() > 1e-9 * step {
+            exact = false;
+        }
+    }
+    (!exact && worst <= 0.25 * step).then_some((t0, step, j0))
+}
+
+/// The least-squares uniform grid of a test's time column, if the column follows it
+/// ([`on_grid`]).
+fn uniform_grid(seg: &[Sample], res: &[f64]) -> Option<(f64, f64, f64)> {
     let n = seg.len();
     if n < 3 {
         return None;
@@ -441,19 +475,21 @@ fn uniform_grid(seg: &[Sample]) -> Option<(f64, f64)> {
         sxy += dk * (s.t - tbar);
         sxx += dk * dk;
     }
-    let step = sxy / sxx;
-    if !(step.is_finite() && step > 0.0) {
-        return None;
+    on_grid(seg, res, tbar, sxy / sxx, kbar)
+}
+
+/// The unit of the last printed digit of a number as written (0 for exponent notation,
+/// which `characterize` and full-precision writers use).
+fn resolution_of(s: &str) -> f64 {
+    if s.contains(['e', 'E']) {
+        return 0.0;
     }
-    let mut worst: f64 = 0.0;
-    let mut exact = true;
-    for (j, s) in seg.iter().enumerate() {
-        worst = worst.max((s.t - (tbar + (j as f64 - kbar) * step)).abs());
-        if j > 0 && ((s.t - seg[j - 1].t) - step).abs() > 1e-9 * step {
-            exact = false;
-        }
+    let d = s.split_once('.').map_or(0, |(_, d)| d.len());
+    if d >= 15 {
+        0.0
+    } else {
+        10f64.powi(-(d as i32))
     }
-    (!exact && worst <= 0.25 * step).then_some((tbar, step))
 }
 
 /// Contiguous runs of one test id.
