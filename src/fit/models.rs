@@ -101,16 +101,7 @@ pub fn fit_polynomial_joint(s: &[Sample]) -> PolynomialConfig {
     let v_lim = velocity_range(s).max(1e-9);
     let mut per_branch = Vec::new();
     for pos in [true, false] {
-        let pts = branch_samples(s, pos, v_lim);
-        let a = DMatrix::from_fn(pts.len(), 2 * NC, |r, c| {
-            let base = legendre(pts[r].v / v_lim)[c % NC];
-            if c < NC {
-                base
-            } else {
-                base * pts[r].current
-            }
-        });
-        let b = DVector::from_iterator(pts.len(), pts.iter().map(|x| x.force));
+        let (a, b) = joint_system(s, pos, v_lim);
         let x = lstsq(a, b);
         let g: Vec<f64> = (0..2 * NC)
             .map(|i| x.get(i).copied().unwrap_or(0.0))
@@ -210,6 +201,16 @@ fn legendre_to_monomial(beta: &[f64]) -> [f64; NC] {
 /// The joint (one-step) least-squares fit of one branch: F = Σ (b_i + c_i I) vⁱ. Its RMS
 /// residual is the optimum the GA fit is checked against.
 pub fn joint_ls_rms(s: &[Sample], pos: bool, v_lim: f64) -> f64 {
+    let (a, b) = joint_system(s, pos, v_lim);
+    let n = b.len();
+    let x = lstsq(a.clone(), b.clone());
+    let r = a * x - b;
+    (r.norm_squared() / n as f64).sqrt()
+}
+
+/// The joint least-squares system of one branch in the Legendre basis of v/v_lim: one row per
+/// sample, the columns P_n(v/v_lim) and P_n(v/v_lim)·I; the right side the measured force.
+fn joint_system(s: &[Sample], pos: bool, v_lim: f64) -> (DMatrix<f64>, DVector<f64>) {
     let pts = branch_samples(s, pos, v_lim);
     let a = DMatrix::from_fn(pts.len(), 2 * NC, |r, c| {
         let base = legendre(pts[r].v / v_lim)[c % NC];
@@ -220,9 +221,7 @@ pub fn joint_ls_rms(s: &[Sample], pos: bool, v_lim: f64) -> f64 {
         }
     });
     let b = DVector::from_iterator(pts.len(), pts.iter().map(|x| x.force));
-    let x = lstsq(a.clone(), b.clone());
-    let r = a * x - b;
-    (r.norm_squared() / pts.len() as f64).sqrt()
+    (a, b)
 }
 
 /// GA fit of one polynomial branch: genes are the Legendre-basis coefficients of b(v) and c(v)
