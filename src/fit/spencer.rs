@@ -85,8 +85,9 @@ pub struct BoucWenFit {
     /// Fit the measured inertia m·ẍ (the mass between the load cell and the moving end).
     #[serde(default = "yes")]
     pub inertia: bool,
-    /// Command voltage per coil current [V/A]: the model's u = volts_per_amp · I.
-    #[serde(default = "one")]
+    /// Command voltage per coil current [V/A]: the model's u = volts_per_amp · I. Not a key
+    /// of its own: `fit` sets it from the data's `[data] volts_per_amp`.
+    #[serde(skip, default = "one")]
     pub volts_per_amp: f64,
     /// Candidates per generation (the first λ of CMA-ES).
     #[serde(default = "default_population")]
