@@ -690,6 +690,7 @@ fn fit_model(
     let plain = |model, lag: f64| DamperConfig {
         i_max_a: i_max,
         coil_lag_per_s: lag,
+        slew_limit_a_per_s: None,
         test_machine: Default::default(),
         model,
     };

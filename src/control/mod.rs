@@ -28,4 +28,6 @@ pub struct Signals {
     /// Stiffness of the mount the damper sits at [N/m] (the sum over mounts for a single
     /// damper away from the mounts).
     pub stiffness: f64,
+    /// Engine speed as the ECU reports it \[Hz\].
+    pub speed_hz: f64,
 }

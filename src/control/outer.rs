@@ -33,11 +33,17 @@ pub enum Outer {
         tau_d: f64,
         /// 1/τ_leak of the integrator [1/s] (0 = pure integrator).
         leak: f64,
+        /// Anti-windup clamp of the integrator [m/s] (∞ = none).
+        limit: f64,
     },
     FuzzyPid {
         sched: FuzzyScheduler,
         kd: f64,
         tau_d: f64,
+        /// 1/τ_leak of the integrator [1/s] (0 = pure integrator).
+        leak: f64,
+        /// Anti-windup clamp of the integrator [m/s] (∞ = none).
+        limit: f64,
         /// Schedule on envelopes of |z̈| and |ż| with this time constant \[s\] (0 = signed
         /// inputs).
         envelope_tau: f64,
@@ -80,11 +86,14 @@ impl Outer {
                 kd: p.kd,
                 tau_d: p.derivative_filter_s,
                 leak: p.integrator_leak_s.map_or(0.0, |t| 1.0 / t),
+                limit: p.integral_limit_m_s.unwrap_or(f64::INFINITY),
             },
             ControllerConfig::FuzzyPid(f) => Outer::FuzzyPid {
                 sched: FuzzyScheduler::new(f),
                 kd: f.kd,
                 tau_d: f.derivative_filter_s,
+                leak: f.integrator_leak_s.map_or(0.0, |t| 1.0 / t),
+                limit: f.integral_limit_m_s.unwrap_or(f64::INFINITY),
                 envelope_tau: match f.inputs {
                     FuzzyInputs::Signed => 0.0,
                     FuzzyInputs::Envelope => f.envelope_tau_s,
@@ -107,6 +116,7 @@ impl Outer {
                         EnvelopeSignal::Accel => EnvelopeInput::Accel,
                         EnvelopeSignal::Velocity => EnvelopeInput::Velocity,
                         EnvelopeSignal::Displacement => EnvelopeInput::Displacement,
+                        EnvelopeSignal::Speed => EnvelopeInput::Speed,
                     },
                     output: match c.output {
                         ScheduleKind::Current => ScheduleOutput::Current,
@@ -116,6 +126,7 @@ impl Outer {
                     n,
                     breakpoints: [0.0; MAX_BREAKPOINTS],
                     values: [0.0; MAX_BREAKPOINTS],
+                    hysteresis: c.hysteresis,
                 };
                 s.breakpoints[..n].copy_from_slice(&c.breakpoints[..n]);
                 s.values[..n].copy_from_slice(&c.values[..n.min(c.values.len())]);
@@ -142,9 +153,10 @@ impl Outer {
                 kd,
                 tau_d,
                 leak,
+                limit,
             } => {
                 let e = -acc;
-                let d = Self::advance(st, e, dt, *tau_d, *leak);
+                let d = Self::advance(st, e, dt, *tau_d, *leak, *limit);
                 Command::Force(-(kp * e + ki * st.integral + kd * d))
             }
             Outer::FuzzyPid {
@@ -152,9 +164,11 @@ impl Outer {
                 kd,
                 tau_d,
                 envelope_tau,
+                leak,
+                limit,
             } => {
                 let e = -acc;
-                let d = Self::advance(st, e, dt, *tau_d, 0.0);
+                let d = Self::advance(st, e, dt, *tau_d, *leak, *limit);
                 let (kp, ki) = if *envelope_tau > 0.0 {
                     let k = (dt / envelope_tau).min(1.0);
                     st.env += k * (acc.abs() - st.env);
@@ -178,13 +192,16 @@ impl Outer {
                 }
             }
             Outer::Balance(b) => b.step(s),
-            Outer::Scheduled(c) => c.step(&mut st.env, s, dt),
+            Outer::Scheduled(c) => c.step(&mut st.env, &mut st.env2, s, dt),
         }
     }
 
+    /// The integrator (with its leak and anti-windup clamp; a leak of 0 and an infinite
+    /// clamp leave the pure integrator's bits) and the filtered derivative.
     #[inline(always)]
-    fn advance(st: &mut OuterState, e: f64, dt: f64, tau_d: f64, leak: f64) -> f64 {
+    fn advance(st: &mut OuterState, e: f64, dt: f64, tau_d: f64, leak: f64, limit: f64) -> f64 {
         st.integral += e * dt - leak * st.integral * dt;
+        st.integral = st.integral.clamp(-limit, limit);
         st.deriv += dt / (tau_d + dt) * ((e - st.e_prev) / dt - st.deriv);
         st.e_prev = e;
         st.deriv
@@ -211,6 +228,7 @@ mod tests {
                 kd: 0.0,
                 derivative_filter_s: 1e-3,
                 integrator_leak_s: None,
+                integral_limit_m_s: None,
             }),
             1.5,
         );
@@ -222,6 +240,7 @@ mod tests {
                 vel: 0.0,
                 disp: 0.0,
                 stiffness: 0.0,
+                speed_hz: 0.0,
             };
             cmd = c.step(&mut st, &s, 1e-3);
         }

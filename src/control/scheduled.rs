@@ -6,11 +6,19 @@
 //!
 //! ```text
 //! e += (dt/τ)·(|s| − e)          once per control period, from e = 0 (spec §4.6)
-//! y  = schedule(e)               linear between breakpoints, held beyond the ends
+//! p  = clamp(p, e − h/2, e + h/2) with a hysteresis band h > 0 (a play operator), else p = e
+//! y  = schedule(p)               linear between breakpoints, held beyond the ends
 //! current output:  I_cmd = y  [A]        skyhook output:  F_mr,d = y·ż  [N]
 //! ```
 //! Equal neighbouring breakpoints make a step: below the breakpoint the left value holds, at
 //! and above it the right one.
+//!
+//! With `input = Speed` the envelope follows the engine speed (an ECU signal), and the schedule
+//! is a speed schedule. An envelope of the response itself can latch: the response depends on
+//! the current the schedule picks, so the schedule can have two self-consistent states at one
+//! speed (soft and shaking, or stiff and calm), and which one it holds depends on where the
+//! engine came from. No filter or band on that envelope removes the second state; only an
+//! input the controller does not shape (the speed) does. See docs/limitations.md.
 
 use super::{Command, Signals};
 
@@ -26,6 +34,8 @@ pub enum EnvelopeInput {
     Velocity,
     /// |z_i| \[m\].
     Displacement,
+    /// The engine speed \[Hz\].
+    Speed,
 }
 
 /// What the schedule's values are.
@@ -50,6 +60,8 @@ pub struct Scheduled {
     pub breakpoints: [f64; MAX_BREAKPOINTS],
     /// Schedule values at the breakpoints.
     pub values: [f64; MAX_BREAKPOINTS],
+    /// Hysteresis band h of the play operator, in the input's unit (0 = none).
+    pub hysteresis: f64,
 }
 
 impl Scheduled {
@@ -70,17 +82,27 @@ impl Scheduled {
         y[n - 1]
     }
 
-    /// One control period: advances the envelope `env`, then commands.
+    /// One control period: advances the envelope `env` and the play operator's output
+    /// `play`, then commands.
     #[inline(always)]
-    pub fn step(&self, env: &mut f64, s: &Signals, dt: f64) -> Command {
+    pub fn step(&self, env: &mut f64, play: &mut f64, s: &Signals, dt: f64) -> Command {
         let u = match self.input {
             EnvelopeInput::Accel => s.acc.abs(),
             EnvelopeInput::Velocity => s.vel.abs(),
             EnvelopeInput::Displacement => s.disp.abs(),
+            EnvelopeInput::Speed => s.speed_hz.abs(),
         };
         // an explicit Euler step; τ < dt would overshoot, so the gain stops at 1
         *env += (dt / self.tau).min(1.0) * (u - *env);
-        let y = self.schedule(*env);
+        let read = if self.hysteresis > 0.0 {
+            let h = 0.5 * self.hysteresis;
+            // max/min, not clamp: a NaN envelope must not panic
+            *play = play.max(*env - h).min(*env + h);
+            *play
+        } else {
+            *env
+        };
+        let y = self.schedule(read);
         match self.output {
             ScheduleOutput::Current => Command::Current(y),
             ScheduleOutput::Skyhook => Command::Force(y * s.vel),
@@ -100,6 +122,7 @@ mod tests {
             n: bp.len(),
             breakpoints: [0.0; MAX_BREAKPOINTS],
             values: [0.0; MAX_BREAKPOINTS],
+            hysteresis: 0.0,
         };
         s.breakpoints[..bp.len()].copy_from_slice(bp);
         s.values[..y.len()].copy_from_slice(y);
@@ -131,12 +154,41 @@ mod tests {
             vel: 0.0,
             disp: 0.0,
             stiffness: 0.0,
+            speed_hz: 0.0,
         };
-        s.step(&mut e, &sig, 1e-4);
+        let mut p = 0.0;
+        s.step(&mut e, &mut p, &sig, 1e-4);
         assert_eq!(e, (1e-4 / 0.05) * 2.0);
         for _ in 0..100_000 {
-            s.step(&mut e, &sig, 1e-4);
+            s.step(&mut e, &mut p, &sig, 1e-4);
         }
         assert!((e - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn speed_schedule_with_hysteresis_switches_up_late_and_down_late() {
+        // a step from 1.5 A to 0 A at 10 Hz with a 2 Hz band: up at 11 Hz, down at 9 Hz
+        let mut s = sched(&[10.0, 10.0], &[1.5, 0.0]);
+        s.input = EnvelopeInput::Speed;
+        s.tau = 1e-6; // the envelope follows the speed at once
+        s.hysteresis = 2.0;
+        let (mut e, mut p) = (0.0, 0.0);
+        let mut at = |f: f64, e: &mut f64, p: &mut f64| {
+            let sig = Signals {
+                acc: 0.0,
+                vel: 0.0,
+                disp: 0.0,
+                stiffness: 0.0,
+                speed_hz: f,
+            };
+            match s.step(e, p, &sig, 1e-4) {
+                Command::Current(i) => i,
+                Command::Force(_) => unreachable!("current output"),
+            }
+        };
+        assert_eq!(at(10.5, &mut e, &mut p), 1.5, "rising, inside the band");
+        assert_eq!(at(11.1, &mut e, &mut p), 0.0, "rising, past b + h/2");
+        assert_eq!(at(9.5, &mut e, &mut p), 0.0, "falling, inside the band");
+        assert_eq!(at(8.9, &mut e, &mut p), 1.5, "falling, past b − h/2");
     }
 }

@@ -61,6 +61,7 @@ impl Default for RigTestConfig {
             damper: DamperConfig {
                 i_max_a: 1.5,
                 coil_lag_per_s: 0.0,
+                slew_limit_a_per_s: None,
                 test_machine: Default::default(),
                 model: DamperModelConfig::BoucWen(BoucWenConfig::default()),
             },

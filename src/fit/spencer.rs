@@ -256,6 +256,7 @@ pub fn damper_of(g: &[f64], volts_per_amp: f64, i_max_a: f64, rest: Rest) -> Dam
     DamperConfig {
         i_max_a,
         coil_lag_per_s: g[12],
+        slew_limit_a_per_s: None,
         test_machine: TestMachine {
             preload_n: match rest {
                 Some((f, x)) => f - g[5] * x,

@@ -24,6 +24,9 @@ pub enum Family {
     Balance,
     /// The fuzzy PID with its 5×5 rule consequents as genes too (λ in [0, 1] each).
     FuzzyPidRules,
+    /// The current (or skyhook gain) as a function of engine speed, with a hysteresis band:
+    /// the scheduled controller on the ECU's speed signal.
+    SpeedScheduled,
 }
 
 impl Family {
@@ -35,6 +38,7 @@ impl Family {
             Family::Scheduled => "scheduled",
             Family::Balance => "balance",
             Family::FuzzyPidRules => "fuzzy-pid-rules",
+            Family::SpeedScheduled => "speed-scheduled",
         }
     }
 
@@ -46,6 +50,7 @@ impl Family {
             Family::Scheduled => "scheduled",
             Family::Balance => "balance logic",
             Family::FuzzyPidRules => "fuzzy-PID (tuned rules)",
+            Family::SpeedScheduled => "speed-scheduled",
         }
     }
 
@@ -58,7 +63,7 @@ impl Family {
                 | (Family::Scheduled, ControllerConfig::Scheduled(_))
                 | (Family::Balance, ControllerConfig::Balance(_))
                 | (Family::FuzzyPidRules, ControllerConfig::FuzzyPid(_))
-        )
+        ) || matches!((self, c), (Family::SpeedScheduled, ControllerConfig::Scheduled(s)) if s.input == EnvelopeSignal::Speed)
     }
 }
 
@@ -173,15 +178,17 @@ pub fn params(f: Family, base: &ControllerConfig) -> Vec<ParamDef> {
         return v;
     }
     let mut v = match f {
-        Family::Scheduled => {
+        Family::Scheduled | Family::SpeedScheduled => {
             let (input, output) = match base {
                 ControllerConfig::Scheduled(c) => (c.input, c.output),
+                _ if f == Family::SpeedScheduled => (EnvelopeSignal::Speed, ScheduleKind::Current),
                 _ => (EnvelopeSignal::Accel, ScheduleKind::Current),
             };
             let (bu, bhi) = match input {
                 EnvelopeSignal::Accel => ("m/s²", 20.0),
                 EnvelopeSignal::Velocity => ("m/s", 0.2),
                 EnvelopeSignal::Displacement => ("m", 0.005),
+                EnvelopeSignal::Speed => ("Hz", 40.0),
             };
             let (vu, vhi) = match output {
                 ScheduleKind::Current => ("A", 1.5),
@@ -206,6 +213,16 @@ pub fn params(f: Family, base: &ControllerConfig) -> Vec<ParamDef> {
                     vhi,
                     Scale::Linear,
                     "schedule value at the breakpoint",
+                ));
+            }
+            if f == Family::SpeedScheduled {
+                v.push(p(
+                    "hysteresis",
+                    bu,
+                    0.0,
+                    0.1 * bhi,
+                    Scale::Linear,
+                    "width of the hysteresis band on the speed",
                 ));
             }
             v
@@ -396,10 +413,13 @@ pub fn base_values(c: &ControllerConfig, ft: &ForceTrackingConfig, f: Family) ->
             v.push(z.kd);
             v
         }
-        (Family::Scheduled, ControllerConfig::Scheduled(c)) => {
+        (Family::Scheduled | Family::SpeedScheduled, ControllerConfig::Scheduled(c)) => {
             let mut v = vec![c.envelope_tau_s];
             v.extend(c.breakpoints.iter().take(SCHEDULE_GENES));
             v.extend(c.values.iter().take(SCHEDULE_GENES));
+            if f == Family::SpeedScheduled {
+                v.push(c.hysteresis);
+            }
             v
         }
         (Family::Balance, ControllerConfig::Balance(b)) => vec![b.gain],
@@ -439,6 +459,9 @@ impl Codec {
                 gain: 1.0,
             }),
             (Family::FuzzyPidRules, _) => ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
+            (Family::SpeedScheduled, _) => {
+                ControllerConfig::Scheduled(ScheduledConfig::speed_default())
+            }
         };
         if let ControllerConfig::Scheduled(c) = &base {
             if c.breakpoints.len() != SCHEDULE_GENES {
@@ -531,7 +554,7 @@ impl Codec {
         }
         let ordered = match family {
             Family::Pid | Family::Balance => vec![],
-            Family::Scheduled => vec![vec![1, 2, 3, 4]],
+            Family::Scheduled | Family::SpeedScheduled => vec![vec![1, 2, 3, 4]],
             Family::FuzzyPidRules => vec![
                 vec![0, 1, 2],
                 vec![3, 4, 5],
@@ -626,6 +649,9 @@ impl Codec {
                 c.envelope_tau_s = x[0];
                 c.breakpoints = x[1..1 + SCHEDULE_GENES].to_vec();
                 c.values = x[1 + SCHEDULE_GENES..1 + 2 * SCHEDULE_GENES].to_vec();
+                if self.family == Family::SpeedScheduled {
+                    c.hysteresis = x[1 + 2 * SCHEDULE_GENES];
+                }
                 ControllerConfig::Scheduled(c)
             }
             ControllerConfig::Balance(b) => {
@@ -659,6 +685,7 @@ mod tests {
             Family::Scheduled,
             Family::Balance,
             Family::FuzzyPidRules,
+            Family::SpeedScheduled,
         ] {
             let base = match fam {
                 Family::FuzzyPidRules => {
@@ -678,6 +705,10 @@ mod tests {
                 Family::Balance => ControllerConfig::Balance(BalanceConfig {
                     mode: BalanceMode::Continuous,
                     gain: 0.7,
+                }),
+                Family::SpeedScheduled => ControllerConfig::Scheduled(ScheduledConfig {
+                    hysteresis: 0.5,
+                    ..ScheduledConfig::speed_default()
                 }),
             };
             let c = Codec::new(

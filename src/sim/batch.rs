@@ -27,6 +27,7 @@
 use super::bank::BankLines;
 use super::metrics::Accum;
 use super::rk4;
+use super::sensing::{ControlClock, Sensors, ACC, DISP, FORCE, SPEED, VEL};
 use super::{
     Diverged, DivergenceReason, Drive, Metrics, NoTrace, Scenario, Simulator, TraceSink,
     MAX_DAMPERS,
@@ -310,6 +311,7 @@ struct PidGains<const L: usize> {
     kd: [f64; L],
     alpha: [f64; L],
     leak: [f64; L],
+    limit: [f64; L],
 }
 
 /// Fuzzy-PID settings per lane; `k_env` = min(dt/τ_env, 1) for the lanes on envelopes.
@@ -317,6 +319,8 @@ struct FuzzyGains<const L: usize> {
     sched: [FuzzyScheduler; L],
     kd: [f64; L],
     alpha: [f64; L],
+    leak: [f64; L],
+    limit: [f64; L],
     envelope: [bool; L],
     k_env: [f64; L],
 }
@@ -330,6 +334,7 @@ impl<const L: usize> Law<L> {
                 kd: [0.0; L],
                 alpha: [0.0; L],
                 leak: [0.0; L],
+                limit: [0.0; L],
             };
             for (l, p) in params.iter().enumerate() {
                 if let Outer::Pid {
@@ -338,11 +343,13 @@ impl<const L: usize> Law<L> {
                     kd,
                     tau_d,
                     leak,
+                    limit,
                 } = p.outer
                 {
                     (g.kp[l], g.ki[l], g.kd[l]) = (kp, ki, kd);
                     g.alpha[l] = dt / (tau_d + dt);
                     g.leak[l] = leak;
+                    g.limit[l] = limit;
                 }
             }
             return Law::Pid(g);
@@ -359,6 +366,8 @@ impl<const L: usize> Law<L> {
                 sched,
                 kd: [0.0; L],
                 alpha: [0.0; L],
+                leak: [0.0; L],
+                limit: [0.0; L],
                 envelope: [false; L],
                 k_env: [0.0; L],
             };
@@ -367,10 +376,14 @@ impl<const L: usize> Law<L> {
                     kd,
                     tau_d,
                     envelope_tau,
+                    leak,
+                    limit,
                     ..
                 } = p.outer
                 {
                     g.kd[l] = kd;
+                    g.leak[l] = leak;
+                    g.limit[l] = limit;
                     g.alpha[l] = dt / (tau_d + dt);
                     g.envelope[l] = envelope_tau > 0.0;
                     if g.envelope[l] {
@@ -393,9 +406,11 @@ fn advance<const L: usize>(
     dt: f64,
     alpha: &[f64; L],
     leak: &[f64; L],
+    limit: &[f64; L],
 ) {
     for l in 0..L {
         st.integral[l] += e[l] * dt - leak[l] * st.integral[l] * dt;
+        st.integral[l] = st.integral[l].clamp(-limit[l], limit[l]);
         st.deriv[l] += alpha[l] * ((e[l] - st.e_prev[l]) / dt - st.deriv[l]);
     }
     st.e_prev = *e;
@@ -406,7 +421,7 @@ impl<const L: usize> PidGains<L> {
     #[inline(always)]
     fn step(&self, st: &mut PidLanes<L>, acc: &[f64; L], dt: f64, f_des: &mut [f64; L]) {
         let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
-        advance(st, &e, dt, &self.alpha, &self.leak);
+        advance(st, &e, dt, &self.alpha, &self.leak, &self.limit);
         for l in 0..L {
             f_des[l] =
                 -(self.kp[l] * e[l] + self.ki[l] * st.integral[l] + self.kd[l] * st.deriv[l]);
@@ -427,7 +442,7 @@ impl<const L: usize> FuzzyGains<L> {
         f_des: &mut [f64; L],
     ) {
         let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
-        advance(st, &e, dt, &self.alpha, &[0.0; L]);
+        advance(st, &e, dt, &self.alpha, &self.leak, &self.limit);
         for l in 0..L {
             let (a, v) = if self.envelope[l] {
                 st.env[l] += self.k_env[l] * (acc[l].abs() - st.env[l]);
@@ -718,16 +733,23 @@ impl Simulator {
 
         let dt = self.sim.dt_s;
         let steps = self.sim.steps();
-        let every = self.sim.control_every_steps.max(1) as usize;
-        let dt_c = dt * every as f64;
+        let mut clock = ControlClock::new(&self.sim);
+        let dt_c = clock.period();
         let law = Law::of(&params, dt_c);
         let n0 = (self.sim.window_s[0] / dt).round() as usize;
         let n1 = ((self.sim.window_s[1] / dt).round() as usize).min(steps);
         let lag = (self.coil_rate * dt).min(1.0);
         let has_lag = self.coil_rate > 0.0;
+        let (slewed, slew_step) = (self.slew.is_finite(), self.slew * dt);
+        let mut driver = [[0.0_f64; L]; D];
         let mut drive = Drive::new(&sc.excitation, dt);
+        let mut sensors = Sensors::new(&self.sensors, dt_c, sc.noise_seed);
+        let two_pi = 2.0 * std::f64::consts::PI;
+        // what the sensors read (unused with ideal sensors, where the true signals are read)
+        let mut acc_r = [[0.0_f64; L]; D];
+        let mut v_r = [[0.0_f64; L]; D];
+        let mut f_r = [[0.0_f64; L]; D];
 
-        let mut next_control = 0usize;
         let mut m = LaneAccum::<L>::new();
         let uses_branch = self.damper.uses_branch();
         let i_max = self.i_max;
@@ -751,19 +773,34 @@ impl Simulator {
                     v[d][l] = x[3][l] + px[d] * x[4][l] + py[d] * x[5][l];
                 }
             }
-            // 2.–3. outer loop and force tracking
-            if k == next_control {
-                next_control += every;
+            // 2.–3. outer loop and force tracking, on what the sensors read
+            if clock.tick(k) {
+                sensors.sample(D);
+                let speed = sensors.read(SPEED, 0, sc.excitation.kinematics(t).1 / two_pi);
+                let (acc_s, v_s, f_s) = if sensors.ideal {
+                    (&acc, &v, &f_meas)
+                } else {
+                    for d in 0..D {
+                        for l in 0..L {
+                            acc_r[d][l] = sensors.read(ACC, d, acc[d][l]);
+                            v_r[d][l] = sensors.read(VEL, d, v[d][l]);
+                            f_r[d][l] = sensors.read(FORCE, d, f_meas[d][l]);
+                        }
+                    }
+                    (&acc_r, &v_r, &f_r)
+                };
                 match &law {
                     Law::Generic => {
                         // lane by lane through the scalar laws
                         for d in 0..D {
                             for l in 0..L {
+                                let disp = x[0][l] + px[d] * x[1][l] + py[d] * x[2][l];
                                 let sig = Signals {
-                                    acc: acc[d][l],
-                                    vel: v[d][l],
-                                    disp: x[0][l] + px[d] * x[1][l] + py[d] * x[2][l],
+                                    acc: acc_s[d][l],
+                                    vel: v_s[d][l],
+                                    disp: sensors.read(DISP, d, disp),
                                     stiffness: stiff[d],
+                                    speed_hz: speed,
                                 };
                                 let p = &params[l];
                                 match p.outer.step(&mut outer[d][l], &sig, dt_c) {
@@ -776,8 +813,8 @@ impl Simulator {
                                         i_cmd[d][l] = p.force_pi.step(
                                             &mut pi[d][l],
                                             fd,
-                                            f_meas[d][l],
-                                            v[d][l],
+                                            f_s[d][l],
+                                            v_s[d][l],
                                             dt_c,
                                         );
                                     }
@@ -787,12 +824,12 @@ impl Simulator {
                     }
                     Law::Pid(g) => {
                         for d in 0..D {
-                            g.step(&mut pid[d], &acc[d], dt_c, &mut f_des[d]);
+                            g.step(&mut pid[d], &acc_s[d], dt_c, &mut f_des[d]);
                             fpi.step(
                                 &mut pi[d],
                                 &f_des[d],
-                                &f_meas[d],
-                                &v[d],
+                                &f_s[d],
+                                &v_s[d],
                                 dt_c,
                                 &mut i_cmd[d],
                             );
@@ -800,12 +837,12 @@ impl Simulator {
                     }
                     Law::Fuzzy(g) => {
                         for d in 0..D {
-                            g.step(&mut pid[d], &acc[d], &v[d], dt_c, &mut f_des[d]);
+                            g.step(&mut pid[d], &acc_s[d], &v_s[d], dt_c, &mut f_des[d]);
                             fpi.step(
                                 &mut pi[d],
                                 &f_des[d],
-                                &f_meas[d],
-                                &v[d],
+                                &f_s[d],
+                                &v_s[d],
                                 dt_c,
                                 &mut i_cmd[d],
                             );
@@ -813,13 +850,21 @@ impl Simulator {
                     }
                 }
             }
-            // 4. coil lag; the held currents fix the damper coefficients of the step
+            // 4. current driver (slew limit) and coil lag; the held currents fix the damper
+            // coefficients of the step
             for d in 0..D {
                 for l in 0..L {
-                    if has_lag {
-                        current[d][l] += lag * (i_cmd[d][l] - current[d][l]);
+                    let target = if slewed {
+                        driver[d][l] +=
+                            (i_cmd[d][l] - driver[d][l]).clamp(-slew_step, slew_step);
+                        driver[d][l]
                     } else {
-                        current[d][l] = i_cmd[d][l];
+                        i_cmd[d][l]
+                    };
+                    if has_lag {
+                        current[d][l] += lag * (target - current[d][l]);
+                    } else {
+                        current[d][l] = target;
                     }
                 }
             }

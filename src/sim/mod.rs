@@ -20,6 +20,7 @@ pub mod batch;
 mod metrics;
 pub mod report;
 pub mod rk4;
+pub mod sensing;
 pub mod tracking;
 pub mod zn;
 
@@ -27,7 +28,9 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ControllerConfig, Feedback, Placement, RigConfig, SimulationConfig};
+use crate::config::{
+    ControllerConfig, Feedback, Placement, RigConfig, SensorsConfig, SimulationConfig,
+};
 use crate::control::{Command, ForcePi, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
 use crate::model::{BranchMode, DamperModel, Excitation, Held, Plant};
@@ -56,6 +59,24 @@ pub struct Scenario {
     /// Nominal (final) excitation frequency \[Hz\].
     pub frequency_hz: f64,
     pub excitation: Excitation,
+    /// Seed of this scenario's sensor-noise stream (from the sensors' seed and the
+    /// excitation; unused with ideal sensors).
+    pub noise_seed: u64,
+}
+
+impl Scenario {
+    /// The same scenario with another excitation (a run-down, a jittered speed), its noise
+    /// stream re-seeded from the new excitation.
+    pub fn with_excitation(&self, excitation: Excitation, sensor_seed: u64) -> Scenario {
+        Scenario {
+            frequency_hz: self.frequency_hz,
+            excitation,
+            noise_seed: sensing::scenario_seed(
+                sensor_seed,
+                &[excitation.omega0, excitation.omega1, excitation.ramp_s],
+            ),
+        }
+    }
 }
 
 /// Why a run was stopped.
@@ -145,6 +166,10 @@ pub struct Simulator {
     per_mount_dampers: bool,
     /// The rubber damping is removed when dampers are fitted.
     replace_passive_damping: bool,
+    /// The sensors between the plant and the controllers.
+    pub sensors: SensorsConfig,
+    /// The current driver's slew limit [A/s] (∞ = none).
+    pub slew: f64,
 }
 
 /// The mounts as plain arrays for the transmitted force of spec §4.6.
@@ -329,6 +354,8 @@ impl Simulator {
             v_lim,
             frequencies: cfg.excitation.frequencies(),
             run_up: cfg.excitation.run_up.map(|r| (r.from_hz, r.ramp_s)),
+            sensors: cfg.sensors,
+            slew: cfg.damper.slew_limit_a_per_s.unwrap_or(f64::INFINITY),
         }
     }
 
@@ -354,7 +381,9 @@ impl Simulator {
         Scenario {
             frequency_hz: f,
             excitation,
+            noise_seed: 0,
         }
+        .with_excitation(excitation, self.sensors.seed)
     }
 
     /// The configured scenarios, in order.
@@ -641,15 +670,18 @@ impl Simulator {
 
         let dt = self.sim.dt_s;
         let steps = self.sim.steps();
-        let every = self.sim.control_every_steps.max(1) as usize;
-        let dt_c = dt * every as f64;
+        let mut clock = sensing::ControlClock::new(&self.sim);
+        let dt_c = clock.period();
         let n0 = (self.sim.window_s[0] / dt).round() as usize;
         let n1 = ((self.sim.window_s[1] / dt).round() as usize).min(steps);
         let lag = (self.coil_rate * dt).min(1.0);
         let has_lag = self.coil_rate > 0.0;
+        let (slewed, slew_step) = (self.slew.is_finite(), self.slew * dt);
+        let mut driver = [0.0_f64; MAX_DAMPERS];
         let mut drive = Drive::new(&sc.excitation, dt);
+        let mut sensors = sensing::Sensors::new(&self.sensors, dt_c, sc.noise_seed);
+        let two_pi = 2.0 * std::f64::consts::PI;
 
-        let mut next_control = 0usize;
         let mut m = Accum::default();
         let mut acc_body = [0.0_f64; 3];
         let uses_branch = self.damper.uses_branch();
@@ -665,24 +697,27 @@ impl Simulator {
             for d in 0..nd {
                 v[d] = x[3] + px[d] * x[4] + py[d] * x[5];
             }
-            // 2.–3. outer loop and force tracking, once per control period
-            if k == next_control {
-                next_control += every;
+            // 2.–3. outer loop and force tracking, once per control period, on what the
+            // sensors read
+            if clock.tick(k) {
+                sensors.sample(nd);
+                let speed = sensors.read(
+                    sensing::SPEED,
+                    0,
+                    sc.excitation.kinematics(t).1 / two_pi,
+                );
                 for d in 0..nd {
-                    let sig = if body_fb[d] {
-                        Signals {
-                            acc: acc_body[0],
-                            vel: x[3],
-                            disp: x[0],
-                            stiffness: stiff[d],
-                        }
+                    let (a, vel, disp) = if body_fb[d] {
+                        (acc_body[0], x[3], x[0])
                     } else {
-                        Signals {
-                            acc: acc[d],
-                            vel: v[d],
-                            disp: x[0] + px[d] * x[1] + py[d] * x[2],
-                            stiffness: stiff[d],
-                        }
+                        (acc[d], v[d], x[0] + px[d] * x[1] + py[d] * x[2])
+                    };
+                    let sig = Signals {
+                        acc: sensors.read(sensing::ACC, d, a),
+                        vel: sensors.read(sensing::VEL, d, vel),
+                        disp: sensors.read(sensing::DISP, d, disp),
+                        stiffness: stiff[d],
+                        speed_hz: speed,
                     };
                     match self.outer.step(&mut outer[d], &sig, dt_c) {
                         Command::Current(c) => {
@@ -691,17 +726,27 @@ impl Simulator {
                         }
                         Command::Force(fd) => {
                             f_des[d] = fd;
-                            i_cmd[d] = self.force_pi.step(&mut pi[d], fd, f_meas[d], v[d], dt_c);
+                            // the force loop's velocity is the mount's own, measured
+                            let vm = sensors.read(sensing::VEL, d, v[d]);
+                            let fm = sensors.read(sensing::FORCE, d, f_meas[d]);
+                            i_cmd[d] = self.force_pi.step(&mut pi[d], fd, fm, vm, dt_c);
                         }
                     }
                 }
             }
-            // 4. coil lag; the held current fixes the damper's per-step coefficients
+            // 4. current driver (slew limit) and coil lag; the held current fixes the
+            // damper's per-step coefficients
             for d in 0..nd {
-                if has_lag {
-                    current[d] += lag * (i_cmd[d] - current[d]);
+                let target = if slewed {
+                    driver[d] += (i_cmd[d] - driver[d]).clamp(-slew_step, slew_step);
+                    driver[d]
                 } else {
-                    current[d] = i_cmd[d];
+                    i_cmd[d]
+                };
+                if has_lag {
+                    current[d] += lag * (target - current[d]);
+                } else {
+                    current[d] = target;
                 }
             }
             if use_bank {

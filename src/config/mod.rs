@@ -8,8 +8,11 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+mod sensors;
+pub use sensors::{ActuatorConfig, SensorNoise, SensorsConfig};
+
 /// The commented default rig configuration, embedded in the binary.
-pub const DEFAULT_RIG_TOML: &str = include_str!("../configs/rig.toml");
+pub const DEFAULT_RIG_TOML: &str = include_str!("../../configs/rig.toml");
 
 /// A configuration problem, naming the key.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -111,6 +114,9 @@ pub struct RigConfig {
     pub simulation: SimulationConfig,
     #[serde(default)]
     pub excitation: ExcitationConfig,
+    /// What the sensors add to the signals the controllers see (default: ideal sensors).
+    #[serde(default, skip_serializing_if = "SensorsConfig::is_default")]
+    pub sensors: SensorsConfig,
 }
 
 impl Default for RigConfig {
@@ -136,6 +142,7 @@ impl RigConfig {
         self.controller.check("controller", self.damper.i_max_a)?;
         self.simulation.validate()?;
         self.excitation.validate()?;
+        self.sensors.validate("sensors")?;
         for (i, f) in self.excitation.frequencies().iter().enumerate() {
             check_sampling(
                 &format!("excitation.frequencies_hz[{i}]"),
@@ -273,6 +280,10 @@ pub struct DamperConfig {
     /// Spencer's command filter u̇ = −η(u − v) of a fitted damper: `fit` and `score` filter the
     /// record's command with it, the simulator its commanded current.
     pub coil_lag_per_s: f64,
+    /// Fastest change of the current driver's output [A/s] (absent = no limit): the driver
+    /// slews toward the commanded current, and the coil lag follows the driver.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slew_limit_a_per_s: Option<f64>,
     /// The terms of the test machine the damper was identified on (`fit`, `score`); the rig
     /// drops them.
     #[serde(default, skip_serializing_if = "TestMachine::is_none")]
@@ -344,6 +355,9 @@ impl DamperConfig {
         };
         positive(&p("i_max_a"), self.i_max_a)?;
         non_negative(&p("coil_lag_per_s"), self.coil_lag_per_s)?;
+        if let Some(s) = self.slew_limit_a_per_s {
+            positive(&p("slew_limit_a_per_s"), s)?;
+        }
         self.test_machine.validate(&p("test_machine"))?;
         self.model.validate(&p("model"))
     }
@@ -863,6 +877,10 @@ pub struct PidConfig {
     /// Leak time constant of the integrator \[s\]; absent = pure integrator.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integrator_leak_s: Option<f64>,
+    /// Anti-windup: the integrator ∫e dt (a velocity) is clamped to ± this [m/s]; absent =
+    /// unclamped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integral_limit_m_s: Option<f64>,
 }
 
 impl Default for PidConfig {
@@ -873,8 +891,24 @@ impl Default for PidConfig {
             kd: 0.0,
             derivative_filter_s: 1e-3,
             integrator_leak_s: None,
+            integral_limit_m_s: None,
         }
     }
+}
+
+/// The integrator settings every integrating controller shares, checked under `key`.
+fn check_integrator(
+    key: &str,
+    leak_s: Option<f64>,
+    limit_m_s: Option<f64>,
+) -> Result<(), ConfigError> {
+    if let Some(t) = leak_s {
+        positive(&format!("{key}.integrator_leak_s"), t)?;
+    }
+    if let Some(l) = limit_m_s {
+        positive(&format!("{key}.integral_limit_m_s"), l)?;
+    }
+    Ok(())
 }
 
 impl PidConfig {
@@ -886,10 +920,7 @@ impl PidConfig {
             &format!("{key}.derivative_filter_s"),
             self.derivative_filter_s,
         )?;
-        if let Some(t) = self.integrator_leak_s {
-            positive(&format!("{key}.integrator_leak_s"), t)?;
-        }
-        Ok(())
+        check_integrator(key, self.integrator_leak_s, self.integral_limit_m_s)
     }
 }
 
@@ -1038,6 +1069,13 @@ pub struct FuzzyPidConfig {
         skip_serializing_if = "is_default_envelope_tau"
     )]
     pub envelope_tau_s: f64,
+    /// Leak time constant of the integrator \[s\]; absent = pure integrator (spec §4's
+    /// pitfall: a pure integrator of a measured acceleration drifts with any offset).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integrator_leak_s: Option<f64>,
+    /// Anti-windup clamp of the integrator [m/s]; absent = unclamped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integral_limit_m_s: Option<f64>,
 }
 
 impl Default for FuzzyPidConfig {
@@ -1070,6 +1108,8 @@ impl Default for FuzzyPidConfig {
             ],
             inputs: FuzzyInputs::Signed,
             envelope_tau_s: default_envelope_tau(),
+            integrator_leak_s: None,
+            integral_limit_m_s: None,
         }
     }
 }
@@ -1083,6 +1123,7 @@ impl FuzzyPidConfig {
             &format!("{key}.derivative_filter_s"),
             self.derivative_filter_s,
         )?;
+        check_integrator(key, self.integrator_leak_s, self.integral_limit_m_s)?;
         for (name, bp) in [
             ("accel_breakpoints", &self.accel_breakpoints),
             ("vel_breakpoints", &self.vel_breakpoints),
@@ -1229,6 +1270,10 @@ pub enum EnvelopeSignal {
     Velocity,
     /// |z_i| \[m\].
     Displacement,
+    /// The engine speed \[Hz\], an ECU signal: the schedule knows where the engine is in
+    /// its band without looking at the response it shapes, so it has one state at each
+    /// speed, whether the engine runs up or down.
+    Speed,
 }
 
 /// What a schedule's values mean.
@@ -1258,6 +1303,11 @@ pub struct ScheduledConfig {
     pub breakpoints: Vec<f64>,
     /// Schedule value at each breakpoint (A or N·s/m); linear in between, held beyond.
     pub values: Vec<f64>,
+    /// Width of the hysteresis band on the (filtered) input, in its unit (0 = none): a
+    /// rising input is read h/2 low and a falling one h/2 high (a play operator), so that a
+    /// step at b switches up at b + h/2 and back at b − h/2.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub hysteresis: f64,
 }
 
 impl Default for ScheduledConfig {
@@ -1270,6 +1320,22 @@ impl Default for ScheduledConfig {
             envelope_tau_s: 0.05,
             breakpoints: vec![0.5, 1.0, 1.0, 2.0],
             values: vec![1.5, 1.5, 0.0, 0.0],
+            hysteresis: 0.0,
+        }
+    }
+}
+
+impl ScheduledConfig {
+    /// The speed-scheduled default: the current as a function of engine speed, full current
+    /// up to 8 Hz (through the rig's resonance), falling to 0 A by 12 Hz (isolation above).
+    pub fn speed_default() -> Self {
+        ScheduledConfig {
+            input: EnvelopeSignal::Speed,
+            output: ScheduleKind::Current,
+            envelope_tau_s: 0.01,
+            breakpoints: vec![6.0, 8.0, 10.0, 12.0],
+            values: vec![1.5, 1.5, 0.5, 0.0],
+            hysteresis: 0.0,
         }
     }
 }
@@ -1305,6 +1371,17 @@ impl ScheduledConfig {
         for (i, v) in self.values.iter().enumerate() {
             non_negative(&format!("{key}.values[{i}]"), *v)?;
         }
+        non_negative(&format!("{key}.hysteresis"), self.hysteresis)?;
+        let last = self.breakpoints[n - 1];
+        if self.hysteresis > last {
+            return Err(ConfigError::range(
+                format!("{key}.hysteresis"),
+                self.hysteresis,
+                format!(
+                    "is wider than the schedule's range [0, {last}] (its last breakpoint): the band would hide the whole schedule"
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -1318,6 +1395,11 @@ pub struct SimulationConfig {
     /// Controller period as a whole number of steps (zero-order hold in between).
     #[serde(default = "one")]
     pub control_every_steps: u32,
+    /// Controller sample rate \[Hz\] with a zero-order hold in between, independent of the
+    /// step (so a halved step keeps the controller): each sample is taken at the first step at
+    /// or after k/rate. At most 1/dt; not together with `control_every_steps`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control_rate_hz: Option<f64>,
     /// Simulated time from rest \[s\].
     pub duration_s: f64,
     /// Metric window (t0, t1]: samples with t0 < t ≤ t1 \[s\].
@@ -1337,6 +1419,7 @@ impl Default for SimulationConfig {
         SimulationConfig {
             dt_s: 1e-4,
             control_every_steps: 1,
+            control_rate_hz: None,
             duration_s: 3.0,
             window_s: [1.0, 3.0],
             max_displacement_m: 0.05,
@@ -1362,6 +1445,26 @@ impl SimulationConfig {
                 0,
                 "must be >= 1",
             ));
+        }
+        if let Some(r) = self.control_rate_hz {
+            positive("simulation.control_rate_hz", r)?;
+            if r * self.dt_s > 1.0 + 1e-9 {
+                return Err(ConfigError::range(
+                    "simulation.control_rate_hz",
+                    r,
+                    format!(
+                        "is above the simulation's step rate 1/dt = {} Hz: a controller cannot sample faster than the plant is integrated",
+                        1.0 / self.dt_s
+                    ),
+                ));
+            }
+            if self.control_every_steps != 1 {
+                return Err(ConfigError::range(
+                    "simulation.control_rate_hz",
+                    r,
+                    "sets the controller period; remove simulation.control_every_steps",
+                ));
+            }
         }
         positive("simulation.duration_s", self.duration_s)?;
         let [t0, t1] = self.window_s;
