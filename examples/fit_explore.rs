@@ -10,6 +10,7 @@ fn main() {
     let ls = fit_polynomial_ls(&s);
     let d = DamperConfig {
         i_max_a: 1.5,
+        slew_limit_a_per_s: None,
         coil_lag_per_s: 190.0,
         test_machine: Default::default(),
         model: DamperModelConfig::Polynomial(ls.clone()),
@@ -53,6 +54,7 @@ fn main() {
     let hp = fit_hard_point(&s).unwrap();
     let d = DamperConfig {
         i_max_a: 1.5,
+        slew_limit_a_per_s: None,
         coil_lag_per_s: 190.0,
         test_machine: Default::default(),
         model: DamperModelConfig::HardPoint(hp),

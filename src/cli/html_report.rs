@@ -17,7 +17,7 @@ use mrtune::objective::Score;
 /// The name of the page in a results folder.
 pub const REPORT: &str = "report.html";
 
-fn esc(s: &str) -> String {
+pub(super) fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
@@ -137,6 +137,8 @@ pub struct ReportInput<'a> {
     pub tuned: &'a Score,
     pub baselines: &'a [(String, Score)],
     pub sensitivity: Option<&'a Sensitivity>,
+    /// The dt check, the robustness table and the bound probes.
+    pub car: Option<&'a super::car::CarChecks>,
 }
 
 /// The baseline rows that beat the tuned controller on J (lower is better).
@@ -246,6 +248,9 @@ pub fn render(r: &ReportInput) -> Result<String> {
         )?;
     }
     h.push_str("</section>\n");
+    if let Some(c) = r.car {
+        h.push_str(&super::car::html(c));
+    }
     // sensitivity
     if let Some(s) = r.sensitivity {
         h.push_str("<section id=\"sensitivity\">\n<h2>Sensitivity</h2>\n<p>Each tuned gene moved by ±1 % and ±10 % of its range (clamped to the bounds), the others held: the change in J and in the scenario-mean metrics (percentage points).</p>\n<figure>\n");

@@ -86,7 +86,8 @@ pub fn summary_markdown(
     if !on_bound.is_empty() {
         s.push_str(&format!(
             "\n**{} tuned gene(s) on a bound of the search range:** {}. The best controller may \
-             lie outside the range; widen it under `[genome]` if the bound is only an assumption.\n",
+             lie outside the range; widen it under `[genome]` if the bound is only an assumption \
+             (the probes at the end of this summary say whether J improves past it).\n",
             on_bound.len(),
             on_bound.join(", ")
         ));

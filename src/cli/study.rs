@@ -31,6 +31,11 @@ pub struct Args {
     /// Objective (default: the first gain set's, else objectives/thesis_rms_peak.toml as built in).
     #[arg(long)]
     objective: Option<PathBuf>,
+    /// Also score each gain set on the robustness cases (dense sweep, run-down, ±plant
+    /// variants, sensor offsets) against the best constant current of each case, the table
+    /// `tune` writes to robustness.json.
+    #[arg(long)]
+    robustness: bool,
 }
 
 /// The thesis objective, embedded so `study` works from any folder.
@@ -197,6 +202,41 @@ pub fn run(a: Args) -> CliResult {
             if vs >= 0.0 { "better" } else { "worse" },
             vs.abs()
         );
+    }
+    if a.robustness && !sets.is_empty() {
+        let cfg = objective.robustness.unwrap_or_default();
+        println!("\nRobustness: each case against the best constant current of that case (per speed for the sweep and the run-down); a positive change is a loss.\n");
+        println!("| controller | sweep (worst speed) | run-down (worst speed) | worst plant variant | worst sensor offset |");
+        println!("|---|---|---|---|---|");
+        for (p, g, _) in &sets {
+            let r = mrtune::objective::robustness::robustness(
+                &rig,
+                &objective,
+                &g.controller_config,
+                &g.force_tracking,
+                &cfg,
+            )
+            .map_err(input)?;
+            let worst = |pred: &dyn Fn(&str) -> bool| {
+                r.rows
+                    .iter()
+                    .filter(|row| pred(&row.case))
+                    .max_by(|a, b| a.rel.total_cmp(&b.rel))
+                    .map_or("–".to_string(), |row| {
+                        let at = if row.worst_at == "J" { &row.case } else { &row.worst_at };
+                        format!("{:+.1} % ({at}, vs {:.3} A)", 100.0 * row.rel, row.best_constant_a)
+                    })
+            };
+            println!(
+                "| {} (`{}`) | {} | {} | {} | {} |",
+                g.controller.label(),
+                p.display(),
+                worst(&|c| c == "sweep"),
+                worst(&|c| c == "run-down"),
+                worst(&|c| ["mass", "damper", "unbalance"].iter().any(|k| c.starts_with(k))),
+                worst(&|c| c.contains("offset")),
+            );
+        }
     }
     if !notes.is_empty() {
         println!("\n{}", notes.join("\n"));

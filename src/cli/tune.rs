@@ -1059,6 +1059,13 @@ fn finish(
         let sens = mrtune::objective::sensitivity::sensitivity(problem, &r.best.genes);
         (tuned, rows, sens)
     });
+    eprintln!("checking the tuned controller at dt/2, on a dense sweep, a run-down, plant variants and sensor offsets ...");
+    let car = pool.install(|| super::car::compute(run, problem, &r.best.genes));
+    let car_json = serde_json::to_string_pretty(&car).map_err(io)?;
+    write_atomic(
+        &dir.join(super::car::ROBUSTNESS),
+        format!("{car_json}\n").as_bytes(),
+    )?;
     let mut summary = super::report::summary_markdown(
         &best,
         &base,
@@ -1067,6 +1074,7 @@ fn finish(
         problem.genes(),
         Some((&baselines, &tuned)),
     );
+    summary.push_str(&super::car::markdown(&car));
     // a multi-objective run: the front, its files, and the baselines in its objective space
     let pareto = if run.objective.pareto.is_some() && !front.is_empty() {
         let (set, consts) = pool.install(|| {
@@ -1123,6 +1131,7 @@ fn finish(
         tuned: &tuned,
         baselines: &baselines,
         sensitivity: Some(&sens),
+        car: Some(&car),
     })
     .map_err(|e| io(e.context("rendering report.html")))?;
     write_atomic(&dir.join(super::html_report::REPORT), page.as_bytes())?;
@@ -1269,13 +1278,19 @@ pub fn report_cmd(a: ReportArgs) -> CliResult {
         .num_threads(threads)
         .build()
         .map_err(io)?;
-    let (tuned, (baselines, _, _), sens) = pool.install(|| {
+    let (tuned, (baselines, _, _), sens, car) = pool.install(|| {
         (
             problem.score(&genome),
             super::study::baselines(&problem.evaluator, &run.rig),
             mrtune::objective::sensitivity::sensitivity(&problem, &genome),
+            super::car::compute(&run, &problem, &genome),
         )
     });
+    let car_json = serde_json::to_string_pretty(&car).map_err(io)?;
+    write_atomic(
+        &dir.join(super::car::ROBUSTNESS),
+        format!("{car_json}\n").as_bytes(),
+    )?;
     let base = problem.score(&problem.codec.base_genome());
     let page = super::html_report::render(&super::html_report::ReportInput {
         dir,
@@ -1285,6 +1300,7 @@ pub fn report_cmd(a: ReportArgs) -> CliResult {
         tuned: &tuned,
         baselines: &baselines,
         sensitivity: Some(&sens),
+        car: Some(&car),
     })
     .map_err(|e| io(e.context("rendering report.html")))?;
     let sens_json = serde_json::to_string_pretty(&sens).map_err(io)?;

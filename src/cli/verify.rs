@@ -18,6 +18,20 @@ pub struct Args {
     /// Relative tolerance per metric.
     #[arg(long, default_value_t = 1e-9)]
     rtol: f64,
+    /// Also re-simulate each gain set at half its objective's step and fail when J moves by
+    /// more than the tolerance (the objective's `[dt_check] tolerance`, default 1e-3).
+    #[arg(long)]
+    dt_check: bool,
+    /// The largest relative change of J allowed by `--dt-check` (overrides the objective's).
+    #[arg(long, value_name = "REL")]
+    dt_tolerance: Option<f64>,
+}
+
+/// What `check` is asked to do beside comparing.
+#[derive(Debug, Clone, Copy)]
+struct Checks {
+    rtol: f64,
+    dt: Option<Option<f64>>,
 }
 
 /// Reads and checks a gain set file.
@@ -46,6 +60,18 @@ pub fn run(a: Args) -> CliResult {
     if !(a.rtol.is_finite() && a.rtol >= 0.0) {
         return Err(input(anyhow!("--rtol {}: must be >= 0", a.rtol)));
     }
+    if let Some(t) = a.dt_tolerance {
+        if !(t.is_finite() && t > 0.0) {
+            return Err(input(anyhow!("--dt-tolerance {t}: must be > 0")));
+        }
+        if !a.dt_check {
+            return Err(input(anyhow!("--dt-tolerance needs --dt-check")));
+        }
+    }
+    let checks = Checks {
+        rtol: a.rtol,
+        dt: a.dt_check.then_some(a.dt_tolerance),
+    };
     let mut regressions = 0;
     let mut bad: Option<Failure> = None;
     let mut errors = 0;
@@ -66,14 +92,14 @@ pub fn run(a: Args) -> CliResult {
             ResultKind::External => Ok(vec![verify_external(path, a.rtol)]),
             ResultKind::GainSet => {
                 Ok(vec![load(path).and_then(|g| {
-                    check(&path.display().to_string(), &g, a.rtol)
+                    check(&path.display().to_string(), &g, checks)
                 })])
             }
             ResultKind::Pareto => super::pareto::load(path).map(|set| {
                 set.members
                     .iter()
                     .enumerate()
-                    .map(|(k, m)| check(&label(k), m, a.rtol))
+                    .map(|(k, m)| check(&label(k), m, checks))
                     .collect()
             }),
             ResultKind::ExternalPareto => super::pareto::load_external(path).map(|set| {
@@ -119,7 +145,40 @@ pub fn run(a: Args) -> CliResult {
 
 /// Re-simulates one gain set and prints `ok` or `FAIL` with the metrics beyond `rtol`; true
 /// when every metric agrees.
-fn check(label: &str, g: &GainSet, a_rtol: f64) -> Result<bool, Failure> {
+fn check(label: &str, g: &GainSet, checks: Checks) -> Result<bool, Failure> {
+    let same = compare_now(label, g, checks.rtol)?;
+    let Some(tol) = checks.dt else {
+        return Ok(same);
+    };
+    let r = mrtune::objective::convergence::dt_check(
+        &g.rig,
+        &g.objective_config,
+        &g.controller_config,
+        &g.force_tracking,
+        tol,
+    )
+    .map_err(|e| input(anyhow!("{label}: at dt/2: {e}")))?;
+    println!(
+        "{}  {}  dt {} → {}: J {} → {} (relative change {:.2e} {} {:.1e}); most-moved scenario {} ({:.2e}), metric {} ({:.2e})",
+        if r.passed { "ok dt" } else { "FAIL dt" },
+        label,
+        r.dt_s,
+        r.dt_s / 2.0,
+        super::util::num(r.cost, 4),
+        super::util::num(r.cost_half_dt, 4),
+        r.cost_rel_change,
+        if r.passed { "<=" } else { ">" },
+        r.tolerance,
+        r.worst_scenario,
+        r.worst_scenario_rel_change,
+        r.worst_metric,
+        r.worst_metric_rel_change,
+    );
+    Ok(same && r.passed)
+}
+
+/// Re-simulates and compares every recorded metric.
+fn compare_now(label: &str, g: &GainSet, a_rtol: f64) -> Result<bool, Failure> {
     let now = g.rescore().map_err(|e| input(anyhow!("{label}: {e}")))?;
     let diffs = compare(g, &now);
     let worst = diffs.iter().map(|d| d.rel).fold(0.0, f64::max);

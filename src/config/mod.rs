@@ -363,6 +363,31 @@ impl DamperConfig {
     }
 }
 
+impl DamperModelConfig {
+    /// Multiplies every force of the model by `k` (a weaker or stronger damper of the same
+    /// shape, for robustness variants).
+    pub fn scale_force(&mut self, k: f64) {
+        match self {
+            DamperModelConfig::Polynomial(p) => {
+                for v in [&mut p.pos_b, &mut p.pos_c] {
+                    v.iter_mut().for_each(|x| *x *= k);
+                }
+                for v in [&mut p.neg_b, &mut p.neg_c].into_iter().flatten() {
+                    v.iter_mut().for_each(|x| *x *= k);
+                }
+                p.c_post = [p.c_post[0] * k, p.c_post[1] * k];
+            }
+            DamperModelConfig::HardPoint(h) => {
+                for rows in std::iter::once(&mut h.pos_forces_n).chain(h.neg_forces_n.as_mut()) {
+                    rows.iter_mut().flatten().for_each(|x| *x *= k);
+                }
+                h.c_post = [h.c_post[0] * k, h.c_post[1] * k];
+            }
+            DamperModelConfig::BoucWen(b) => b.force_scale *= k,
+        }
+    }
+}
+
 /// Damper force models (spec §3), tagged by `kind`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]

@@ -48,6 +48,7 @@ mod tests {
             vel,
             disp,
             stiffness: 20_000.0,
+            speed_hz: 0.0,
         }
     }
 

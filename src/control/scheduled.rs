@@ -173,7 +173,7 @@ mod tests {
         s.tau = 1e-6; // the envelope follows the speed at once
         s.hysteresis = 2.0;
         let (mut e, mut p) = (0.0, 0.0);
-        let mut at = |f: f64, e: &mut f64, p: &mut f64| {
+        let at = |f: f64, e: &mut f64, p: &mut f64| {
             let sig = Signals {
                 acc: 0.0,
                 vel: 0.0,

@@ -15,7 +15,10 @@
 //! diverged run (violation ≥ 1000, earlier divergence worse).
 
 pub mod codec;
+pub mod convergence;
+pub mod robustness;
 pub mod run;
+pub mod scenarios;
 pub mod sensitivity;
 
 use serde::{Deserialize, Serialize};
@@ -28,6 +31,7 @@ use crate::ga::{Evaluation, GeneSet, Problem, Report};
 use crate::sim::report::ScenarioReport;
 use crate::sim::{batch_width, LaneParams, Metrics, RunResult, Scenario, Simulator};
 pub use codec::{Codec, Family, GeneSpec};
+pub use scenarios::{Jitter, Ramp};
 
 /// Aggregation over scenarios.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -62,6 +66,12 @@ pub struct Variant {
     /// Multiplies every excitation frequency (engine speed).
     #[serde(default = "unit")]
     pub speed_scale: f64,
+    /// Multiplies every damper force (a weaker or stronger damper of the same shape).
+    #[serde(default = "unit", skip_serializing_if = "is_unit")]
+    pub damper_force_scale: f64,
+    /// Multiplies the unbalance mass (the excitation's amplitude).
+    #[serde(default = "unit", skip_serializing_if = "is_unit")]
+    pub unbalance_scale: f64,
     /// Weight of this variant's scenarios in a weighted sum.
     #[serde(default = "unit")]
     pub weight: f64,
@@ -69,6 +79,10 @@ pub struct Variant {
 
 fn unit() -> f64 {
     1.0
+}
+
+fn is_unit(x: &f64) -> bool {
+    *x == 1.0
 }
 
 /// Weights of the soft terms.
@@ -133,12 +147,53 @@ pub struct ObjectiveConfig {
     /// scenario's frequency over `ramp_s`, then holds (overrides the rig's `excitation.run_up`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub run_up: Option<crate::config::RunUpConfig>,
+    /// Speed ramps in either direction, scored beside the grid (`[[ramps]]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ramps: Vec<Ramp>,
+    /// Frequencies drawn between the grid points (`[jitter]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jitter: Option<Jitter>,
+    /// The sensors the controllers see through (replaces the rig's `[sensors]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensors: Option<crate::config::SensorsConfig>,
+    /// The current driver (replaces the damper's slew limit).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuator: Option<crate::config::ActuatorConfig>,
+    /// The step-size check: the largest relative change of J and of each metric when dt
+    /// halves (`verify --dt-check`, the end of `tune`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dt_check: Option<DtCheck>,
+    /// The end-of-run robustness table (`[robustness]`, every key optional): present = `tune`
+    /// and `report` score it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robustness: Option<robustness::RobustnessConfig>,
     pub weights: Weights,
     #[serde(default)]
     pub constraints: HardConstraints,
     /// Objectives of a multi-objective (NSGA-II) run; J of `weights` stays the single cost.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pareto: Option<ParetoConfig>,
+}
+
+/// The `[dt_check]` table.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DtCheck {
+    /// Largest relative change of J allowed when dt halves (default 1e-3).
+    #[serde(default = "default_dt_tolerance")]
+    pub tolerance: f64,
+}
+
+fn default_dt_tolerance() -> f64 {
+    1e-3
+}
+
+impl Default for DtCheck {
+    fn default() -> Self {
+        DtCheck {
+            tolerance: default_dt_tolerance(),
+        }
+    }
 }
 
 /// The `[pareto]` table: two to four terms to minimise, and the hypervolume's reference.
@@ -331,6 +386,8 @@ impl ObjectiveConfig {
                 ("mass_scale", v.mass_scale),
                 ("inertia_scale", v.inertia_scale),
                 ("speed_scale", v.speed_scale),
+                ("damper_force_scale", v.damper_force_scale),
+                ("unbalance_scale", v.unbalance_scale),
             ] {
                 pos(format!("variants[{i}].{k}"), x)?;
             }
@@ -361,6 +418,24 @@ impl ObjectiveConfig {
         if let Some(r) = &self.run_up {
             r.validate("run_up")?;
         }
+        for (i, r) in self.ramps.iter().enumerate() {
+            r.validate(&format!("ramps[{i}]"))?;
+        }
+        if let Some(j) = &self.jitter {
+            j.validate("jitter")?;
+        }
+        if let Some(s) = &self.sensors {
+            s.validate("sensors")?;
+        }
+        if let Some(a) = &self.actuator {
+            a.validate("actuator")?;
+        }
+        if let Some(d) = &self.dt_check {
+            pos("dt_check.tolerance".into(), d.tolerance)?;
+        }
+        if let Some(r) = &self.robustness {
+            r.validate("robustness")?;
+        }
         if let Some(b) = self.constraints.max_force_tracking_rms_n {
             pos("constraints.max_force_tracking_rms_n".into(), b)?;
         }
@@ -368,6 +443,25 @@ impl ObjectiveConfig {
             p.validate()?;
         }
         Ok(())
+    }
+
+    /// The validated rig of variant `v` with this objective's overrides (simulation, run-up,
+    /// sensors, actuator).
+    pub fn rig_of(&self, rig: &RigConfig, v: &Variant) -> Result<RigConfig, ConfigError> {
+        let mut r = variant_rig(rig, v, self.simulation.as_ref());
+        if let Some(ru) = self.run_up {
+            r.excitation.run_up = Some(ru);
+        }
+        if let Some(s) = self.sensors {
+            r.sensors = s;
+        }
+        if let Some(a) = self.actuator {
+            if a.slew_limit_a_per_s.is_some() {
+                r.damper.slew_limit_a_per_s = a.slew_limit_a_per_s;
+            }
+        }
+        r.validate()?;
+        Ok(r)
     }
 
     /// The variants, or the nominal rig alone.
@@ -380,6 +474,8 @@ impl ObjectiveConfig {
                 mass_scale: 1.0,
                 inertia_scale: 1.0,
                 speed_scale: 1.0,
+                damper_force_scale: 1.0,
+                unbalance_scale: 1.0,
                 weight: 1.0,
             }]
         } else {
@@ -398,6 +494,10 @@ pub fn variant_rig(rig: &RigConfig, v: &Variant, sim: Option<&SimulationConfig>)
     r.plant.engine_mass_kg *= v.mass_scale;
     r.plant.pitch_inertia_kg_m2 *= v.inertia_scale;
     r.plant.roll_inertia_kg_m2 *= v.inertia_scale;
+    if v.damper_force_scale != 1.0 {
+        r.damper.model.scale_force(v.damper_force_scale);
+    }
+    r.plant.unbalance_mass_kg *= v.unbalance_scale;
     if let Some(s) = sim {
         r.simulation = *s;
     }
@@ -454,38 +554,61 @@ impl Evaluator {
         let mut prepared = Vec::new();
         let variants = objective.variants_or_nominal();
         let nominal_only = objective.variants.is_empty();
+        let points = scenarios::points(
+            &objective.frequencies_hz,
+            objective.frequency_weights.as_deref(),
+            objective.jitter.as_ref(),
+            &objective.ramps,
+        );
         for v in &variants {
-            let mut r = variant_rig(rig, v, objective.simulation.as_ref());
-            if let Some(ru) = objective.run_up {
-                r.excitation.run_up = Some(ru);
-            }
-            r.validate()?;
+            let r = objective.rig_of(rig, v)?;
             let sim = Simulator::new(&r);
             let passive = sim.passive();
-            for (k, &f0) in objective.frequencies_hz.iter().enumerate() {
-                let f = f0 * v.speed_scale;
+            for pt in &points {
+                let f = pt.frequency_hz * v.speed_scale;
+                let key = if pt.kind.is_empty() {
+                    "frequencies_hz".to_string()
+                } else {
+                    format!("{} frequency {f} Hz", pt.kind)
+                };
                 crate::config::check_sampling(
-                    &format!("frequencies_hz[{k}] (variant {})", v.name),
+                    &format!("{key} (variant {})", v.name),
                     f,
                     r.simulation.dt_s,
                 )?;
-                let label = if nominal_only {
+                let what = if pt.kind.is_empty() {
                     format!("{}Hz", fmt_num(f))
                 } else {
-                    format!("{}@{}Hz", v.name, fmt_num(f))
+                    format!("{}@{}Hz", pt.kind, fmt_num(f))
                 };
-                let sc = sim.scenario(f);
+                let label = match (nominal_only, pt.kind.is_empty()) {
+                    (true, _) => what,
+                    (false, true) => format!("{}@{what}", v.name),
+                    (false, false) => format!("{}:{what}", v.name),
+                };
+                let mut sc = sim.scenario(f);
+                if let Some((from, ramp)) = pt.ramp {
+                    let from = from * v.speed_scale;
+                    crate::config::check_sampling(
+                        &format!("{} from_hz (variant {})", pt.kind, v.name),
+                        from,
+                        r.simulation.dt_s,
+                    )?;
+                    let mut ex = sc.excitation;
+                    ex.omega0 = 2.0 * std::f64::consts::PI * from;
+                    ex.ramp_s = ramp;
+                    sc = sc.with_excitation(ex, r.sensors.seed);
+                }
                 let p = passive.run(&sc, &mut passive.workspace()).map_err(|d| {
                     ObjectiveError::PassiveDiverged {
                         label: label.clone(),
                         why: d.to_string(),
                     }
                 })?;
-                let fw = objective.frequency_weights.as_ref().map_or(1.0, |w| w[k]);
                 prepared.push(Prepared {
                     label,
                     frequency_hz: f,
-                    weight: fw * v.weight,
+                    weight: pt.weight * v.weight,
                     sim: sim.clone(),
                     scenario: sc,
                     passive: p,

@@ -764,7 +764,7 @@ pub fn objective_value(
 }
 
 /// The objective value and the scenario reports of a score.
-fn value_of(name: &str, s: Score) -> (ObjectiveValue, Vec<ScenarioReport>) {
+pub fn value_of(name: &str, s: Score) -> (ObjectiveValue, Vec<ScenarioReport>) {
     (
         ObjectiveValue {
             name: name.to_string(),
@@ -910,6 +910,16 @@ pub fn rel_diff(a: f64, b: f64) -> f64 {
 
 /// Every metric of a gain set against a re-simulation, in a fixed order.
 pub fn compare(g: &GainSet, now: &(ObjectiveValue, Vec<ScenarioReport>)) -> Vec<Difference> {
+    compare_scores(&g.objective, &g.scenarios, now)
+}
+
+/// Every metric of one score (value and scenario reports) against another's, in a fixed
+/// order.
+pub fn compare_scores(
+    objective: &ObjectiveValue,
+    scenarios: &[ScenarioReport],
+    now: &(ObjectiveValue, Vec<ScenarioReport>),
+) -> Vec<Difference> {
     let mut out = Vec::new();
     let mut push = |what: String, a: f64, b: f64| {
         out.push(Difference {
@@ -919,14 +929,13 @@ pub fn compare(g: &GainSet, now: &(ObjectiveValue, Vec<ScenarioReport>)) -> Vec<
             now: b,
         })
     };
-    push("objective.cost".into(), g.objective.cost, now.0.cost);
+    push("objective.cost".into(), objective.cost, now.0.cost);
     push(
         "objective.violation".into(),
-        g.objective.violation,
+        objective.violation,
         now.0.violation,
     );
-    for (k, (a, b)) in g
-        .objective
+    for (k, (a, b)) in objective
         .objectives
         .iter()
         .zip(&now.0.objectives)
@@ -934,22 +943,22 @@ pub fn compare(g: &GainSet, now: &(ObjectiveValue, Vec<ScenarioReport>)) -> Vec<
     {
         push(format!("objective.objectives[{k}]"), *a, *b);
     }
-    if g.objective.objectives.len() != now.0.objectives.len() {
+    if objective.objectives.len() != now.0.objectives.len() {
         push(
             "objective count".into(),
-            g.objective.objectives.len() as f64,
+            objective.objectives.len() as f64,
             now.0.objectives.len() as f64,
         );
     }
-    if g.scenarios.len() != now.1.len() {
+    if scenarios.len() != now.1.len() {
         push(
             "scenario count".into(),
-            g.scenarios.len() as f64,
+            scenarios.len() as f64,
             now.1.len() as f64,
         );
         return out;
     }
-    for (a, b) in g.scenarios.iter().zip(&now.1) {
+    for (a, b) in scenarios.iter().zip(&now.1) {
         let l = &a.label;
         for (name, x, y) in [
             ("rms", a.rms, b.rms),

@@ -110,3 +110,126 @@ pub fn sensitivity(problem: &TuningProblem, genome: &[f64]) -> Sensitivity {
         .collect();
     Sensitivity { nominal, rows }
 }
+
+/// How far past a bound a probe looks, as fractions of the gene's range.
+pub const PROBE_STEPS: [f64; 2] = [0.1, 0.5];
+
+/// A one-sided probe past the bound a tuned gene ended on: is the bound an optimum, or only
+/// the edge of the box?
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BoundProbe {
+    pub gene: String,
+    /// `lower` or `upper`.
+    pub bound: String,
+    pub value: f64,
+    pub cost: f64,
+    /// (value past the bound, J there); J is +∞ where the controller is infeasible, NaN
+    /// where the value is outside the parameter's physical limits (it cannot be probed).
+    pub past: Vec<(f64, f64)>,
+    /// The largest fall of J past the bound (> 0: the bound is not an optimum).
+    pub improvement: f64,
+    /// Why a probe could not be taken (a physical limit), if so.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+impl BoundProbe {
+    /// True when J still falls past the bound by more than `rel` of J.
+    pub fn improves(&self, rel: f64) -> bool {
+        self.improvement > rel * self.cost.abs()
+    }
+}
+
+/// Probes every tuned gene that ended within 0.1 % of its range of a bound: the genome is
+/// scored with that gene moved 10 % and 50 % of its range past the bound (in log space for a
+/// log gene), the others held, the codec's box ignored but the parameter's physical limits
+/// kept.
+pub fn bound_probes(problem: &TuningProblem, genome: &[f64]) -> Vec<BoundProbe> {
+    use crate::ga::GeneKind;
+    let genes = problem.genes();
+    let i_max = problem.evaluator.i_max;
+    let cost = problem.score(genome).cost;
+    let mut jobs = Vec::new();
+    for (j, g) in genes.genes.iter().enumerate() {
+        let GeneKind::Real { lo, hi, scale } = g.kind else {
+            continue;
+        };
+        let u = g.to_unit(genome[j]);
+        let side = if u <= 1e-3 {
+            -1.0
+        } else if u >= 1.0 - 1e-3 {
+            1.0
+        } else {
+            continue;
+        };
+        for step in PROBE_STEPS {
+            let x = match scale {
+                crate::ga::Scale::Linear => {
+                    if side > 0.0 {
+                        hi + step * (hi - lo)
+                    } else {
+                        lo - step * (hi - lo)
+                    }
+                }
+                crate::ga::Scale::Log => {
+                    let r = libm::pow(hi / lo, step);
+                    if side > 0.0 {
+                        hi * r
+                    } else {
+                        lo / r
+                    }
+                }
+            };
+            let mut g2 = genome.to_vec();
+            g2[j] = x;
+            jobs.push((j, side, x, g2));
+        }
+    }
+    let scored: Vec<(usize, f64, f64, Result<f64, String>)> = jobs
+        .into_par_iter()
+        .map(|(j, side, x, g2)| {
+            let (c, ft) = problem.codec.decode(&g2);
+            let r = match c.check("controller", i_max).and_then(|_| ft.validate()) {
+                Err(e) => Err(e.to_string()),
+                Ok(()) => {
+                    let s = problem.evaluator.score(&c, &ft);
+                    Ok(if s.violation > 0.0 {
+                        f64::INFINITY
+                    } else {
+                        s.cost
+                    })
+                }
+            };
+            (j, side, x, r)
+        })
+        .collect();
+    let mut out: Vec<BoundProbe> = Vec::new();
+    for (j, side, x, r) in scored {
+        let name = &genes.genes[j].name;
+        if out.last().is_none_or(|p| &p.gene != name) {
+            out.push(BoundProbe {
+                gene: name.clone(),
+                bound: if side > 0.0 { "upper" } else { "lower" }.into(),
+                value: genome[j],
+                cost,
+                past: Vec::new(),
+                improvement: 0.0,
+                note: None,
+            });
+        }
+        let p = out.last_mut().expect("pushed above");
+        match r {
+            Ok(c) => {
+                p.past.push((x, c));
+                p.improvement = p.improvement.max(cost - c);
+            }
+            Err(e) => {
+                p.past.push((x, f64::NAN));
+                p.note.get_or_insert(format!(
+                    "the bound is a physical limit: past it the controller is invalid ({e})"
+                ));
+            }
+        }
+    }
+    out
+}

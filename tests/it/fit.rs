@@ -28,6 +28,7 @@ fn least_squares_recovers_known_polynomial() {
         force_noise_n: 0.0,
         damper: DamperConfig {
             i_max_a: 1.5,
+            slew_limit_a_per_s: None,
             coil_lag_per_s: 0.0,
             test_machine: Default::default(),
             model: DamperModelConfig::Polynomial(truth.clone()),
@@ -79,6 +80,7 @@ fn polynomial_fit_of_bouc_wen_matches_spec_quality() {
     let s = characterize(&RigTestConfig::default());
     let d = DamperConfig {
         i_max_a: 1.5,
+        slew_limit_a_per_s: None,
         coil_lag_per_s: 0.0,
         test_machine: Default::default(),
         model: DamperModelConfig::Polynomial(fit_polynomial_ls(&s)),
@@ -107,6 +109,7 @@ fn polynomial_fit_of_bouc_wen_matches_spec_quality() {
 fn noisy_polynomial_fit_stays_within_noise() {
     let truth = DamperConfig {
         i_max_a: 1.5,
+        slew_limit_a_per_s: None,
         coil_lag_per_s: 0.0,
         test_machine: Default::default(),
         model: DamperModelConfig::Polynomial(spec_polynomial()),
@@ -171,6 +174,7 @@ fn hard_point_table_from_data() {
     assert_eq!(hp.velocities_m_s.len(), 13);
     let d = DamperConfig {
         i_max_a: 1.5,
+        slew_limit_a_per_s: None,
         coil_lag_per_s: 0.0,
         test_machine: Default::default(),
         model: DamperModelConfig::HardPoint(hp),
@@ -200,6 +204,7 @@ fn derived_kinematics_fit_nearly_as_well() {
     let fit = |samples: &[mrtune::fit::data::Sample]| {
         let d = DamperConfig {
             i_max_a: 1.5,
+            slew_limit_a_per_s: None,
             coil_lag_per_s: 0.0,
             test_machine: Default::default(),
             model: DamperModelConfig::Polynomial(fit_polynomial_ls(samples)),

@@ -5,6 +5,7 @@
 
 mod alloc;
 mod batch;
+mod car;
 mod cli;
 mod eval;
 mod export;

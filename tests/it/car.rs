@@ -1,0 +1,321 @@
+//! The car, not the test (issue 23): sensors, sampled control, a slew-limited driver, the
+//! speed schedule, ramps and jitter in the objective, the step-size check, and bad input.
+
+use std::path::{Path, PathBuf};
+
+use mrtune::config::{
+    ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, ScheduledConfig, SensorNoise,
+    SensorsConfig,
+};
+use mrtune::control::{ForcePi, Outer};
+use mrtune::objective::{Evaluator, ObjectiveConfig};
+use mrtune::sim::{Isa, LaneParams, MemoryTrace, Simulator};
+
+use super::cli::{run, stderr};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A short rig with every car setting on: noisy, biased, quantised sensors, a 3 kHz
+/// controller (not a whole number of steps), and a slew-limited driver.
+fn car_rig() -> RigConfig {
+    let mut cfg = RigConfig::default();
+    cfg.simulation.duration_s = 0.4;
+    cfg.simulation.window_s = [0.1, 0.4];
+    cfg.simulation.control_rate_hz = Some(3000.0);
+    cfg.damper.slew_limit_a_per_s = Some(60.0);
+    let n = |rms: f64, bias: f64, q: f64| SensorNoise {
+        bias,
+        noise_rms: rms,
+        bandwidth_hz: Some(300.0),
+        quantum: q,
+    };
+    cfg.sensors = SensorsConfig {
+        seed: 11,
+        acceleration: n(0.05, 0.02, 0.01),
+        velocity: n(1e-4, 2e-5, 0.0),
+        displacement: n(1e-6, 1e-5, 0.0),
+        force: n(0.5, 0.5, 0.0),
+        speed: SensorNoise {
+            noise_rms: 0.02,
+            quantum: 0.05,
+            ..Default::default()
+        },
+    };
+    cfg.validate().unwrap();
+    cfg
+}
+
+fn lane(c: &ControllerConfig, i_max: f64) -> LaneParams {
+    LaneParams {
+        outer: Outer::from_config(c, i_max),
+        force_pi: ForcePi {
+            kp: 0.01,
+            ki: 5.0,
+            i_max,
+        },
+    }
+}
+
+fn controllers() -> Vec<ControllerConfig> {
+    let mut fz = FuzzyPidConfig {
+        integrator_leak_s: Some(0.3),
+        integral_limit_m_s: Some(0.01),
+        ..Default::default()
+    };
+    fz.kp_out = [1.0, 5.0, 20.0];
+    vec![
+        ControllerConfig::Pid(PidConfig {
+            kp: 10.0,
+            ki: 3000.0,
+            kd: 0.01,
+            integrator_leak_s: Some(0.5),
+            integral_limit_m_s: Some(0.02),
+            ..Default::default()
+        }),
+        ControllerConfig::Pid(PidConfig::default()),
+        ControllerConfig::FuzzyPid(fz),
+        ControllerConfig::Scheduled(ScheduledConfig {
+            hysteresis: 1.0,
+            ..ScheduledConfig::speed_default()
+        }),
+        ControllerConfig::Scheduled(ScheduledConfig::default()),
+    ]
+}
+
+/// With sensors, a sample rate and a slew limit on, every lane of a batch still equals the
+/// scalar loop bit for bit (the noise is drawn once per sample for all lanes), on a
+/// constant speed and on a run-down.
+#[test]
+fn noisy_sampled_slewed_lanes_are_bit_identical_to_the_scalar_loop() {
+    let sim = Simulator::new(&car_rig());
+    assert!(sim.batchable());
+    let mut down = sim.scenario(8.0);
+    let mut ex = down.excitation;
+    ex.omega0 = 2.0 * std::f64::consts::PI * 30.0;
+    ex.ramp_s = 0.3;
+    down = down.with_excitation(ex, sim.sensors.seed);
+    for sc in [sim.scenario(10.0), down] {
+        for isa in [Isa::Avx512, Isa::Avx2, Isa::Baseline] {
+            if !isa.available() {
+                continue;
+            }
+            // one family per batch (the packed laws) and a mixed one (lane by lane)
+            let cs = controllers();
+            let mut batches: Vec<Vec<ControllerConfig>> =
+                cs.iter().map(|c| vec![c.clone(); 5]).collect();
+            batches.push(cs.clone());
+            for b in batches {
+                let lanes: Vec<LaneParams> = b.iter().map(|c| lane(c, sim.i_max)).collect();
+                let mut sinks: Vec<MemoryTrace> = lanes.iter().map(|_| Default::default()).collect();
+                let got = sim.run_batch_traced(isa, &sc, &lanes, &mut sinks);
+                for (k, p) in lanes.iter().enumerate() {
+                    let s = sim.with_lane(p);
+                    let mut t = MemoryTrace::default();
+                    let want = s.run_traced(&sc, &mut s.workspace(), &mut t);
+                    assert_eq!(format!("{:?}", got[k]), format!("{want:?}"), "{isa:?} lane {k}");
+                    assert!(
+                        sinks[k].i.iter().flatten().map(|x| x.to_bits()).eq(t
+                            .i
+                            .iter()
+                            .flatten()
+                            .map(|x| x.to_bits())),
+                        "{isa:?} lane {k}: currents differ"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The sensors change what the controller does (so they are wired in), and the same seed
+/// gives the same run while another seed gives another.
+#[test]
+fn sensor_noise_is_seeded_and_reaches_the_controller() {
+    let cfg = car_rig();
+    let pid = controllers()[0].clone();
+    let run = |cfg: &RigConfig| {
+        let sim = Simulator::new(cfg).with_controller(&pid);
+        sim.run(&sim.scenario(10.0), &mut sim.workspace()).unwrap()
+    };
+    let a = run(&cfg);
+    assert_eq!(a, run(&cfg));
+    let mut other = cfg.clone();
+    other.sensors.seed = 12;
+    assert_ne!(a, run(&other));
+    let mut ideal = cfg.clone();
+    ideal.sensors = SensorsConfig::default();
+    assert_ne!(a, run(&ideal));
+}
+
+/// The slew limit bounds how fast the driver's current moves: with no coil lag the coil
+/// current changes by at most slew·dt per step.
+#[test]
+fn the_driver_slews_no_faster_than_its_limit() {
+    let mut cfg = RigConfig::default();
+    cfg.simulation.duration_s = 0.3;
+    cfg.simulation.window_s = [0.1, 0.3];
+    cfg.damper.coil_lag_per_s = 0.0;
+    cfg.damper.slew_limit_a_per_s = Some(50.0);
+    let sim = Simulator::new(&cfg).with_controller(&ControllerConfig::Skyhook(
+        mrtune::config::SkyhookConfig {
+            c_sky_n_s_per_m: 0.0,
+            mode: mrtune::config::SkyhookMode::OnOff,
+        },
+    ));
+    let mut t = MemoryTrace::default();
+    sim.run_traced(&sim.scenario(10.0), &mut sim.workspace(), &mut t)
+        .unwrap();
+    let step = 50.0 * cfg.simulation.dt_s;
+    let mut biggest: f64 = 0.0;
+    for w in t.i.windows(2) {
+        for d in 0..4 {
+            biggest = biggest.max((w[1][d] - w[0][d]).abs());
+        }
+    }
+    assert!(biggest <= step * (1.0 + 1e-12), "{biggest} > {step}");
+    assert!(biggest > 0.5 * step, "the on-off law switches, so the limit binds: {biggest}");
+}
+
+/// The speed schedule does not latch: after a run-down from 30 Hz it gives the same steady
+/// state at 8 Hz as from rest, because its input is the speed, not the response it shapes.
+#[test]
+fn a_speed_schedule_has_one_state_per_speed() {
+    let mut cfg = RigConfig::default();
+    cfg.simulation.duration_s = 4.0;
+    cfg.simulation.window_s = [3.0, 4.0];
+    let c = ControllerConfig::Scheduled(ScheduledConfig::speed_default());
+    let sim = Simulator::new(&cfg).with_controller(&c);
+    let rest = sim.scenario(8.0);
+    let mut ex = rest.excitation;
+    ex.omega0 = 2.0 * std::f64::consts::PI * 30.0;
+    ex.ramp_s = 2.0;
+    let down = rest.with_excitation(ex, 0);
+    let a = sim.run(&rest, &mut sim.workspace()).unwrap();
+    let b = sim.run(&down, &mut sim.workspace()).unwrap();
+    assert_eq!(a.mean_current_a, b.mean_current_a, "same current after the ramp");
+    for d in 0..3 {
+        let r = (a.rms[d] - b.rms[d]).abs() / a.rms[d];
+        assert!(r < 0.02, "dof {d}: {} vs {} ({r})", a.rms[d], b.rms[d]);
+    }
+}
+
+/// The fuzzy PID's leak keeps its integrator bounded under a constant acceleration offset,
+/// where the pure integrator drifts; the clamp bounds it outright.
+#[test]
+fn the_fuzzy_pids_leak_and_clamp_stop_the_drift_of_an_offset() {
+    let mut f = FuzzyPidConfig::default();
+    let integral = |f: &FuzzyPidConfig| {
+        let o = Outer::from_config(&ControllerConfig::FuzzyPid(f.clone()), 1.5);
+        let mut st = mrtune::control::OuterState::default();
+        let s = mrtune::control::Signals {
+            acc: 0.05, // an offset, nothing else
+            vel: 0.0,
+            disp: 0.0,
+            stiffness: 0.0,
+            speed_hz: 0.0,
+        };
+        for _ in 0..100_000 {
+            o.step(&mut st, &s, 1e-4);
+        }
+        st.integral
+    };
+    let pure = integral(&f);
+    assert!((pure + 0.05 * 10.0).abs() < 1e-9, "∫−a dt over 10 s: {pure}");
+    f.integrator_leak_s = Some(0.2);
+    let leaky = integral(&f);
+    assert!((leaky + 0.05 * 0.2).abs() < 1e-4, "−a·τ: {leaky}");
+    f.integrator_leak_s = None;
+    f.integral_limit_m_s = Some(0.003);
+    assert_eq!(integral(&f), -0.003);
+}
+
+/// Jitter and ramps add scenarios with their own labels and passive baselines, and the same
+/// objective gives the same scenarios again.
+#[test]
+fn jitter_and_ramps_add_labelled_scenarios() {
+    let text = std::fs::read_to_string(root().join("objectives/isolation_car.toml")).unwrap();
+    let o = ObjectiveConfig::from_toml(&text).unwrap();
+    let mut rig = RigConfig::default();
+    rig.simulation.duration_s = 4.0;
+    let mut short = o.clone();
+    let mut s = short.simulation.unwrap();
+    s.duration_s = 0.6;
+    s.window_s = [0.3, 0.6];
+    short.simulation = Some(s);
+    for r in &mut short.ramps {
+        r.ramp_s = 0.3;
+    }
+    let ev = Evaluator::new(&rig, &short).unwrap();
+    let labels: Vec<&str> = ev.prepared.iter().map(|p| p.label.as_str()).collect();
+    assert_eq!(labels.len(), 7 + 7 + 6 + 6, "{labels:?}");
+    assert!(labels.contains(&"run-down@8Hz") || labels.contains(&"run-down@10Hz"));
+    assert_eq!(labels.iter().filter(|l| l.starts_with("jitter@")).count(), 7);
+    let again = Evaluator::new(&rig, &short).unwrap();
+    assert_eq!(
+        ev.prepared.iter().map(|p| p.passive).collect::<Vec<_>>(),
+        again.prepared.iter().map(|p| p.passive).collect::<Vec<_>>()
+    );
+}
+
+/// Runs `args` and expects exit 2 naming `key`, with no results folder left behind.
+fn refused(args: &[&str], key: &str, out: &Path) {
+    let o = run(args);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+    assert!(e.contains(key), "{args:?}: `{key}` not in: {e}");
+    assert!(!e.contains("panicked"), "{e}");
+    assert!(!out.exists(), "{}", out.display());
+}
+
+/// The issue's bad inputs: a negative noise level, a sample rate above 1/dt, a hysteresis
+/// wider than the schedule's range, and a run-down ending below 0 Hz.
+#[test]
+fn bad_car_settings_are_exit_2_naming_the_key() {
+    let t = tempfile::tempdir().unwrap();
+    let objective = std::fs::read_to_string(root().join("objectives/isolation_car.toml")).unwrap();
+    let config = std::fs::read_to_string(root().join("configs/isolation_speed.toml")).unwrap();
+    let cases: [(&str, &str, &str, &str); 4] = [
+        (
+            "noise_rms = 0.05,",
+            "noise_rms = -0.05,",
+            "",
+            "sensors.acceleration.noise_rms",
+        ),
+        (
+            "control_rate_hz = 1000.0",
+            "control_rate_hz = 20000.0",
+            "",
+            "simulation.control_rate_hz",
+        ),
+        ("", "", "hysteresis = 0.0\n", "base.hysteresis"),
+        (
+            "ramp_s = 2.0\n\n[[ramps]]",
+            "ramp_s = 2.0\nto_hz = -5.0\n\n[[ramps]]",
+            "",
+            "ramps[0].to_hz",
+        ),
+    ];
+    for (k, (from, to, hyst, key)) in cases.iter().enumerate() {
+        let o = objective.replacen(from, to, 1);
+        assert!(from.is_empty() || o != objective, "case {k} edits the objective");
+        let op = t.path().join(format!("o{k}.toml"));
+        std::fs::write(&op, o).unwrap();
+        let mut c = config.replace(
+            "\"../objectives/isolation_car.toml\"",
+            &format!("{:?}", op.display().to_string()),
+        );
+        if !hyst.is_empty() {
+            c = c.replacen(hyst, "hysteresis = 50.0\n", 1);
+        }
+        let cp = t.path().join(format!("c{k}.toml"));
+        std::fs::write(&cp, c).unwrap();
+        let out = t.path().join(format!("out{k}"));
+        refused(
+            &["tune", cp.to_str().unwrap(), "--out", out.to_str().unwrap()],
+            key,
+            &out,
+        );
+    }
+}
