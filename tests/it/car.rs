@@ -319,3 +319,113 @@ fn bad_car_settings_are_exit_2_naming_the_key() {
         );
     }
 }
+
+fn golden(name: &str) -> mrtune::objective::run::GainSet {
+    let text = std::fs::read_to_string(root().join("results/golden").join(name)).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+/// Every golden gain set is converged in the time step: J moves by at most 1e-3 (relative)
+/// when dt halves, as `verify --dt-check` reports it.
+#[test]
+fn every_golden_set_is_converged_in_the_time_step() {
+    let dir = root().join("results/golden");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".json") && !n.starts_with("pareto"))
+        .collect();
+    names.sort();
+    assert!(names.len() >= 9, "{names:?}");
+    for n in &names {
+        let g = golden(n);
+        let r = mrtune::objective::convergence::dt_check(
+            &g.rig,
+            &g.objective_config,
+            &g.controller_config,
+            &g.force_tracking,
+            Some(1e-3),
+        )
+        .unwrap();
+        assert!(
+            r.passed,
+            "{n}: J {} at dt, {} at dt/2 ({:.2e}); worst scenario {} ({:.2e})",
+            r.cost, r.cost_half_dt, r.cost_rel_change, r.worst_scenario, r.worst_scenario_rel_change
+        );
+    }
+}
+
+/// The speed-scheduled band controller, on the car objective it was tuned on (jitter, ramps,
+/// sensors, sampling and the slew limit on): at least 10 % better than the best constant
+/// current on J, at least 8 % better under each ±20 % plant variant, and, from a run-down
+/// at 8 and 10 Hz, within 5 % of the better of 0 A and I_max (the envelope scheduler's golden
+/// set is 60–90 % worse there).
+#[test]
+fn the_speed_schedule_holds_up_in_a_car() {
+    use mrtune::objective::robustness::{robustness, RobustnessConfig};
+    let g = golden("isolation_speed.json");
+    let o = &g.objective_config;
+    assert!(o.sensors.is_some() && o.jitter.is_some() && !o.ramps.is_empty());
+    assert!(o.simulation.unwrap().control_rate_hz.is_some());
+    let cfg = RobustnessConfig {
+        sweep_points: 12,
+        velocity_offset_m_s: 0.0,
+        acceleration_offset_m_s2: 0.0,
+        ..o.robustness.unwrap_or_default()
+    };
+    let r = robustness(&g.rig, o, &g.controller_config, &g.force_tracking, &cfg).unwrap();
+    for row in &r.rows {
+        let limit = match row.case.as_str() {
+            "sweep" | "run-down" => 0.03,
+            _ => -0.08,
+        };
+        assert!(row.rel <= limit, "{row:?}");
+    }
+    // J against the best constant of the objective itself
+    let ev = Evaluator::new(&g.rig, o).unwrap();
+    let (_, best) = mrtune::objective::best_constant_current(&ev, &g.force_tracking);
+    let tuned = ev.score(&g.controller_config, &g.force_tracking).cost;
+    assert_eq!(tuned, g.objective.cost, "scores as recorded");
+    assert!(tuned <= 0.9 * best.cost, "{tuned} vs {}", best.cost);
+    // a run-down from 30 Hz to 8 and 10 Hz, as issue 23 scored the envelope scheduler
+    let mut rd = o.clone();
+    rd.frequencies_hz = vec![8.0, 10.0];
+    rd.jitter = None;
+    rd.ramps.clear();
+    rd.run_up = Some(mrtune::config::RunUpConfig {
+        from_hz: 30.0,
+        ramp_s: 2.0,
+    });
+    let ev = Evaluator::new(&g.rig, &rd).unwrap();
+    let s = ev.score(&g.controller_config, &g.force_tracking);
+    let off = ev.score(&ControllerConfig::Constant { current_a: 0.0 }, &g.force_tracking);
+    let on = ev.score(&ControllerConfig::Constant { current_a: 1.5 }, &g.force_tracking);
+    for k in 0..2 {
+        let better = off.scenario_costs[k].min(on.scenario_costs[k]);
+        assert!(
+            s.scenario_costs[k] <= 1.05 * better,
+            "run-down to {} Hz: {} vs {better}",
+            rd.frequencies_hz[k],
+            s.scenario_costs[k]
+        );
+    }
+}
+
+/// The car-tuned fuzzy PID keeps its advantage over constant full current with a 50 µm/s
+/// velocity offset (the noiseless golden set lost it at 21 µm/s).
+#[test]
+fn the_car_fuzzy_pid_survives_a_velocity_offset() {
+    let g = golden("fuzzy_pid_car.json");
+    for bias in [5e-5, -5e-5] {
+        let mut o = g.objective_config.clone();
+        let mut s = o.sensors.unwrap();
+        s.velocity.bias += bias;
+        o.sensors = Some(s);
+        let ev = Evaluator::new(&g.rig, &o).unwrap();
+        let tuned = ev.score(&g.controller_config, &g.force_tracking).cost;
+        let full = ev
+            .score(&ControllerConfig::Constant { current_a: 1.5 }, &g.force_tracking)
+            .cost;
+        assert!(tuned < full, "offset {bias}: {tuned} vs full current {full}");
+    }
+}
