@@ -184,12 +184,19 @@ pub fn html(c: &CarChecks) -> String {
             let _ = writeln!(
                 h,
                 "<li{}><code>{}</code> on its {} bound ({}): {}</li>",
-                if p.improves(PROBE_REL) { " class=\"warn\"" } else { "" },
+                if p.improves(PROBE_REL) {
+                    " class=\"warn\""
+                } else {
+                    ""
+                },
                 esc(&p.gene),
                 p.bound,
                 num(p.value, 6),
                 if p.improves(PROBE_REL) {
-                    format!("J falls by {} past it: the bound sets this value", num(p.improvement, 4))
+                    format!(
+                        "J falls by {} past it: the bound sets this value",
+                        num(p.improvement, 4)
+                    )
                 } else if let Some(n) = &p.note {
                     esc(n)
                 } else {

@@ -113,7 +113,11 @@ fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
             if let Some(s) = g.objective_config.sensors {
                 r.sensors = s;
             }
-            if let Some(sl) = g.objective_config.actuator.and_then(|a| a.slew_limit_a_per_s) {
+            if let Some(sl) = g
+                .objective_config
+                .actuator
+                .and_then(|a| a.slew_limit_a_per_s)
+            {
                 r.damper.slew_limit_a_per_s = Some(sl);
             }
             r.excitation.frequencies_hz = g.objective_config.frequencies_hz.clone();

@@ -223,8 +223,16 @@ pub fn run(a: Args) -> CliResult {
                     .filter(|row| pred(&row.case))
                     .max_by(|a, b| a.rel.total_cmp(&b.rel))
                     .map_or("–".to_string(), |row| {
-                        let at = if row.worst_at == "J" { &row.case } else { &row.worst_at };
-                        format!("{:+.1} % ({at}, vs {:.3} A)", 100.0 * row.rel, row.best_constant_a)
+                        let at = if row.worst_at == "J" {
+                            &row.case
+                        } else {
+                            &row.worst_at
+                        };
+                        format!(
+                            "{:+.1} % ({at}, vs {:.3} A)",
+                            100.0 * row.rel,
+                            row.best_constant_a
+                        )
                     })
             };
             println!(
@@ -233,7 +241,9 @@ pub fn run(a: Args) -> CliResult {
                 p.display(),
                 worst(&|c| c == "sweep"),
                 worst(&|c| c == "run-down"),
-                worst(&|c| ["mass", "damper", "unbalance"].iter().any(|k| c.starts_with(k))),
+                worst(&|c| ["mass", "damper", "unbalance"]
+                    .iter()
+                    .any(|k| c.starts_with(k))),
                 worst(&|c| c.contains("offset")),
             );
         }

@@ -124,7 +124,11 @@ impl RobustnessReport {
 
 /// The band of an objective: its lowest and highest frequency.
 fn band(o: &ObjectiveConfig) -> (f64, f64) {
-    let lo = o.frequencies_hz.iter().copied().fold(f64::INFINITY, f64::min);
+    let lo = o
+        .frequencies_hz
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
     let hi = o.frequencies_hz.iter().copied().fold(0.0, f64::max);
     (lo, hi)
 }
@@ -241,41 +245,44 @@ pub fn robustness(
     // whole-objective cases: J against the best constant's J. A constant current reads no
     // sensor, so a sensor case scores the controller alone against the nominal constants.
     let mut nominal: Option<Vec<f64>> = None;
-    let mut whole = |case: String,
-                     o: ObjectiveConfig,
-                     sensors_only: bool|
-     -> Result<(), ObjectiveError> {
-        let totals = if sensors_only {
-            if nominal.is_none() {
-                let mut n = objective.clone();
-                n.pareto = None;
-                nominal = Some(score_all(rig, &n, &candidates)?.totals);
-            }
-            let mut t = score_all(rig, &o, &candidates[..1])?.totals;
-            t.extend_from_slice(&nominal.as_ref().expect("scored above")[1..]);
-            t
-        } else {
-            score_all(rig, &o, &candidates)?.totals
+    let mut whole =
+        |case: String, o: ObjectiveConfig, sensors_only: bool| -> Result<(), ObjectiveError> {
+            let totals = if sensors_only {
+                if nominal.is_none() {
+                    let mut n = objective.clone();
+                    n.pareto = None;
+                    nominal = Some(score_all(rig, &n, &candidates)?.totals);
+                }
+                let mut t = score_all(rig, &o, &candidates[..1])?.totals;
+                t.extend_from_slice(&nominal.as_ref().expect("scored above")[1..]);
+                t
+            } else {
+                score_all(rig, &o, &candidates)?.totals
+            };
+            let (k, best) = (1..totals.len())
+                .map(|k| (k, totals[k]))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .expect("at least two constant levels");
+            rows.push(RobustnessRow {
+                case,
+                worst_at: "J".into(),
+                tuned: totals[0],
+                best_constant: best,
+                best_constant_a: levels[k - 1],
+                rel: totals[0] / best - 1.0,
+            });
+            Ok(())
         };
-        let (k, best) = (1..totals.len())
-            .map(|k| (k, totals[k]))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .expect("at least two constant levels");
-        rows.push(RobustnessRow {
-            case,
-            worst_at: "J".into(),
-            tuned: totals[0],
-            best_constant: best,
-            best_constant_a: levels[k - 1],
-            rel: totals[0] / best - 1.0,
-        });
-        Ok(())
-    };
     let sc = cfg.plant_scale;
     if sc > 0.0 {
-        for (what, sign) in [("mass", -1.0), ("mass", 1.0), ("damper", -1.0), ("damper", 1.0)]
-            .into_iter()
-            .chain([("unbalance", -1.0), ("unbalance", 1.0)])
+        for (what, sign) in [
+            ("mass", -1.0),
+            ("mass", 1.0),
+            ("damper", -1.0),
+            ("damper", 1.0),
+        ]
+        .into_iter()
+        .chain([("unbalance", -1.0), ("unbalance", 1.0)])
         {
             let k = 1.0 + sign * sc;
             let mut v = Variant {

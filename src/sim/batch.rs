@@ -825,27 +825,13 @@ impl Simulator {
                     Law::Pid(g) => {
                         for d in 0..D {
                             g.step(&mut pid[d], &acc_s[d], dt_c, &mut f_des[d]);
-                            fpi.step(
-                                &mut pi[d],
-                                &f_des[d],
-                                &f_s[d],
-                                &v_s[d],
-                                dt_c,
-                                &mut i_cmd[d],
-                            );
+                            fpi.step(&mut pi[d], &f_des[d], &f_s[d], &v_s[d], dt_c, &mut i_cmd[d]);
                         }
                     }
                     Law::Fuzzy(g) => {
                         for d in 0..D {
                             g.step(&mut pid[d], &acc_s[d], &v_s[d], dt_c, &mut f_des[d]);
-                            fpi.step(
-                                &mut pi[d],
-                                &f_des[d],
-                                &f_s[d],
-                                &v_s[d],
-                                dt_c,
-                                &mut i_cmd[d],
-                            );
+                            fpi.step(&mut pi[d], &f_des[d], &f_s[d], &v_s[d], dt_c, &mut i_cmd[d]);
                         }
                     }
                 }
@@ -855,8 +841,7 @@ impl Simulator {
             for d in 0..D {
                 for l in 0..L {
                     let target = if slewed {
-                        driver[d][l] +=
-                            (i_cmd[d][l] - driver[d][l]).clamp(-slew_step, slew_step);
+                        driver[d][l] += (i_cmd[d][l] - driver[d][l]).clamp(-slew_step, slew_step);
                         driver[d][l]
                     } else {
                         i_cmd[d][l]

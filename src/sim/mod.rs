@@ -701,11 +701,7 @@ impl Simulator {
             // sensors read
             if clock.tick(k) {
                 sensors.sample(nd);
-                let speed = sensors.read(
-                    sensing::SPEED,
-                    0,
-                    sc.excitation.kinematics(t).1 / two_pi,
-                );
+                let speed = sensors.read(sensing::SPEED, 0, sc.excitation.kinematics(t).1 / two_pi);
                 for d in 0..nd {
                     let (a, vel, disp) = if body_fb[d] {
                         (acc_body[0], x[3], x[0])

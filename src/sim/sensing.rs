@@ -283,6 +283,10 @@ mod tests {
         let mut s = Sensors::new(&cfg, 1e-4, 0);
         s.sample(1);
         assert_eq!(s.read(ACC, 0, 0.123_4), 0.01 * 12.0);
-        assert_eq!(s.read(VEL, 0, 0.123_4), 0.123_4, "an ideal channel passes through");
+        assert_eq!(
+            s.read(VEL, 0, 0.123_4),
+            0.123_4,
+            "an ideal channel passes through"
+        );
     }
 }
