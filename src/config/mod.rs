@@ -906,6 +906,10 @@ pub struct PidConfig {
     /// unclamped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integral_limit_m_s: Option<f64>,
+    /// Washout of the acceleration input: a first-order high-pass with this time constant
+    /// \[s\] removes an accelerometer's offset before the law sees it; absent = none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_washout_s: Option<f64>,
 }
 
 impl Default for PidConfig {
@@ -917,21 +921,27 @@ impl Default for PidConfig {
             derivative_filter_s: 1e-3,
             integrator_leak_s: None,
             integral_limit_m_s: None,
+            input_washout_s: None,
         }
     }
 }
 
-/// The integrator settings every integrating controller shares, checked under `key`.
+/// The integrator and input settings every integrating controller shares, checked under
+/// `key`.
 fn check_integrator(
     key: &str,
     leak_s: Option<f64>,
     limit_m_s: Option<f64>,
+    washout_s: Option<f64>,
 ) -> Result<(), ConfigError> {
     if let Some(t) = leak_s {
         positive(&format!("{key}.integrator_leak_s"), t)?;
     }
     if let Some(l) = limit_m_s {
         positive(&format!("{key}.integral_limit_m_s"), l)?;
+    }
+    if let Some(w) = washout_s {
+        positive(&format!("{key}.input_washout_s"), w)?;
     }
     Ok(())
 }
@@ -945,7 +955,12 @@ impl PidConfig {
             &format!("{key}.derivative_filter_s"),
             self.derivative_filter_s,
         )?;
-        check_integrator(key, self.integrator_leak_s, self.integral_limit_m_s)
+        check_integrator(
+            key,
+            self.integrator_leak_s,
+            self.integral_limit_m_s,
+            self.input_washout_s,
+        )
     }
 }
 
@@ -1101,6 +1116,9 @@ pub struct FuzzyPidConfig {
     /// Anti-windup clamp of the integrator [m/s]; absent = unclamped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integral_limit_m_s: Option<f64>,
+    /// Washout (first-order high-pass) of the acceleration input \[s\]; absent = none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_washout_s: Option<f64>,
 }
 
 impl Default for FuzzyPidConfig {
@@ -1135,6 +1153,7 @@ impl Default for FuzzyPidConfig {
             envelope_tau_s: default_envelope_tau(),
             integrator_leak_s: None,
             integral_limit_m_s: None,
+            input_washout_s: None,
         }
     }
 }
@@ -1148,7 +1167,12 @@ impl FuzzyPidConfig {
             &format!("{key}.derivative_filter_s"),
             self.derivative_filter_s,
         )?;
-        check_integrator(key, self.integrator_leak_s, self.integral_limit_m_s)?;
+        check_integrator(
+            key,
+            self.integrator_leak_s,
+            self.integral_limit_m_s,
+            self.input_washout_s,
+        )?;
         for (name, bp) in [
             ("accel_breakpoints", &self.accel_breakpoints),
             ("vel_breakpoints", &self.vel_breakpoints),

@@ -35,6 +35,8 @@ pub enum Outer {
         leak: f64,
         /// Anti-windup clamp of the integrator [m/s] (∞ = none).
         limit: f64,
+        /// Washout time constant of the acceleration input \[s\] (0 = none).
+        washout: f64,
     },
     FuzzyPid {
         sched: FuzzyScheduler,
@@ -44,6 +46,8 @@ pub enum Outer {
         leak: f64,
         /// Anti-windup clamp of the integrator [m/s] (∞ = none).
         limit: f64,
+        /// Washout time constant of the acceleration input \[s\] (0 = none).
+        washout: f64,
         /// Schedule on envelopes of |z̈| and |ż| with this time constant \[s\] (0 = signed
         /// inputs).
         envelope_tau: f64,
@@ -70,6 +74,9 @@ pub struct OuterState {
     pub env: f64,
     /// Envelope of |ż| for an envelope fuzzy PID.
     pub env2: f64,
+    /// The washout's previous input and output [m/s²].
+    pub wash_in: f64,
+    pub wash_out: f64,
 }
 
 impl Outer {
@@ -87,6 +94,7 @@ impl Outer {
                 tau_d: p.derivative_filter_s,
                 leak: p.integrator_leak_s.map_or(0.0, |t| 1.0 / t),
                 limit: p.integral_limit_m_s.unwrap_or(f64::INFINITY),
+                washout: p.input_washout_s.unwrap_or(0.0),
             },
             ControllerConfig::FuzzyPid(f) => Outer::FuzzyPid {
                 sched: FuzzyScheduler::new(f),
@@ -94,6 +102,7 @@ impl Outer {
                 tau_d: f.derivative_filter_s,
                 leak: f.integrator_leak_s.map_or(0.0, |t| 1.0 / t),
                 limit: f.integral_limit_m_s.unwrap_or(f64::INFINITY),
+                washout: f.input_washout_s.unwrap_or(0.0),
                 envelope_tau: match f.inputs {
                     FuzzyInputs::Signed => 0.0,
                     FuzzyInputs::Envelope => f.envelope_tau_s,
@@ -154,8 +163,9 @@ impl Outer {
                 tau_d,
                 leak,
                 limit,
+                washout,
             } => {
-                let e = -acc;
+                let e = -Self::wash(st, acc, dt, *washout);
                 let d = Self::advance(st, e, dt, *tau_d, *leak, *limit);
                 Command::Force(-(kp * e + ki * st.integral + kd * d))
             }
@@ -166,7 +176,9 @@ impl Outer {
                 envelope_tau,
                 leak,
                 limit,
+                washout,
             } => {
+                let acc = Self::wash(st, acc, dt, *washout);
                 let e = -acc;
                 let d = Self::advance(st, e, dt, *tau_d, *leak, *limit);
                 let (kp, ki) = if *envelope_tau > 0.0 {
@@ -193,6 +205,20 @@ impl Outer {
             }
             Outer::Balance(b) => b.step(s),
             Outer::Scheduled(c) => c.step(&mut st.env, &mut st.env2, s, dt),
+        }
+    }
+
+    /// The washout of the acceleration input, y_k = a·(y_{k−1} + x_k − x_{k−1}) with
+    /// a = τ/(τ + dt), from rest; τ = 0 passes the input through.
+    #[inline(always)]
+    pub fn wash(st: &mut OuterState, acc: f64, dt: f64, tau: f64) -> f64 {
+        if tau > 0.0 {
+            let a = tau / (tau + dt);
+            st.wash_out = a * (st.wash_out + acc - st.wash_in);
+            st.wash_in = acc;
+            st.wash_out
+        } else {
+            acc
         }
     }
 
@@ -229,6 +255,7 @@ mod tests {
                 derivative_filter_s: 1e-3,
                 integrator_leak_s: None,
                 integral_limit_m_s: None,
+                input_washout_s: None,
             }),
             1.5,
         );

@@ -81,6 +81,23 @@ fn unit() -> f64 {
     1.0
 }
 
+impl Variant {
+    /// The nominal rig under a name: every scale 1, weight 1.
+    pub fn nominal(name: &str) -> Variant {
+        Variant {
+            name: name.into(),
+            stiffness_scale: 1.0,
+            damping_scale: 1.0,
+            mass_scale: 1.0,
+            inertia_scale: 1.0,
+            speed_scale: 1.0,
+            damper_force_scale: 1.0,
+            unbalance_scale: 1.0,
+            weight: 1.0,
+        }
+    }
+}
+
 fn is_unit(x: &f64) -> bool {
     *x == 1.0
 }
@@ -467,17 +484,7 @@ impl ObjectiveConfig {
     /// The variants, or the nominal rig alone.
     pub fn variants_or_nominal(&self) -> Vec<Variant> {
         if self.variants.is_empty() {
-            vec![Variant {
-                name: "nominal".into(),
-                stiffness_scale: 1.0,
-                damping_scale: 1.0,
-                mass_scale: 1.0,
-                inertia_scale: 1.0,
-                speed_scale: 1.0,
-                damper_force_scale: 1.0,
-                unbalance_scale: 1.0,
-                weight: 1.0,
-            }]
+            vec![Variant::nominal("nominal")]
         } else {
             self.variants.clone()
         }

@@ -285,17 +285,7 @@ pub fn robustness(
         .chain([("unbalance", -1.0), ("unbalance", 1.0)])
         {
             let k = 1.0 + sign * sc;
-            let mut v = Variant {
-                name: format!("{what}{:+}%", (sign * sc * 100.0).round()),
-                stiffness_scale: 1.0,
-                damping_scale: 1.0,
-                mass_scale: 1.0,
-                inertia_scale: 1.0,
-                speed_scale: 1.0,
-                damper_force_scale: 1.0,
-                unbalance_scale: 1.0,
-                weight: 1.0,
-            };
+            let mut v = Variant::nominal(&format!("{what}{:+}%", (sign * sc * 100.0).round()));
             match what {
                 "mass" => v.mass_scale = k,
                 "damper" => v.damper_force_scale = k,

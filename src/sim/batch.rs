@@ -282,6 +282,8 @@ struct PidLanes<const L: usize> {
     e_prev: [f64; L],
     env: [f64; L],
     env2: [f64; L],
+    wash_in: [f64; L],
+    wash_out: [f64; L],
 }
 
 impl<const L: usize> Default for PidLanes<L> {
@@ -292,8 +294,30 @@ impl<const L: usize> Default for PidLanes<L> {
             e_prev: [0.0; L],
             env: [0.0; L],
             env2: [0.0; L],
+            wash_in: [0.0; L],
+            wash_out: [0.0; L],
         }
     }
+}
+
+/// The washout of [`Outer::wash`] in every lane: `a` = τ/(τ + dt) where `on`, the input
+/// passed through elsewhere (the scalar expressions, so the same bits).
+#[inline(always)]
+fn wash<const L: usize>(
+    st: &mut PidLanes<L>,
+    acc: &[f64; L],
+    a: &[f64; L],
+    on: &[bool; L],
+) -> [f64; L] {
+    let mut out = *acc;
+    for l in 0..L {
+        if on[l] {
+            st.wash_out[l] = a[l] * (st.wash_out[l] + acc[l] - st.wash_in[l]);
+            st.wash_in[l] = acc[l];
+            out[l] = st.wash_out[l];
+        }
+    }
+    out
 }
 
 /// How a batch steps its control laws: packed across lanes when every lane runs a PID or
@@ -312,6 +336,8 @@ struct PidGains<const L: usize> {
     alpha: [f64; L],
     leak: [f64; L],
     limit: [f64; L],
+    wash_a: [f64; L],
+    washed: [bool; L],
 }
 
 /// Fuzzy-PID settings per lane; `k_env` = min(dt/τ_env, 1) for the lanes on envelopes.
@@ -321,6 +347,8 @@ struct FuzzyGains<const L: usize> {
     alpha: [f64; L],
     leak: [f64; L],
     limit: [f64; L],
+    wash_a: [f64; L],
+    washed: [bool; L],
     envelope: [bool; L],
     k_env: [f64; L],
 }
@@ -335,6 +363,8 @@ impl<const L: usize> Law<L> {
                 alpha: [0.0; L],
                 leak: [0.0; L],
                 limit: [0.0; L],
+                wash_a: [0.0; L],
+                washed: [false; L],
             };
             for (l, p) in params.iter().enumerate() {
                 if let Outer::Pid {
@@ -344,12 +374,15 @@ impl<const L: usize> Law<L> {
                     tau_d,
                     leak,
                     limit,
+                    washout,
                 } = p.outer
                 {
                     (g.kp[l], g.ki[l], g.kd[l]) = (kp, ki, kd);
                     g.alpha[l] = dt / (tau_d + dt);
                     g.leak[l] = leak;
                     g.limit[l] = limit;
+                    g.washed[l] = washout > 0.0;
+                    g.wash_a[l] = washout / (washout + dt);
                 }
             }
             return Law::Pid(g);
@@ -368,6 +401,8 @@ impl<const L: usize> Law<L> {
                 alpha: [0.0; L],
                 leak: [0.0; L],
                 limit: [0.0; L],
+                wash_a: [0.0; L],
+                washed: [false; L],
                 envelope: [false; L],
                 k_env: [0.0; L],
             };
@@ -378,12 +413,15 @@ impl<const L: usize> Law<L> {
                     envelope_tau,
                     leak,
                     limit,
+                    washout,
                     ..
                 } = p.outer
                 {
                     g.kd[l] = kd;
                     g.leak[l] = leak;
                     g.limit[l] = limit;
+                    g.washed[l] = washout > 0.0;
+                    g.wash_a[l] = washout / (washout + dt);
                     g.alpha[l] = dt / (tau_d + dt);
                     g.envelope[l] = envelope_tau > 0.0;
                     if g.envelope[l] {
@@ -420,6 +458,7 @@ impl<const L: usize> PidGains<L> {
     /// One control period of [`Outer::step`]'s PID in every lane: the force demands.
     #[inline(always)]
     fn step(&self, st: &mut PidLanes<L>, acc: &[f64; L], dt: f64, f_des: &mut [f64; L]) {
+        let acc = wash(st, acc, &self.wash_a, &self.washed);
         let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
         advance(st, &e, dt, &self.alpha, &self.leak, &self.limit);
         for l in 0..L {
@@ -441,6 +480,7 @@ impl<const L: usize> FuzzyGains<L> {
         dt: f64,
         f_des: &mut [f64; L],
     ) {
+        let acc = &wash(st, acc, &self.wash_a, &self.washed);
         let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
         advance(st, &e, dt, &self.alpha, &self.leak, &self.limit);
         for l in 0..L {

@@ -62,6 +62,7 @@ fn controllers() -> Vec<ControllerConfig> {
     let mut fz = FuzzyPidConfig {
         integrator_leak_s: Some(0.3),
         integral_limit_m_s: Some(0.01),
+        input_washout_s: Some(0.2),
         ..Default::default()
     };
     fz.kp_out = [1.0, 5.0, 20.0];
@@ -72,6 +73,7 @@ fn controllers() -> Vec<ControllerConfig> {
             kd: 0.01,
             integrator_leak_s: Some(0.5),
             integral_limit_m_s: Some(0.02),
+            input_washout_s: Some(0.2),
             ..Default::default()
         }),
         ControllerConfig::Pid(PidConfig::default()),
@@ -187,7 +189,8 @@ fn the_driver_slews_no_faster_than_its_limit() {
 }
 
 /// The speed schedule does not latch: after a run-down from 30 Hz it gives the same steady
-/// state at 8 Hz as from rest, because its input is the speed, not the response it shapes.
+/// state at 7 Hz (on its full-current plateau) as from rest, because its input is the speed,
+/// not the response it shapes.
 #[test]
 fn a_speed_schedule_has_one_state_per_speed() {
     let mut cfg = RigConfig::default();
@@ -195,7 +198,7 @@ fn a_speed_schedule_has_one_state_per_speed() {
     cfg.simulation.window_s = [3.0, 4.0];
     let c = ControllerConfig::Scheduled(ScheduledConfig::speed_default());
     let sim = Simulator::new(&cfg).with_controller(&c);
-    let rest = sim.scenario(8.0);
+    let rest = sim.scenario(7.0);
     let mut ex = rest.excitation;
     ex.omega0 = 2.0 * std::f64::consts::PI * 30.0;
     ex.ramp_s = 2.0;
@@ -306,10 +309,10 @@ fn bad_car_settings_are_exit_2_naming_the_key() {
             "",
             "simulation.control_rate_hz",
         ),
-        ("", "", "hysteresis = 0.0\n", "base.hysteresis"),
+        ("", "", "hysteresis = 0.1\n", "base.hysteresis"),
         (
-            "ramp_s = 2.0\n\n[[ramps]]",
-            "ramp_s = 2.0\nto_hz = -5.0\n\n[[ramps]]",
+            "name = \"run-down\"\n",
+            "name = \"run-down\"\nto_hz = -5.0\n",
             "",
             "ramps[0].to_hz",
         ),
@@ -327,7 +330,9 @@ fn bad_car_settings_are_exit_2_naming_the_key() {
             &format!("{:?}", op.display().to_string()),
         );
         if !hyst.is_empty() {
-            c = c.replacen(hyst, "hysteresis = 50.0\n", 1);
+            let edited = c.replacen(hyst, "hysteresis = 50.0\n", 1);
+            assert_ne!(edited, c, "case {k} edits the config");
+            c = edited;
         }
         let cp = t.path().join(format!("c{k}.toml"));
         std::fs::write(&cp, c).unwrap();
@@ -346,7 +351,8 @@ fn golden(name: &str) -> mrtune::objective::run::GainSet {
 }
 
 /// Every golden gain set is converged in the time step: J moves by at most 1e-3 (relative)
-/// when dt halves, as `verify --dt-check` reports it.
+/// when dt halves, as `verify --dt-check` reports it. The Pareto front is left out: 6 of its
+/// 40 members move by up to 5.8e-3 (docs/limitations.md).
 #[test]
 fn every_golden_set_is_converged_in_the_time_step() {
     let dir = root().join("results/golden");
@@ -392,7 +398,6 @@ fn the_speed_schedule_holds_up_in_a_car() {
     assert!(o.sensors.is_some() && o.jitter.is_some() && !o.ramps.is_empty());
     assert!(o.simulation.unwrap().control_rate_hz.is_some());
     let cfg = RobustnessConfig {
-        sweep_points: 12,
         velocity_offset_m_s: 0.0,
         acceleration_offset_m_s2: 0.0,
         ..o.robustness.unwrap_or_default()
