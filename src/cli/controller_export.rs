@@ -285,14 +285,27 @@ typedef struct {
     double e_prev;
     double env;      /* envelopes of |z̈| and |ż| (fuzzy PID with envelope inputs) */
     double env2;
+    double wash_in;  /* the acceleration washout's previous input and output */
+    double wash_out;
 } mrtune_outer_state;
 
+/* The integrator (leak = 1/τ_leak, 0 = none; clamped to ±limit, INFINITY = none) and the
+ * filtered derivative. */
 static inline double mrtune_advance(mrtune_outer_state *st, double e, double dt, double tau_d,
-                                    double leak) {
+                                    double leak, double limit) {
     st->integral += e * dt - leak * st->integral * dt;
+    st->integral = fmin(limit, fmax(-limit, st->integral));
     st->deriv += dt / (tau_d + dt) * ((e - st->e_prev) / dt - st->deriv);
     st->e_prev = e;
     return st->deriv;
+}
+
+/* The washout (first-order high-pass) of the acceleration input, time constant tau [s]. */
+static inline double mrtune_wash(mrtune_outer_state *st, double acc, double dt, double tau) {
+    double a = tau / (tau + dt);
+    st->wash_out = a * (st->wash_out + acc - st->wash_in);
+    st->wash_in = acc;
+    return st->wash_out;
 }
 "#;
 
@@ -328,6 +341,26 @@ static inline void mrtune_schedule(double acc, double vel, double *kp, double *k
 }
 "#;
 
+/// The C expressions of an integrating law's leak and clamp arguments, and its washout
+/// statement (empty without one), from the controller's optional settings.
+fn c_integrator(
+    leak: Option<f64>,
+    limit: Option<f64>,
+    washout: Option<f64>,
+) -> (String, String, String) {
+    (
+        leak.map_or("0.0".to_string(), |_| {
+            "1.0 / MRTUNE_CTRL_INTEGRATOR_LEAK_S".into()
+        }),
+        limit.map_or("INFINITY".to_string(), |_| {
+            "MRTUNE_CTRL_INTEGRAL_LIMIT_M_S".into()
+        }),
+        washout.map_or(String::new(), |_| {
+            "    acc = mrtune_wash(st, acc, dt, MRTUNE_CTRL_INPUT_WASHOUT_S);\n".into()
+        }),
+    )
+}
+
 /// The reference functions for the outer loop of this controller family.
 fn c_reference(g: &GainSet) -> String {
     let mut s = String::from("\n/* ---- reference implementation (mrtune's control law) ---- */\n");
@@ -337,11 +370,13 @@ fn c_reference(g: &GainSet) -> String {
         ControllerConfig::Pid(p) => {
             s.push_str(C_STATE);
             s.push_str(outer_doc);
+            let (leak, limit, wash) = c_integrator(
+                p.integrator_leak_s,
+                p.integral_limit_m_s,
+                p.input_washout_s,
+            );
             s.push_str(&format!(
-                "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n    double e = -acc;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, {leak});\n    (void)vel;\n    return -(MRTUNE_CTRL_KP * e + MRTUNE_CTRL_KI * st->integral + MRTUNE_CTRL_KD * d);\n}}\n",
-                leak = p
-                    .integrator_leak_s
-                    .map_or("0.0".to_string(), |_| "1.0 / MRTUNE_CTRL_INTEGRATOR_LEAK_S".into())
+                "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n{wash}    double e = -acc;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, {leak}, {limit});\n    (void)vel;\n    return -(MRTUNE_CTRL_KP * e + MRTUNE_CTRL_KI * st->integral + MRTUNE_CTRL_KD * d);\n}}\n",
             ));
         }
         ControllerConfig::FuzzyPid(f) => {
@@ -353,8 +388,13 @@ fn c_reference(g: &GainSet) -> String {
             } else {
                 "    (void)dt;\n    mrtune_schedule(acc, vel, &kp, &ki);\n"
             };
+            let (leak, limit, wash) = c_integrator(
+                f.integrator_leak_s,
+                f.integral_limit_m_s,
+                f.input_washout_s,
+            );
             s.push_str(&format!(
-                "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n    double e = -acc, kp, ki;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, 0.0);\n{schedule}    return -(kp * e + ki * st->integral + MRTUNE_CTRL_KD * d);\n}}\n"
+                "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n{wash}    double e = -acc, kp, ki;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, {leak}, {limit});\n{schedule}    return -(kp * e + ki * st->integral + MRTUNE_CTRL_KD * d);\n}}\n"
             ));
         }
         other => s.push_str(&format!(
