@@ -448,3 +448,129 @@ fn the_speed_schedule_holds_up_in_a_car() {
         );
     }
 }
+
+/// The C export's reference law keeps the car settings: for a PID and a fuzzy PID with a leak,
+/// a clamp and a washout, `mrtune_outer` follows `Outer::step` over a biased, varying input
+/// sequence: bit for bit for the PID, to 1e-12 for the fuzzy PID (whose C rule sum runs in
+/// another order).
+#[test]
+fn the_c_reference_law_has_the_leak_clamp_and_washout() {
+    let Some(cc) = ["cc", "gcc", "clang"].into_iter().find(|c| {
+        std::process::Command::new(c)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    }) else {
+        eprintln!("no C compiler: skipped");
+        return;
+    };
+    let t = tempfile::tempdir().unwrap();
+    for name in ["pid.json", "fuzzy_pid.json"] {
+        let mut g: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(root().join("results/golden").join(name)).unwrap(),
+        )
+        .unwrap();
+        let c = &mut g["controller_config"];
+        c["integrator_leak_s"] = 0.3.into();
+        c["integral_limit_m_s"] = 0.004.into();
+        c["input_washout_s"] = 0.2.into();
+        let gp = t.path().join(name);
+        std::fs::write(&gp, serde_json::to_string(&g).unwrap()).unwrap();
+        let cfg: ControllerConfig = serde_json::from_value(g["controller_config"].clone()).unwrap();
+        let o = run(&["export", gp.to_str().unwrap(), "--format", "c"]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        std::fs::write(t.path().join("g.h"), &o.stdout).unwrap();
+        let prog = r#"#include <stdio.h>
+#include "g.h"
+int main(void) {
+    mrtune_outer_state st = {0};
+    int k;
+    for (k = 0; k < 3000; k++) {
+        double acc = 0.02 + 0.03 * (double)(k % 200 - 100), vel = 0.0004 * (double)(k % 150 - 75);
+        printf("%a\n", mrtune_outer(&st, acc, vel, 1e-3));
+    }
+    return 0;
+}"#;
+        let src = t.path().join("m.c");
+        std::fs::write(&src, prog).unwrap();
+        let exe = t.path().join("m");
+        let b = std::process::Command::new(cc)
+            .args(["-std=c99", "-O0", "-ffp-contract=off", "-o"])
+            .arg(&exe)
+            .arg(&src)
+            .arg("-lm")
+            .current_dir(t.path())
+            .output()
+            .unwrap();
+        assert!(b.status.success(), "{}", String::from_utf8_lossy(&b.stderr));
+        let out = std::process::Command::new(&exe).output().unwrap();
+        let c_lines: Vec<String> = String::from_utf8(out.stdout)
+            .unwrap()
+            .lines()
+            .map(String::from)
+            .collect();
+        let law = Outer::from_config(&cfg, 1.5);
+        let mut st = mrtune::control::OuterState::default();
+        let mut clamped = false;
+        for (k, line) in c_lines.iter().enumerate() {
+            // a triangle-ish wave in plain arithmetic, so C and Rust see the same bits
+            let acc = 0.02 + 0.03 * ((k % 200) as f64 - 100.0);
+            let vel = 0.0004 * ((k % 150) as f64 - 75.0);
+            let s = mrtune::control::Signals {
+                acc,
+                vel,
+                disp: 0.0,
+                stiffness: 0.0,
+                speed_hz: 0.0,
+            };
+            let mrtune::control::Command::Force(f) = law.step(&mut st, &s, 1e-3) else {
+                unreachable!("a PID asks for a force")
+            };
+            clamped |= st.integral.abs() == 0.004;
+            let c = f64::from_str_radix_hex(line);
+            if name == "pid.json" {
+                assert_eq!(
+                    c.to_bits(),
+                    f.to_bits(),
+                    "{name} step {k}: C {line}, mrtune {f}"
+                );
+            } else {
+                // the C Sugeno sum runs in another order (the export's documented 1e-15 level)
+                let tol = 1e-12 * f.abs().max(1.0);
+                assert!((c - f).abs() <= tol, "{name} step {k}: C {c}, mrtune {f}");
+            }
+        }
+        assert_eq!(c_lines.len(), 3000);
+        assert!(clamped, "{name}: the clamp was reached");
+    }
+}
+
+/// `%a` output of C's printf back to an f64.
+trait HexFloat {
+    fn from_str_radix_hex(s: &str) -> f64;
+}
+
+impl HexFloat for f64 {
+    fn from_str_radix_hex(s: &str) -> f64 {
+        let (neg, s) = s.strip_prefix('-').map_or((false, s), |r| (true, r));
+        let v = if s == "0x0p+0" {
+            0.0
+        } else {
+            let s = s.strip_prefix("0x").expect("hex float");
+            let (mant, exp) = s.split_once('p').expect("exponent");
+            let (int, frac) = mant.split_once('.').unwrap_or((mant, ""));
+            let mut m = u64::from_str_radix(int, 16).unwrap() as f64;
+            let mut scale = 1.0 / 16.0;
+            for ch in frac.chars() {
+                m += ch.to_digit(16).unwrap() as f64 * scale;
+                scale /= 16.0;
+            }
+            m * libm::pow(2.0, exp.parse::<f64>().unwrap())
+        };
+        if neg {
+            -v
+        } else {
+            v
+        }
+    }
+}
