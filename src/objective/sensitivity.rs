@@ -148,7 +148,6 @@ pub fn bound_probes(problem: &TuningProblem, genome: &[f64]) -> Vec<BoundProbe> 
     use crate::ga::GeneKind;
     let genes = problem.genes();
     let i_max = problem.evaluator.i_max;
-    let cost = problem.score(genome).cost;
     let mut jobs = Vec::new();
     for (j, g) in genes.genes.iter().enumerate() {
         let GeneKind::Real { lo, hi, scale } = g.kind else {
@@ -185,6 +184,10 @@ pub fn bound_probes(problem: &TuningProblem, genome: &[f64]) -> Vec<BoundProbe> 
             jobs.push((j, side, x, g2));
         }
     }
+    if jobs.is_empty() {
+        return Vec::new();
+    }
+    let cost = problem.score(genome).cost;
     let scored: Vec<(usize, f64, f64, Result<f64, String>)> = jobs
         .into_par_iter()
         .map(|(j, side, x, g2)| {
