@@ -571,10 +571,11 @@ impl Evaluator {
             let r = objective.rig_of(rig, v)?;
             let sim = Simulator::new(&r);
             let passive = sim.passive();
-            for pt in &points {
+            // the grid comes first, in order, so a grid point's index is its position
+            for (i, pt) in points.iter().enumerate() {
                 let f = pt.frequency_hz * v.speed_scale;
                 let key = if pt.kind.is_empty() {
-                    "frequencies_hz".to_string()
+                    format!("frequencies_hz[{i}]")
                 } else {
                     format!("{} frequency {f} Hz", pt.kind)
                 };
