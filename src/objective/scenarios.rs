@@ -13,7 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::ConfigError;
+use crate::config::{non_negative, ConfigError};
 
 /// A speed ramp: the engine starts at `from_hz` and moves linearly to each scored frequency
 /// (or to `to_hz`) over `ramp_s`, then holds.
@@ -94,14 +94,7 @@ impl Ramp {
         if let Some(t) = self.to_hz {
             pos("to_hz", t)?;
         }
-        if !(self.weight.is_finite() && self.weight >= 0.0) {
-            return Err(ConfigError::range(
-                format!("{key}.weight"),
-                self.weight,
-                "must be finite and >= 0",
-            ));
-        }
-        Ok(())
+        non_negative(&format!("{key}.weight"), self.weight)
     }
 }
 
@@ -114,14 +107,7 @@ impl Jitter {
                 "must be in [1, 64] (each draw is one more simulation per candidate)",
             ));
         }
-        if !(self.weight.is_finite() && self.weight >= 0.0) {
-            return Err(ConfigError::range(
-                format!("{key}.weight"),
-                self.weight,
-                "must be finite and >= 0",
-            ));
-        }
-        Ok(())
+        non_negative(&format!("{key}.weight"), self.weight)
     }
 
     /// The cell of grid point `k` in log frequency: between the geometric midpoints to its
