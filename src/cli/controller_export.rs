@@ -8,8 +8,13 @@
 
 use serde_json::Value;
 
-use mrtune::config::{ControllerConfig, FuzzyInputs, FuzzyPidConfig};
+use mrtune::config::{
+    BalanceMode, ControllerConfig, EnvelopeSignal, FuzzyInputs, FuzzyPidConfig, ScheduleKind,
+    SkyhookMode,
+};
 use mrtune::objective::run::GainSet;
+use mrtune::sim::sensing::ControlClock;
+use mrtune::sim::Simulator;
 
 /// One exported value.
 #[derive(Debug, Clone, PartialEq)]
@@ -122,6 +127,11 @@ pub fn controller_leaves(g: &GainSet) -> Vec<(String, Leaf)> {
             ctrl.push(("envelope_tau_s".into(), Leaf::Num(f.envelope_tau_s)));
         }
     }
+    if let ControllerConfig::Scheduled(c) = &g.controller_config {
+        if v.get("hysteresis").is_none() {
+            ctrl.push(("hysteresis".into(), Leaf::Num(c.hysteresis)));
+        }
+    }
     out.extend(ctrl.into_iter().map(|(k, l)| (format!("ctrl_{k}"), l)));
     out.push((
         "force_kp_a_per_n".into(),
@@ -131,18 +141,57 @@ pub fn controller_leaves(g: &GainSet) -> Vec<(String, Leaf)> {
         "force_ki_a_per_n_s".into(),
         Leaf::Num(g.force_tracking.ki_a_per_n_s),
     ));
-    let s = &g.rig.simulation;
+    // the rig the controller was tuned on: the objective's step, sampling and driver
+    let rig = g.tuned_rig();
+    let s = &rig.simulation;
     out.push((
         "control_period_s".into(),
-        Leaf::Num(s.dt_s * s.control_every_steps.max(1) as f64),
+        Leaf::Num(ControlClock::new(s).period()),
     ));
     out.push(("integration_step_s".into(), Leaf::Num(s.dt_s)));
-    out.push(("i_max_a".into(), Leaf::Num(g.rig.damper.i_max_a)));
+    out.push(("i_max_a".into(), Leaf::Num(rig.damper.i_max_a)));
     out.push((
         "coil_lag_per_s".into(),
-        Leaf::Num(g.rig.damper.coil_lag_per_s),
+        Leaf::Num(rig.damper.coil_lag_per_s),
+    ));
+    out.push((
+        "slew_limit_a_per_s".into(),
+        Leaf::Num(rig.damper.slew_limit_a_per_s.unwrap_or(f64::INFINITY)),
     ));
     out
+}
+
+/// Where the dampers sit and what each works against, from the tuned rig: name, position
+/// (x, y) on the body \[m\], the stiffness its balance law uses \[N/m\], and whether its
+/// controller reads the body's signals instead of its own mount's.
+pub struct DamperSite {
+    pub name: String,
+    pub x: f64,
+    pub y: f64,
+    pub stiffness: f64,
+    pub reads_body: bool,
+}
+
+/// The dampers of a gain set's tuned rig, named by mount where there is one per mount.
+pub fn damper_sites(g: &GainSet) -> Vec<DamperSite> {
+    let rig = g.tuned_rig();
+    let sim = Simulator::new(&rig);
+    let per_mount = sim.dampers() == rig.plant.mounts.len();
+    sim.sites
+        .iter()
+        .enumerate()
+        .map(|(d, s)| DamperSite {
+            name: if per_mount {
+                rig.plant.mounts[d].name.clone()
+            } else {
+                format!("damper{d}")
+            },
+            x: s.x,
+            y: s.y,
+            stiffness: s.stiffness,
+            reads_body: s.body_feedback,
+        })
+        .collect()
 }
 
 /// The unit a field's name ends in, as a Simulink unit string ("" when unknown).
@@ -245,6 +294,7 @@ pub fn c_header(g: &GainSet, provenance: &str) -> String {
             }
         }
     }
+    s.push_str(&c_dampers(g));
     s.push_str(&c_reference(g));
     s.push_str("\n#endif /* MRTUNE_GAINS_H */\n");
     s
@@ -361,26 +411,167 @@ fn c_integrator(
     )
 }
 
-/// The reference functions for the outer loop of this controller family.
+/// The dampers' geometry: every per-damper constant a law needs (the balance law's stiffness)
+/// and what a caller needs to form each damper's signals from the body's.
+fn c_dampers(g: &GainSet) -> String {
+    let sites = damper_sites(g);
+    let n = sites.len().max(1);
+    let list = |f: &dyn Fn(&DamperSite) -> String| {
+        if sites.is_empty() {
+            "0".to_string()
+        } else {
+            sites.iter().map(f).collect::<Vec<_>>().join(", ")
+        }
+    };
+    format!(
+        "\n/* the dampers, in mrtune's order: damper d sits at (x, y) on the body, where its mount's\n * displacement is z_d = z + x*theta + y*phi (likewise its velocity and acceleration) */\n#define MRTUNE_DAMPERS {}\nstatic const char *const MRTUNE_DAMPER_NAMES[{n}] = {{{}}};\nstatic const double MRTUNE_DAMPER_X_M[{n}] = {{{}}};  /* [m] */\nstatic const double MRTUNE_DAMPER_Y_M[{n}] = {{{}}};  /* [m] */\n/* the stiffness each damper works against (its mount's; all mounts' for a single damper) */\nstatic const double MRTUNE_DAMPER_STIFFNESS_N_PER_M[{n}] = {{{}}};  /* [N/m] */\n/* 1: the damper's controller reads the body's z, z', z'' instead of its own mount's */\nstatic const int MRTUNE_DAMPER_READS_BODY[{n}] = {{{}}};\n",
+        sites.len(),
+        list(&|s| format!("\"{}\"", s.name.replace(['"', '\\'], "_"))),
+        list(&|s| num(s.x)),
+        list(&|s| num(s.y)),
+        list(&|s| num(s.stiffness)),
+        list(&|s| (s.reads_body as i32).to_string()),
+    )
+}
+
+const C_INPUTS: &str = r#"
+/* What the law of one damper reads at a control sample (the sensors' output): the mount's
+ * acceleration [m/s^2] (held from the previous integration step), velocity [m/s] and
+ * displacement [m], the measured damper force [N] and the engine speed [Hz]. A law that does not
+ * need a signal ignores it. */
+typedef struct {
+    double acc;
+    double vel;
+    double disp;
+    double force;
+    double speed_hz;
+} mrtune_inputs;
+"#;
+
+const C_CONTROL: &str = r#"
+/* The whole state of one damper's controller; zero-initialise it. */
+typedef struct {
+    mrtune_outer_state outer;
+    double pi_integral; /* the force PI's integrator */
+} mrtune_damper_state;
+
+/* The complete law of damper d for one control period dt = MRTUNE_CONTROL_PERIOD_S: the
+ * outer loop, then the force PI where the outer loop asks for a force. Returns the coil-current
+ * command [A] in [0, I_max]; *f_des gets the damper force asked for [N] (NAN where the law
+ * commands a current directly). The force PI reads the damper's velocity as in->vel. */
+static inline double mrtune_control(mrtune_damper_state *st, int d, const mrtune_inputs *in,
+                                    double dt, double *f_des) {
+    double y;
+    if (mrtune_law(&st->outer, d, in, dt, &y)) {
+        *f_des = y;
+        return mrtune_force_pi(&st->pi_integral, y, in->force, in->vel, dt);
+    }
+    *f_des = NAN;
+    return fmin(MRTUNE_I_MAX_A, fmax(0.0, y));
+}
+
+/* The plant side, for a simulation: once per integration step h = MRTUNE_INTEGRATION_STEP_S
+ * the driver slews towards the command by at most MRTUNE_SLEW_LIMIT_A_PER_S*h (INFINITY = no
+ * limit), then the coil follows the driver with a first-order lag,
+ * I += min(MRTUNE_COIL_LAG_PER_S*h, 1)*(target - I) (0 = no lag). Start both at 0. Returns I. */
+static inline double mrtune_coil(double *driver, double *current, double i_cmd, double h) {
+    double target = i_cmd;
+    if (isfinite(MRTUNE_SLEW_LIMIT_A_PER_S)) {
+        double step = MRTUNE_SLEW_LIMIT_A_PER_S * h;
+        *driver += fmin(step, fmax(-step, i_cmd - *driver));
+        target = *driver;
+    }
+    if (MRTUNE_COIL_LAG_PER_S > 0.0) {
+        *current += fmin(MRTUNE_COIL_LAG_PER_S * h, 1.0) * (target - *current);
+    } else {
+        *current = target;
+    }
+    return *current;
+}
+"#;
+
+const C_SCHEDULE: &str = r#"
+/* The schedule y(p): linear between the breakpoints, held beyond the ends; equal neighbouring
+ * breakpoints make a step (the right value holds at the breakpoint). */
+static inline double mrtune_schedule_value(double p) {
+    enum { N = sizeof MRTUNE_CTRL_BREAKPOINTS / sizeof(double) };
+    const double *b = MRTUNE_CTRL_BREAKPOINTS, *y = MRTUNE_CTRL_VALUES;
+    int k;
+    if (p <= b[0]) return y[0];
+    for (k = 0; k < N - 1; k++)
+        if (p < b[k + 1]) return y[k] + (y[k + 1] - y[k]) * ((p - b[k]) / (b[k + 1] - b[k]));
+    return y[N - 1];
+}
+"#;
+
+/// The C body (statements) of `mrtune_law` for this controller family: returns 1 with `*y` a
+/// damper force, or 0 with `*y` a coil current.
+fn c_law_body(g: &GainSet) -> String {
+    match &g.controller_config {
+        ControllerConfig::Passive | ControllerConfig::PassiveOff => {
+            "    (void)st; (void)d; (void)in; (void)dt;\n    *y = 0.0;\n    return 0;\n".into()
+        }
+        ControllerConfig::PassiveOn => {
+            "    (void)st; (void)d; (void)in; (void)dt;\n    *y = MRTUNE_I_MAX_A;\n    return 0;\n"
+                .into()
+        }
+        ControllerConfig::Constant { .. } => {
+            "    (void)st; (void)d; (void)in; (void)dt;\n    *y = fmin(MRTUNE_CTRL_CURRENT_A, MRTUNE_I_MAX_A);\n    return 0;\n".into()
+        }
+        ControllerConfig::Pid(_) | ControllerConfig::FuzzyPid(_) => {
+            "    (void)d;\n    *y = mrtune_outer(st, in->acc, in->vel, dt);\n    return 1;\n".into()
+        }
+        ControllerConfig::Skyhook(k) => match k.mode {
+            SkyhookMode::OnOff => "    (void)st; (void)d; (void)dt;\n    /* v_abs*v_rel > 0 with v_abs = v_rel on a rigid base */\n    *y = in->vel * in->vel > 0.0 ? MRTUNE_I_MAX_A : 0.0;\n    return 0;\n".into(),
+            SkyhookMode::Continuous => "    (void)st; (void)d; (void)dt;\n    *y = MRTUNE_CTRL_C_SKY_N_S_PER_M * in->vel;\n    return 1;\n".into(),
+        },
+        ControllerConfig::Balance(b) => match b.mode {
+            BalanceMode::OnOff => "    (void)st; (void)d; (void)dt;\n    /* the damper works only while z*z' < 0 */\n    *y = in->disp * in->vel < 0.0 ? MRTUNE_I_MAX_A : 0.0;\n    return 0;\n".into(),
+            BalanceMode::Continuous => "    (void)st; (void)dt;\n    /* while z*z' < 0 the damper cancels the fraction g of its mount's spring force */\n    *y = in->disp * in->vel < 0.0\n             ? -MRTUNE_CTRL_GAIN * MRTUNE_DAMPER_STIFFNESS_N_PER_M[d] * in->disp\n             : 0.0;\n    return 1;\n".into(),
+        },
+        ControllerConfig::Scheduled(c) => {
+            let u = match c.input {
+                EnvelopeSignal::Accel => "fabs(in->acc)",
+                EnvelopeSignal::Velocity => "fabs(in->vel)",
+                EnvelopeSignal::Displacement => "fabs(in->disp)",
+                EnvelopeSignal::Speed => "fabs(in->speed_hz)",
+            };
+            let play = if c.hysteresis > 0.0 {
+                "    /* the play operator of the hysteresis band h: p follows e within +-h/2 */\n    {\n        double h = 0.5 * MRTUNE_CTRL_HYSTERESIS;\n        st->env2 = fmin(fmax(st->env2, st->env - h), st->env + h);\n        p = st->env2;\n    }\n"
+            } else {
+                "    p = st->env;\n"
+            };
+            let out = match c.output {
+                ScheduleKind::Current => "    *y = mrtune_schedule_value(p);\n    return 0;\n",
+                ScheduleKind::Skyhook => {
+                    "    /* a skyhook coefficient [N*s/m] */\n    *y = mrtune_schedule_value(p) * in->vel;\n    return 1;\n"
+                }
+            };
+            format!(
+                "    double p;\n    (void)d;\n    /* the envelope e of the input, an explicit Euler step from e = 0 */\n    st->env += fmin(dt / MRTUNE_CTRL_ENVELOPE_TAU_S, 1.0) * ({u} - st->env);\n{play}{out}"
+            )
+        }
+    }
+}
+
+/// The reference functions for this controller family: the force PI, the outer loop, the
+/// complete law of one damper (`mrtune_control`) and the coil, for the plant side.
 fn c_reference(g: &GainSet) -> String {
     let mut s = String::from("\n/* ---- reference implementation (mrtune's control law) ---- */\n");
     s.push_str(C_FORCE_PI);
+    s.push_str(C_STATE);
+    s.push_str(C_INPUTS);
     let outer_doc = "\n/* Outer loop, once per control period dt for each damper: acc and vel are the mount's\n * acceleration [m/s²] (held from the previous integration step) and velocity [m/s]. Returns\n * the damper force to track, F_mr,d [N], for mrtune_force_pi. The damper resists: the body\n * feels −F_mr. */\n";
     match &g.controller_config {
         ControllerConfig::Pid(p) => {
-            s.push_str(C_STATE);
             s.push_str(outer_doc);
-            let (leak, limit, wash) = c_integrator(
-                p.integrator_leak_s,
-                p.integral_limit_m_s,
-                p.input_washout_s,
-            );
+            let (leak, limit, wash) =
+                c_integrator(p.integrator_leak_s, p.integral_limit_m_s, p.input_washout_s);
             s.push_str(&format!(
                 "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n{wash}    double e = -acc;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, {leak}, {limit});\n    (void)vel;\n    return -(MRTUNE_CTRL_KP * e + MRTUNE_CTRL_KI * st->integral + MRTUNE_CTRL_KD * d);\n}}\n",
             ));
         }
         ControllerConfig::FuzzyPid(f) => {
-            s.push_str(C_STATE);
             s.push_str(C_FUZZY);
             s.push_str(outer_doc);
             let schedule = if f.inputs == FuzzyInputs::Envelope {
@@ -388,21 +579,21 @@ fn c_reference(g: &GainSet) -> String {
             } else {
                 "    (void)dt;\n    mrtune_schedule(acc, vel, &kp, &ki);\n"
             };
-            let (leak, limit, wash) = c_integrator(
-                f.integrator_leak_s,
-                f.integral_limit_m_s,
-                f.input_washout_s,
-            );
+            let (leak, limit, wash) =
+                c_integrator(f.integrator_leak_s, f.integral_limit_m_s, f.input_washout_s);
             s.push_str(&format!(
                 "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n{wash}    double e = -acc, kp, ki;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, {leak}, {limit});\n{schedule}    return -(kp * e + ki * st->integral + MRTUNE_CTRL_KD * d);\n}}\n"
             ));
         }
-        other => s.push_str(&format!(
-            "\n/* The outer loop of `{}` is not written out here: see spec §4.6 and\n * src/control/ for its law; every value it needs is above. */\n",
-            other.name()
-        )),
+        ControllerConfig::Scheduled(_) => s.push_str(C_SCHEDULE),
+        _ => {}
     }
-    s.push_str("\n/* The plant side, for a simulation: the coil follows the command with a first-order lag,\n * I += min(MRTUNE_COIL_LAG_PER_S·h, 1)·(I_cmd − I) every integration step h\n * (MRTUNE_INTEGRATION_STEP_S); 0 = no lag. */\n");
+    s.push_str(&format!(
+        "\n/* The outer loop of damper d (the `{}` law) for one control period dt: returns 1 and sets\n * *y to the damper force to track, F_mr,d [N], or returns 0 and sets *y to a coil current [A]. */\nstatic inline int mrtune_law(mrtune_outer_state *st, int d, const mrtune_inputs *in, double dt,\n                             double *y) {{\n{}}}\n",
+        g.controller_config.name(),
+        c_law_body(g)
+    ));
+    s.push_str(C_CONTROL);
     s
 }
 
@@ -456,6 +647,9 @@ pub fn matlab_script(g: &GainSet, provenance: &str) -> String {
     }
     let leaves = controller_leaves(g);
     s.push_str("% the whole controller, the force loop, the control period and the coil range\n");
+    if matches!(g.controller_config, ControllerConfig::FuzzyPid(_)) {
+        s.push_str("% rule tables (kp_rule_gain, ki_rule_gain): row j = acceleration set j (centre\n% accel_breakpoints(j)), column k = velocity set k (centre vel_breakpoints(k))\n");
+    }
     for (k, leaf) in &leaves {
         let u = unit_of(k);
         let field = match k.strip_prefix("ctrl_") {
@@ -473,6 +667,16 @@ pub fn matlab_script(g: &GainSet, provenance: &str) -> String {
             }
         ));
     }
+    let sites = damper_sites(g);
+    s.push_str("% the dampers in mrtune's order: damper d at (x, y) on the body, where its mount's\n% displacement is z + x*theta + y*phi; the stiffness it works against\n");
+    s.push_str(&format!(
+        "gains.dampers.names = {{{}}};\ngains.dampers.x_m = [{}];  % [m]\ngains.dampers.y_m = [{}];  % [m]\ngains.dampers.stiffness_n_per_m = [{}];  % [N/m]\ngains.dampers.reads_body = [{}];\n",
+        sites.iter().map(|d| format!("'{}'", d.name.replace('\'', "''"))).collect::<Vec<_>>().join(", "),
+        sites.iter().map(|d| m_num(d.x)).collect::<Vec<_>>().join(", "),
+        sites.iter().map(|d| m_num(d.y)).collect::<Vec<_>>().join(", "),
+        sites.iter().map(|d| m_num(d.stiffness)).collect::<Vec<_>>().join(", "),
+        sites.iter().map(|d| if d.reads_body { "true" } else { "false" }).collect::<Vec<_>>().join(", "),
+    ));
     s.push_str("if exist('Simulink.Parameter', 'class') == 8\n");
     let tuned: std::collections::BTreeSet<String> = g
         .parameters
@@ -542,14 +746,17 @@ pub fn fis(g: &GainSet) -> Result<String, String> {
         let n = c.len();
         let mut t = format!("[Input{k}]\nName='{name}'\nRange=[-1 1]\nNumMFs={n}\n");
         for j in 0..n {
+            // the outer sets saturate: shoulders from −3 to −2 and from 2 to 3 lie outside
+            // the clipped input range [−1, 1], and keep a < b and c < d as the Fuzzy Logic
+            // Toolbox and Octave's toolkit require of a trapmf
             let mf = if j == 0 {
                 format!(
-                    "'trapmf',[-2 -2 {} {}]",
+                    "'trapmf',[-3 -2 {} {}]",
                     m_num(c[0]),
                     m_num(c[1.min(n - 1)])
                 )
             } else if j == n - 1 {
-                format!("'trapmf',[{} {} 2 2]", m_num(c[n - 2]), m_num(c[n - 1]))
+                format!("'trapmf',[{} {} 2 3]", m_num(c[n - 2]), m_num(c[n - 1]))
             } else {
                 format!(
                     "'trimf',[{} {} {}]",

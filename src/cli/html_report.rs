@@ -66,15 +66,15 @@ pub fn tornado_svg(sens: &Sensitivity) -> Result<String> {
         .max(1e-12)
         * 1.1;
     let n = genes.len().max(1);
-    let height = (60 + 28 * n) as u32;
+    let height = (110 + 46 * n) as u32;
     let mut out = String::new();
     {
         let root = SVGBackend::with_string(&mut out, (820, height)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
         let mut chart = ChartBuilder::on(&root)
-            .margin(10)
-            .x_label_area_size(36)
-            .y_label_area_size(150)
+            .margin(14)
+            .x_label_area_size(56)
+            .y_label_area_size(190)
             .build_cartesian_2d(-lim..lim, 0.0..n as f64)
             .map_err(|e| anyhow!("{e}"))?;
         let names = genes.clone();
@@ -91,7 +91,8 @@ pub fn tornado_svg(sens: &Sensitivity) -> Result<String> {
                 }
             })
             .x_desc("ΔJ against the tuned genome (bars ±10 % of the range, dots ±1 %)")
-            .label_style(("sans-serif", 13))
+            .label_style(("sans-serif", 18))
+            .axis_desc_style(("sans-serif", 18))
             .draw()
             .map_err(|e| anyhow!("{e}"))?;
         for (k, g) in genes.iter().enumerate() {
@@ -149,11 +150,13 @@ pub fn beaten_by(tuned: f64, baselines: &[(String, Score)]) -> Vec<&(String, Sco
 /// Renders the page.
 pub fn render(r: &ReportInput) -> Result<String> {
     let b = r.best;
+    // the run's own folder, not a moving link such as results/latest
+    let dir = std::fs::canonicalize(r.dir).unwrap_or_else(|_| r.dir.to_path_buf());
     let mut h = String::new();
     let title = format!("mrtune: {} on {}", b.controller.label(), b.objective.name);
     writeln!(
         h,
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}}\ntable{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}\nth{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}\ntr.tuned td{{font-weight:bold;background:#eef6ee}}.warn{{color:#a40}}\nsvg{{max-width:100%;height:auto}}figure{{margin:1em 0}}\n</style>\n</head>\n<body>",
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\n<title>{}</title>\n<style>\nbody{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222;overflow-wrap:anywhere}}\ntable{{border-collapse:collapse;margin:1em 0;display:block;max-width:100%;overflow-x:auto}}\ncode{{overflow-wrap:anywhere}}.key{{display:inline-block;width:1em;height:1em;vertical-align:middle;margin:0 .3em 0 1em}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}\nth{{background:#f0f0f0}}td:first-child,th:first-child{{text-align:left}}\ntr.tuned td{{font-weight:bold;background:#eef6ee}}.warn{{color:#a40}}\nsvg{{max-width:100%;height:auto}}figure{{margin:1em 0}}\n</style>\n</head>\n<body>",
         esc(&title)
     )?;
     writeln!(
@@ -174,7 +177,7 @@ pub fn render(r: &ReportInput) -> Result<String> {
         f(r.base_cost, 6),
         esc(&b.mrtune_version),
         esc(&b.config_hash),
-        esc(&r.dir.join("best.json").display().to_string())
+        esc(&dir.join("best.json").display().to_string())
     )?;
     // genes
     h.push_str("<section id=\"gains\">\n<h2>Tuned gains</h2>\n<table>\n<tr><th>parameter</th><th>value</th><th>unit</th><th>tuned</th><th>range</th><th>on a bound</th></tr>\n");
@@ -255,7 +258,7 @@ pub fn render(r: &ReportInput) -> Result<String> {
     if let Some(s) = r.sensitivity {
         h.push_str("<section id=\"sensitivity\">\n<h2>Sensitivity</h2>\n<p>Each tuned gene moved by ±1 % and ±10 % of its range (clamped to the bounds), the others held: the change in J and in the scenario-mean metrics (percentage points).</p>\n<figure>\n");
         h.push_str(&tornado_svg(s)?);
-        h.push_str("\n</figure>\n<table>\n<tr><th>gene</th><th>step</th><th>value</th><th>ΔJ</th><th>Δ RMS z̈ ↓%</th><th>Δ RMS θ̈ ↓%</th><th>Δ RMS φ̈ ↓%</th><th>Δ RMS F_T ↓%</th><th>Δ mean I [A]</th></tr>\n");
+        h.push_str("\n<figcaption>The change in J when one tuned gene moves, the others held:<span class=\"key\" style=\"background:#466ec8\"></span>−10 % of its range<span class=\"key\" style=\"background:#dc6e32\"></span>+10 %<span class=\"key\" style=\"background:#000;border-radius:50%;width:.6em;height:.6em\"></span>±1 %. Right of 0 is worse.</figcaption>\n</figure>\n<table>\n<tr><th>gene</th><th>step</th><th>value</th><th>ΔJ</th><th>Δ RMS z̈ ↓%</th><th>Δ RMS θ̈ ↓%</th><th>Δ RMS φ̈ ↓%</th><th>Δ RMS F_T ↓%</th><th>Δ mean I [A]</th></tr>\n");
         let n = &s.nominal;
         for row in &s.rows {
             let m = &row.metrics;
@@ -283,7 +286,12 @@ pub fn render(r: &ReportInput) -> Result<String> {
             .map(|e| e.file_name().to_string_lossy().into_owned())
             .filter(|n| n.ends_with(".svg"))
             .collect();
-        names.sort_by_key(|n| (plot_rank(n), n.clone()));
+        names.sort_by(|a, b| {
+            (plot_rank(a), first_number(a))
+                .partial_cmp(&(plot_rank(b), first_number(b)))
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then_with(|| a.cmp(b))
+        });
         for n in names {
             if let Ok(t) = std::fs::read_to_string(r.dir.join(&n)) {
                 svgs.push((n, strip_xml_header(&t)));
@@ -297,14 +305,49 @@ pub fn render(r: &ReportInput) -> Result<String> {
     for (n, t) in &svgs {
         writeln!(
             h,
-            "<figure id=\"{}\">\n{}\n<figcaption>{}</figcaption>\n</figure>",
+            "<figure id=\"{}\">\n{}\n<figcaption>{} (<code>{}</code>)</figcaption>\n</figure>",
             esc(n),
             t,
+            esc(&caption(n)),
             esc(n)
         )?;
     }
     h.push_str("</section>\n</body>\n</html>\n");
     Ok(h)
+}
+
+/// What a figure of the results folder shows, from its file name.
+pub fn caption(name: &str) -> String {
+    let stem = name.rsplit_once('.').map_or(name, |(s, _)| s);
+    if stem.starts_with("convergence") {
+        "Convergence: the best J so far and the generation's mean, against generation".into()
+    } else if stem.starts_with("reductions") {
+        "RMS and peak acceleration reductions against the passive mount, per scenario and degree of freedom".into()
+    } else if stem.starts_with("sweep") {
+        "Frequency sweep: RMS acceleration and transmitted force relative to the passive mount, for the tuned controller and the constant currents".into()
+    } else if let Some(label) = stem.strip_prefix("time_") {
+        format!(
+            "Time history at {}: bounce, pitch and roll acceleration, mean coil current and transmitted force over the last 0.4 s of the metric window, passive mount against the tuned controller",
+            label.replace('_', " ").trim()
+        )
+    } else {
+        stem.replace('_', " ")
+    }
+}
+
+/// The first number in a file name (the scenario's frequency of `time_10_Hz.svg`), so that
+/// 5 Hz comes before 10 Hz.
+fn first_number(name: &str) -> f64 {
+    let start = name.find(|c: char| c.is_ascii_digit());
+    start
+        .map(|i| {
+            let t: String = name[i..]
+                .chars()
+                .take_while(|c| c.is_ascii_digit() || *c == '.')
+                .collect();
+            t.trim_end_matches('.').parse().unwrap_or(f64::INFINITY)
+        })
+        .unwrap_or(f64::INFINITY)
 }
 
 fn plot_rank(name: &str) -> u8 {

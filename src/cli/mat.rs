@@ -1,6 +1,7 @@
 //! `simulate --mat FILE.mat`: the time series and metrics of every scenario as a MATLAB v7
 //! MAT-file, through matrw (pure Rust). One struct variable per scenario (`scenario_1`, …),
-//! plus `controller`, `frequencies_hz` and `mrtune_version`.
+//! plus `controller`, `frequencies_hz`, `mrtune_version` and `meta` (the dampers' and mounts'
+//! names and geometry, the integration step and the control period).
 
 use std::path::Path;
 
@@ -42,15 +43,89 @@ fn matrix(rows: &[Vec<f64>]) -> Result<MatVariable> {
     ))
 }
 
+/// A 1×n cell array of strings (None for no strings: matrw has no empty cell).
+fn names(v: &[String]) -> Option<MatVariable> {
+    (!v.is_empty()).then(|| {
+        MatVariable::from(
+            v.iter()
+                .map(|s| MatVariable::from(s.as_str()))
+                .collect::<Vec<_>>(),
+        )
+    })
+}
+
+/// The geometry and timing a reader needs beside the time series (the file's `meta`).
+pub struct Meta {
+    /// The dampers, in the columns' order: name, position (x, y) on the body \[m\] and the
+    /// stiffness each works against \[N/m\].
+    pub dampers: Vec<(String, f64, f64, f64)>,
+    /// The mounts: name, position (x, y) \[m\], stiffness \[N/m\] and damping [N·s/m].
+    pub mounts: Vec<(String, f64, f64, f64, f64)>,
+    pub integration_step_s: f64,
+    pub control_period_s: f64,
+}
+
+fn meta_struct(m: &Meta) -> Result<MatVariable> {
+    let mut s: IndexMap<String, MatVariable> = IndexMap::new();
+    let dn: Vec<String> = m.dampers.iter().map(|d| d.0.clone()).collect();
+    if let Some(n) = names(&dn) {
+        s.insert("damper_names".into(), n);
+    }
+    s.insert(
+        "damper_x_m".into(),
+        column(m.dampers.iter().map(|d| d.1).collect())?,
+    );
+    s.insert(
+        "damper_y_m".into(),
+        column(m.dampers.iter().map(|d| d.2).collect())?,
+    );
+    s.insert(
+        "damper_stiffness_n_per_m".into(),
+        column(m.dampers.iter().map(|d| d.3).collect())?,
+    );
+    let mn: Vec<String> = m.mounts.iter().map(|d| d.0.clone()).collect();
+    if let Some(n) = names(&mn) {
+        s.insert("mount_names".into(), n);
+    }
+    s.insert(
+        "mount_x_m".into(),
+        column(m.mounts.iter().map(|d| d.1).collect())?,
+    );
+    s.insert(
+        "mount_y_m".into(),
+        column(m.mounts.iter().map(|d| d.2).collect())?,
+    );
+    s.insert(
+        "mount_stiffness_n_per_m".into(),
+        column(m.mounts.iter().map(|d| d.3).collect())?,
+    );
+    s.insert(
+        "mount_damping_n_s_per_m".into(),
+        column(m.mounts.iter().map(|d| d.4).collect())?,
+    );
+    s.insert("integration_step_s".into(), scalar(m.integration_step_s)?);
+    s.insert("control_period_s".into(), scalar(m.control_period_s)?);
+    s.insert(
+        "mount_signal".into(),
+        MatVariable::from(
+            "at (x, y) on the body: z + x*theta + y*phi, likewise for velocity and acceleration",
+        ),
+    );
+    Ok(MatVariable::Structure(Structure::new(s)))
+}
+
 /// Writes the file: a temporary file beside the target, read back, then renamed into place
 /// (matrw writes in place and does not report every write error).
 pub fn write(
     path: &Path,
     controller: &str,
+    meta: &Meta,
     reports: &[ScenarioReport],
     traces: &[(MemoryTrace, MemoryTrace)],
 ) -> Result<()> {
     let mut mat = MatFile::new();
+    mat.insert("meta", meta_struct(meta)?);
+    let damper_names: Vec<String> = meta.dampers.iter().map(|d| d.0.clone()).collect();
     mat.insert(
         "mrtune_version",
         MatVariable::from(env!("CARGO_PKG_VERSION")),
@@ -72,8 +147,28 @@ pub fn write(
         s.insert("passive_z_acc_m_s2".into(), column(acc(p, 0))?);
         s.insert("passive_theta_acc_rad_s2".into(), column(acc(p, 1))?);
         s.insert("passive_phi_acc_rad_s2".into(), column(acc(p, 2))?);
+        if let Some(names) = names(&damper_names) {
+            // the columns of the per-damper matrices, in order
+            s.insert("damper_names".into(), names);
+        }
         s.insert("current_a".into(), matrix(&c.i[..n.min(c.i.len())])?);
+        s.insert(
+            "current_command_a".into(),
+            matrix(&c.i_cmd[..n.min(c.i_cmd.len())])?,
+        );
+        s.insert(
+            "force_demand_n".into(),
+            matrix(&c.f_des[..n.min(c.f_des.len())])?,
+        );
         s.insert("damper_force_n".into(), matrix(&c.f[..n.min(c.f.len())])?);
+        s.insert(
+            "transmitted_force_n".into(),
+            matrix(&c.ft[..n.min(c.ft.len())])?,
+        );
+        s.insert(
+            "passive_transmitted_force_n".into(),
+            matrix(&p.ft[..n.min(p.ft.len())])?,
+        );
         s.insert(
             "ft_total_n".into(),
             column(c.ft_total[..n.min(c.ft_total.len())].to_vec())?,

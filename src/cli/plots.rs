@@ -499,28 +499,32 @@ pub fn run_plots(
 }
 
 /// Bounce acceleration, mean coil current and total transmitted force against time: the
-/// passive mount (grey) against a controller (blue), over the whole run, decimated to about
-/// two points per pixel. The picture of what a controller does through a run-up.
-pub fn signals(path: &Path, title: &str, passive: &MemoryTrace, ctrl: &MemoryTrace) -> Result<()> {
+/// baselines (the passive mount, and the dampers at 0 A and at full current, the curves a
+/// band claim is made against) under a controller (blue), over the whole run, decimated to
+/// about two points per pixel. The picture of what a controller does through a run-up.
+pub fn signals(
+    path: &Path,
+    title: &str,
+    baselines: &[(&str, RGBColor, &MemoryTrace)],
+    ctrl: &MemoryTrace,
+) -> Result<()> {
     ensure_font();
     let width = 1100u32;
-    let root = BitMapBackend::new(path, (width, 950)).into_drawing_area();
+    let root = BitMapBackend::new(path, (width, 990)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
-    let (top, rest) = root.split_vertically(40);
+    let (top, rest) = root.split_vertically(80);
     top.draw(&Text::new(title.to_string(), (12, 10), ("sans-serif", 22)))
         .map_err(err)?;
-    let grey = RGBColor(120, 120, 120);
-    for (k, (name, col)) in [("passive mount", grey), ("controller", BLUE)]
-        .into_iter()
-        .enumerate()
-    {
-        let x = 760 + 160 * k as i32;
+    let mut legend: Vec<(&str, RGBColor)> = baselines.iter().map(|(n, c, _)| (*n, *c)).collect();
+    legend.push(("controller", BLUE));
+    for (k, (name, col)) in legend.into_iter().enumerate() {
+        let x = 14 + 220 * k as i32;
         top.draw(&PathElement::new(
-            vec![(x, 22), (x + 30, 22)],
+            vec![(x, 56), (x + 30, 56)],
             col.stroke_width(2),
         ))
         .map_err(err)?;
-        top.draw(&Text::new(name, (x + 36, 14), ("sans-serif", 15)))
+        top.draw(&Text::new(name, (x + 36, 48), ("sans-serif", 15)))
             .map_err(err)?;
     }
     let panels = rest.split_evenly((3, 1));
@@ -536,27 +540,27 @@ pub fn signals(path: &Path, title: &str, passive: &MemoryTrace, ctrl: &MemoryTra
     };
     type Pick = fn(&MemoryTrace, usize) -> f64;
     let rows: [(&str, Pick, bool); 3] = [
-        ("bounce acceleration z̈ [m/s²]", |tr, k| tr.acc[k][0], true),
-        ("mean coil current [A]", |_, _| 0.0, false),
-        ("transmitted force F_T [N]", |tr, k| tr.ft_total[k], true),
+        ("bounce acceleration [m/s²]", |tr, k| tr.acc[k][0], false),
+        ("mean coil current [A]", |_, _| 0.0, true),
+        ("transmitted force F_T [N]", |tr, k| tr.ft_total[k], false),
     ];
-    for (p, (label, pick, with_passive)) in panels.iter().zip(rows) {
-        let series = |tr: &MemoryTrace, current: bool| -> Vec<(f64, f64)> {
+    for (p, (label, pick, current)) in panels.iter().zip(rows) {
+        let series = |tr: &MemoryTrace| -> Vec<(f64, f64)> {
             (0..tr.t.len())
                 .step_by(step)
                 .map(|k| (tr.t[k], if current { mean_i(tr, k) } else { pick(tr, k) }))
                 .collect()
         };
-        let current = !with_passive;
-        let c = series(ctrl, current);
-        let ps = if with_passive {
-            series(passive, false)
-        } else {
-            Vec::new()
-        };
+        let c = series(ctrl);
+        // the passive mount has no coil: the current panel shows the constant currents only
+        let bs: Vec<(RGBColor, Vec<(f64, f64)>)> = baselines
+            .iter()
+            .filter(|(_, _, tr)| !current || tr.i.first().is_some_and(|i| !i.is_empty()))
+            .map(|(_, col, tr)| (*col, series(tr)))
+            .collect();
         let ymax = c
             .iter()
-            .chain(&ps)
+            .chain(bs.iter().flat_map(|(_, s)| s))
             .map(|(_, y)| y.abs())
             .filter(|y| y.is_finite())
             .fold(0.0_f64, f64::max)
@@ -580,9 +584,9 @@ pub fn signals(path: &Path, title: &str, passive: &MemoryTrace, ctrl: &MemoryTra
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(err)?;
-        if !ps.is_empty() {
+        for (col, b) in bs {
             chart
-                .draw_series(LineSeries::new(ps, grey.stroke_width(1)))
+                .draw_series(LineSeries::new(b, col.stroke_width(1)))
                 .map_err(err)?;
         }
         chart
@@ -590,4 +594,61 @@ pub fn signals(path: &Path, title: &str, passive: &MemoryTrace, ctrl: &MemoryTra
             .map_err(err)?;
     }
     root.present().map_err(err)
+}
+
+/// Labelled and light ticks of a log axis over \[lo, hi\]: 1, 2 and 5 in every decade (also 3
+/// over a short range) labelled, every integer multiple as a light line.
+pub fn log_ticks(lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
+    let (mut major, mut minor) = (Vec::new(), Vec::new());
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
+        return (major, minor);
+    }
+    let short = hi / lo < 40.0;
+    let (d0, d1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    for d in d0..=d1 {
+        let p = 10f64.powi(d);
+        for m in 1..=9 {
+            let x = m as f64 * p;
+            if x < lo * (1.0 - 1e-9) || x > hi * (1.0 + 1e-9) {
+                continue;
+            }
+            if m == 1 || m == 2 || m == 5 || (short && m == 3) {
+                major.push(x);
+            } else {
+                minor.push(x);
+            }
+        }
+    }
+    (major, minor)
+}
+
+/// A log axis' tick text: no trailing zeros, three significant digits at most.
+pub fn log_tick_text(x: f64) -> String {
+    if x >= 100.0 {
+        format!("{x:.0}")
+    } else {
+        let digits = (2 - x.log10().floor() as i32).clamp(0, 6) as usize;
+        let s = format!("{x:.digits$}");
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_ticks_label_every_decade_below_ten() {
+        let (major, minor) = log_ticks(2.0, 40.0);
+        let text: Vec<String> = major.iter().map(|x| log_tick_text(*x)).collect();
+        assert_eq!(text, ["2", "3", "5", "10", "20", "30"]);
+        assert!(minor.contains(&4.0) && minor.contains(&7.0));
+        let (major, _) = log_ticks(0.04, 1.3);
+        let text: Vec<String> = major.iter().map(|x| log_tick_text(*x)).collect();
+        assert_eq!(text, ["0.05", "0.1", "0.2", "0.3", "0.5", "1"]);
+    }
 }

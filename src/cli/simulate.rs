@@ -6,12 +6,13 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::ValueEnum;
+use plotters::style::RGBColor;
 
 use super::util::{ensure_new, load_damper, load_rig};
 use super::{input, io, CliResult};
 use mrtune::config::{ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, SkyhookConfig};
 use mrtune::sim::report::{compare, ScenarioReport};
-use mrtune::sim::{MemoryTrace, Simulator, TraceSink};
+use mrtune::sim::{MemoryTrace, Simulator, TraceSink, TraceStep};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ControllerKind {
@@ -100,30 +101,8 @@ fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
     let gains = a.gains.as_deref().map(super::verify::load).transpose()?;
     let mut cfg = match (&a.config, &gains) {
         (Some(p), _) => load_rig(p)?,
-        (None, Some(g)) => {
-            // the gain set's own rig and objective settings, as `verify` simulates them
-            let mut r = g.rig.clone();
-            if let Some(s) = g.objective_config.simulation {
-                r.simulation = s;
-            }
-            if let Some(ru) = g.objective_config.run_up {
-                r.excitation.run_up = Some(ru);
-            }
-            // the sensors and the driver the controller was tuned with
-            if let Some(s) = g.objective_config.sensors {
-                r.sensors = s;
-            }
-            if let Some(sl) = g
-                .objective_config
-                .actuator
-                .and_then(|a| a.slew_limit_a_per_s)
-            {
-                r.damper.slew_limit_a_per_s = Some(sl);
-            }
-            r.excitation.frequencies_hz = g.objective_config.frequencies_hz.clone();
-            r.excitation.sweep = None;
-            r
-        }
+        // the gain set's own rig and objective settings, as `verify` simulates them
+        (None, Some(g)) => g.tuned_rig(),
         (None, None) => RigConfig::default(),
     };
     if let Some(g) = &gains {
@@ -229,45 +208,158 @@ fn resolve(a: &Args) -> Result<RigConfig, super::Failure> {
 struct CsvTrace<W: Write> {
     w: csv::Writer<W>,
     freq: f64,
+    excitation: Option<mrtune::model::Excitation>,
     row: Vec<String>,
     err: Option<csv::Error>,
+    bar: Option<indicatif::ProgressBar>,
+}
+
+/// A trace cell: shortest round-trip text, so a reader gets mrtune's bits back.
+fn cell(x: f64) -> String {
+    format!("{x:e}")
 }
 
 impl<W: Write> TraceSink for CsvTrace<W> {
-    fn record(
-        &mut self,
-        t: f64,
-        x: &[f64],
-        acc: &[f64; 3],
-        v: &[f64],
-        f: &[f64],
-        i: &[f64],
-        _f_des: &[f64],
-        ft: &[f64],
-        ft_total: f64,
-    ) {
+    fn record(&mut self, s: &TraceStep<'_>) {
         if self.err.is_some() {
             return;
         }
+        let nd = s.v.len();
         self.row.clear();
         self.row.push(self.freq.to_string());
-        self.row.push(format!("{t:.6}"));
-        for val in x[..3].iter().chain(acc.iter()) {
-            self.row.push(format!("{val:e}"));
+        self.row.push(format!("{:.6}", s.t));
+        let speed = self.excitation.map_or(f64::NAN, |e| {
+            e.kinematics(s.t).1 / (2.0 * std::f64::consts::PI)
+        });
+        self.row.push(cell(speed));
+        for val in s.x[..3].iter().chain(s.acc.iter()) {
+            self.row.push(cell(*val));
         }
-        for d in 0..v.len() {
-            self.row.push(format!("{:e}", v[d]));
-            self.row.push(format!("{:e}", f[d]));
-            self.row.push(format!("{:e}", i[d]));
+        for d in 0..nd {
+            self.row.push(cell(s.v[d]));
+            self.row.push(cell(s.f[d]));
+            self.row.push(cell(s.i[d]));
+            self.row.push(cell(s.i_cmd[d]));
+            self.row.push(cell(s.f_des[d]));
         }
-        for val in ft {
-            self.row.push(format!("{val:e}"));
+        for val in s.ft {
+            self.row.push(cell(*val));
         }
-        self.row.push(format!("{ft_total:e}"));
+        self.row.push(cell(s.ft_total));
+        // the law's inputs, on the steps that began with a control sample
+        for d in 0..nd {
+            for x in [
+                s.read.map(|r| r.acc[d]),
+                s.read.map(|r| r.vel[d]),
+                s.read.map(|r| r.disp[d]),
+                s.read.map(|r| r.force[d]),
+            ] {
+                self.row.push(x.map_or(String::new(), cell));
+            }
+        }
+        self.row
+            .push(s.read.map_or(String::new(), |r| cell(r.speed_hz)));
         if let Err(e) = self.w.write_record(&self.row) {
             self.err = Some(e);
         }
+        if let Some(b) = &self.bar {
+            b.inc(1);
+        }
     }
+}
+
+/// The trace's column names (docs/formats.md#simulate---trace): per damper named by its
+/// mount, per mount the transmitted force, then what the law read at each control sample.
+fn trace_header(sim: &Simulator) -> Vec<String> {
+    let mut header: Vec<String> = [
+        "frequency_hz",
+        "time_s",
+        "speed_hz",
+        "z_m",
+        "theta_rad",
+        "phi_rad",
+        "z_acc_m_s2",
+        "theta_acc_rad_s2",
+        "phi_acc_rad_s2",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let names = damper_names(sim);
+    for n in &names {
+        for col in ["v_{}_m_s", "f_{}_n", "i_{}_a", "icmd_{}_a", "fdes_{}_n"] {
+            header.push(col.replace("{}", n));
+        }
+    }
+    for m in &sim.plant.mounts {
+        header.push(format!("ft_{}_n", m.name));
+    }
+    header.push("ft_total_n".into());
+    for n in &names {
+        for col in [
+            "read_acc_{}_m_s2",
+            "read_vel_{}_m_s",
+            "read_disp_{}_m",
+            "read_force_{}_n",
+        ] {
+            header.push(col.replace("{}", n));
+        }
+    }
+    header.push("read_speed_hz".into());
+    header
+}
+
+/// `trace.csv` → `trace.json`: the trace's geometry and timing beside it.
+fn trace_meta_path(trace: &std::path::Path) -> PathBuf {
+    trace.with_extension("json")
+}
+
+/// The dampers' names: their mounts' where there is one damper per mount.
+pub fn damper_names(sim: &Simulator) -> Vec<String> {
+    if sim.dampers() == sim.plant.mounts.len() {
+        sim.plant.mounts.iter().map(|m| m.name.clone()).collect()
+    } else {
+        (0..sim.dampers()).map(|d| format!("damper{d}")).collect()
+    }
+}
+
+/// The geometry and timing a reader of a trace needs (written beside it as `<trace>.json`
+/// and into a MAT-file's `meta`): mounts, dampers and the steps.
+pub fn trace_meta(sim: &Simulator, cfg: &RigConfig) -> serde_json::Value {
+    let mounts: Vec<_> = cfg
+        .plant
+        .mounts
+        .iter()
+        .map(|m| {
+            serde_json::json!({
+                "name": m.name,
+                "position_m": m.position_m,
+                "stiffness_n_per_m": m.stiffness_n_per_m,
+                "damping_n_s_per_m": m.damping_n_s_per_m,
+            })
+        })
+        .collect();
+    let dampers: Vec<_> = damper_names(sim)
+        .iter()
+        .zip(&sim.sites)
+        .map(|(n, s)| {
+            serde_json::json!({
+                "name": n,
+                "position_m": [s.x, s.y],
+                "stiffness_n_per_m": s.stiffness,
+                "reads_body_signals": s.body_feedback,
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "controller": cfg.controller.name(),
+        "integration_step_s": cfg.simulation.dt_s,
+        "control_period_s": mrtune::sim::sensing::ControlClock::new(&cfg.simulation).period(),
+        "i_max_a": cfg.damper.i_max_a,
+        "mounts": mounts,
+        "dampers": dampers,
+        "mount_signal": "at a point (x, y) of the body: z + x·θ + y·φ, likewise for velocities and accelerations",
+    })
 }
 
 pub fn run(a: Args) -> CliResult {
@@ -279,45 +371,25 @@ pub fn run(a: Args) -> CliResult {
 
     if let Some(path) = &a.trace {
         ensure_new(path, a.force)?;
+        let meta_path = trace_meta_path(path);
+        ensure_new(&meta_path, a.force)?;
         let file = std::fs::File::create(path)
             .with_context(|| format!("cannot create {}", path.display()))
             .map_err(io)?;
-        let mut header: Vec<String> = [
-            "frequency_hz",
-            "time_s",
-            "z_m",
-            "theta_rad",
-            "phi_rad",
-            "z_acc_m_s2",
-            "theta_acc_rad_s2",
-            "phi_acc_rad_s2",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        let names: Vec<String> = if sim.dampers() == sim.plant.mounts.len() {
-            sim.plant.mounts.iter().map(|m| m.name.clone()).collect()
-        } else {
-            (0..sim.dampers()).map(|d| format!("damper{d}")).collect()
-        };
-        for n in &names {
-            header.push(format!("v_{n}_m_s"));
-            header.push(format!("f_{n}_n"));
-            header.push(format!("i_{n}_a"));
-        }
-        for m in &sim.plant.mounts {
-            header.push(format!("ft_{}_n", m.name));
-        }
-        header.push("ft_total_n".into());
+        let header = trace_header(&sim);
+        let steps = cfg.simulation.steps() as u64 * scenarios.len() as u64;
         let mut sink = CsvTrace {
             w: csv::Writer::from_writer(std::io::BufWriter::new(file)),
             freq: 0.0,
+            excitation: None,
             row: Vec::new(),
             err: None,
+            bar: super::util::progress(steps, "steps traced"),
         };
         sink.w.write_record(&header).map_err(io)?;
         for sc in &scenarios {
             sink.freq = sc.frequency_hz;
+            sink.excitation = Some(sc.excitation);
             // a diverged run still leaves its trace up to the divergence
             let _ = sim.run_traced(sc, &mut sim.workspace(), &mut sink);
         }
@@ -330,6 +402,14 @@ pub fn run(a: Args) -> CliResult {
             .flush()
             .with_context(|| format!("writing {}", path.display()))
             .map_err(io)?;
+        if let Some(b) = sink.bar.take() {
+            b.finish_and_clear();
+        }
+        let mut meta = trace_meta(&sim, &cfg);
+        meta["columns"] = serde_json::json!(trace_header(&sim));
+        let text = serde_json::to_string_pretty(&meta).map_err(io)?;
+        super::util::write_atomic(&meta_path, text.as_bytes())?;
+        eprintln!("wrote {} and {}", path.display(), meta_path.display());
     }
 
     if let Some(path) = &a.mat {
@@ -343,7 +423,30 @@ pub fn run(a: Args) -> CliResult {
             let _ = sim.run_traced(sc, &mut sim.workspace(), &mut tc);
             traces.push((tc, tp));
         }
-        super::mat::write(path, name, &reports, &traces)
+        let meta = super::mat::Meta {
+            dampers: damper_names(&sim)
+                .into_iter()
+                .zip(&sim.sites)
+                .map(|(n, s)| (n, s.x, s.y, s.stiffness))
+                .collect(),
+            mounts: cfg
+                .plant
+                .mounts
+                .iter()
+                .map(|m| {
+                    (
+                        m.name.clone(),
+                        m.position_m[0],
+                        m.position_m[1],
+                        m.stiffness_n_per_m,
+                        m.damping_n_s_per_m,
+                    )
+                })
+                .collect(),
+            integration_step_s: cfg.simulation.dt_s,
+            control_period_s: mrtune::sim::sensing::ControlClock::new(&cfg.simulation).period(),
+        };
+        super::mat::write(path, name, &meta, &reports, &traces)
             .map_err(|e| io(e.context(format!("writing {}", path.display()))))?;
         eprintln!("wrote {}", path.display());
     }
@@ -360,11 +463,18 @@ pub fn run(a: Args) -> CliResult {
                 p.clone()
             };
             ensure_new(&path, a.force)?;
-            let pas = sim.passive();
-            let mut tp = MemoryTrace::default();
-            let _ = pas.run_traced(sc, &mut pas.workspace(), &mut tp);
+            let base = |c: &ControllerConfig| {
+                let b = sim.with_controller(c);
+                let mut t = MemoryTrace::default();
+                let _ = b.run_traced(sc, &mut b.workspace(), &mut t);
+                t
+            };
+            let tp = base(&ControllerConfig::Passive);
+            let t_off = base(&ControllerConfig::PassiveOff);
+            let t_on = base(&ControllerConfig::PassiveOn);
             let mut tc = MemoryTrace::default();
             let _ = sim.run_traced(sc, &mut sim.workspace(), &mut tc);
+            let full = format!("dampers at {} A", cfg.damper.i_max_a);
             super::plots::signals(
                 &path,
                 &format!(
@@ -376,7 +486,11 @@ pub fn run(a: Args) -> CliResult {
                         r.from_hz, r.ramp_s
                     ))
                 ),
-                &tp,
+                &[
+                    ("passive mount", RGBColor(150, 150, 150), &tp),
+                    ("dampers at 0 A", RGBColor(230, 140, 0), &t_off),
+                    (&full, RGBColor(200, 30, 30), &t_on),
+                ],
                 &tc,
             )
             .map_err(|e| io(e.context(format!("writing {}", path.display()))))?;

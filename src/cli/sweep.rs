@@ -198,6 +198,7 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
         .copied()
         .unwrap_or(f0 * 2.0)
         .max(f0 * 1.01);
+    let fx = super::plots::log_ticks(f0, f1);
     let colours = [
         BLUE,
         RED,
@@ -208,7 +209,11 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
         BLACK,
     ];
     for (area, title, pick) in [
-        (&top, "RMS acceleration / passive (mean of z̈, θ̈, φ̈)", 0),
+        (
+            &top,
+            "RMS acceleration / passive (mean of bounce, pitch and roll)",
+            0,
+        ),
         (&bottom, "RMS transmitted force F_T / passive", 1),
     ] {
         // the panel's curve of one controller: the mean of the three DOF ratios, or F_T's
@@ -230,26 +235,31 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
             .collect();
         let lo = values.iter().copied().fold(1.0_f64, f64::min) * 0.8;
         let hi = values.iter().copied().fold(1.0_f64, f64::max) * 1.25;
+        let ly = super::plots::log_ticks(lo, hi);
         let mut chart = ChartBuilder::on(area)
             .caption(title, ("sans-serif", 20))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(60)
-            .build_cartesian_2d((f0..f1).log_scale(), (lo..hi).log_scale())
+            .build_cartesian_2d(
+                (f0..f1)
+                    .log_scale()
+                    .with_key_points(fx.0.clone())
+                    .with_light_points(fx.1.clone()),
+                (lo..hi)
+                    .log_scale()
+                    .with_key_points(ly.0)
+                    .with_light_points(ly.1),
+            )
             .map_err(|e| err(&e))?;
         chart
             .configure_mesh()
             .x_desc("excitation frequency [Hz]")
             .y_desc("ratio to passive")
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .y_label_formatter(&|y| {
-                if *y >= 1.0 {
-                    format!("{y:.0}")
-                } else {
-                    format!("{y:.2}")
-                }
-            })
-            .light_line_style(WHITE)
+            .x_label_formatter(&|x| super::plots::log_tick_text(*x))
+            .y_label_formatter(&|y| super::plots::log_tick_text(*y))
+            .bold_line_style(RGBColor(200, 200, 200))
+            .light_line_style(RGBColor(235, 235, 235))
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(|e| err(&e))?;

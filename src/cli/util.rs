@@ -109,3 +109,20 @@ pub fn num(x: f64, digits: usize) -> String {
         format!("{x:.digits$}")
     }
 }
+
+/// A progress bar on a terminal's stderr for a step of `len` units (nothing when stderr is
+/// not a terminal, so logs and pipes stay clean).
+pub fn progress(len: u64, unit: &str) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new(len);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(&format!(
+                "{{elapsed_precise}} [{{bar:28}}] {{percent}}% of {{human_len}} {unit}, ETA {{eta}}"
+            ))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b
+    })
+}

@@ -780,6 +780,32 @@ pub fn value_of(name: &str, s: Score) -> (ObjectiveValue, Vec<ScenarioReport>) {
 }
 
 impl GainSet {
+    /// The rig this gain set's controller was tuned on, at the objective's nominal plant: its
+    /// own rig with the objective's simulation, run-up, sensors and current driver, its
+    /// controller and force loop, at the objective's grid frequencies. `simulate --gains` and
+    /// the exports use it.
+    pub fn tuned_rig(&self) -> RigConfig {
+        let o = &self.objective_config;
+        let mut r = self.rig.clone();
+        if let Some(s) = o.simulation {
+            r.simulation = s;
+        }
+        if let Some(ru) = o.run_up {
+            r.excitation.run_up = Some(ru);
+        }
+        if let Some(s) = o.sensors {
+            r.sensors = s;
+        }
+        if let Some(sl) = o.actuator.and_then(|a| a.slew_limit_a_per_s) {
+            r.damper.slew_limit_a_per_s = Some(sl);
+        }
+        r.excitation.frequencies_hz = o.frequencies_hz.clone();
+        r.excitation.sweep = None;
+        r.controller = self.controller_config.clone();
+        r.force_tracking = self.force_tracking;
+        r
+    }
+
     /// Builds the gain set of a finished (or stopped) run.
     pub fn from_result(run: &ResolvedRun, problem: &TuningProblem, r: &GaResult) -> Self {
         Self::from_genome(run, problem, &r.best.genes, r)

@@ -29,8 +29,8 @@ use super::metrics::Accum;
 use super::rk4;
 use super::sensing::{ControlClock, Sensors, ACC, DISP, FORCE, SPEED, VEL};
 use super::{
-    Diverged, DivergenceReason, Drive, Metrics, NoTrace, Scenario, Simulator, TraceSink,
-    MAX_DAMPERS,
+    ControlRead, Diverged, DivergenceReason, Drive, Metrics, NoTrace, Scenario, Simulator,
+    TraceSink, TraceStep, MAX_DAMPERS,
 };
 use crate::control::{Command, ForcePi, FuzzyScheduler, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
@@ -789,6 +789,12 @@ impl Simulator {
         let mut acc_r = [[0.0_f64; L]; D];
         let mut v_r = [[0.0_f64; L]; D];
         let mut f_r = [[0.0_f64; L]; D];
+        // what the law read, for a trace (only written when the sink records)
+        let mut read_acc = [[0.0_f64; L]; D];
+        let mut read_vel = [[0.0_f64; L]; D];
+        let mut read_disp = [[0.0_f64; L]; D];
+        let mut read_force = [[f64::NAN; L]; D];
+        let mut read_speed = 0.0;
 
         let mut m = LaneAccum::<L>::new();
         let uses_branch = self.damper.uses_branch();
@@ -814,7 +820,8 @@ impl Simulator {
                 }
             }
             // 2.–3. outer loop and force tracking, on what the sensors read
-            if clock.tick(k) {
+            let ticked = clock.tick(k);
+            if ticked {
                 sensors.sample(D);
                 let speed = sensors.read(SPEED, 0, sc.excitation.kinematics(t).1 / two_pi);
                 let (acc_s, v_s, f_s) = if sensors.ideal {
@@ -843,6 +850,11 @@ impl Simulator {
                                     speed_hz: speed,
                                 };
                                 let p = &params[l];
+                                if T::RECORDS {
+                                    (read_acc[d][l], read_vel[d][l], read_disp[d][l]) =
+                                        (sig.acc, sig.vel, sig.disp);
+                                    read_force[d][l] = f64::NAN;
+                                }
                                 match p.outer.step(&mut outer[d][l], &sig, dt_c) {
                                     Command::Current(c) => {
                                         f_des[d][l] = f64::NAN;
@@ -850,6 +862,9 @@ impl Simulator {
                                     }
                                     Command::Force(fd) => {
                                         f_des[d][l] = fd;
+                                        if T::RECORDS {
+                                            read_force[d][l] = f_s[d][l];
+                                        }
                                         i_cmd[d][l] = p.force_pi.step(
                                             &mut pi[d][l],
                                             fd,
@@ -872,6 +887,21 @@ impl Simulator {
                         for d in 0..D {
                             g.step(&mut pid[d], &acc_s[d], &v_s[d], dt_c, &mut f_des[d]);
                             fpi.step(&mut pi[d], &f_des[d], &f_s[d], &v_s[d], dt_c, &mut i_cmd[d]);
+                        }
+                    }
+                }
+                if T::RECORDS {
+                    read_speed = speed;
+                    if !matches!(law, Law::Generic) {
+                        // the packed laws read acceleration, velocity and force
+                        for d in 0..D {
+                            for l in 0..L {
+                                let disp = x[0][l] + px[d] * x[1][l] + py[d] * x[2][l];
+                                read_acc[d][l] = acc_s[d][l];
+                                read_vel[d][l] = v_s[d][l];
+                                read_disp[d][l] = sensors.read(DISP, d, disp);
+                                read_force[d][l] = f_s[d][l];
+                            }
                         }
                     }
                 }
@@ -1015,17 +1045,31 @@ impl Simulator {
                         continue;
                     }
                     let col = |a: &[[f64; L]; D]| [a[0][l], a[1][l], a[2][l], a[3][l]];
-                    sink.record(
-                        t1,
-                        &[x[0][l], x[1][l], x[2][l], x[3][l], x[4][l], x[5][l]],
-                        &[acc_body[0][l], acc_body[1][l], acc_body[2][l]],
-                        &col(&v),
-                        &col(&f_meas),
-                        &col(&current),
-                        &col(&f_des),
-                        &col(&ft),
-                        ft_total[l],
-                    );
+                    let r = ticked.then(|| {
+                        let mut r = ControlRead {
+                            speed_hz: read_speed,
+                            ..ControlRead::default()
+                        };
+                        for d in 0..D {
+                            (r.acc[d], r.vel[d], r.disp[d]) =
+                                (read_acc[d][l], read_vel[d][l], read_disp[d][l]);
+                            r.force[d] = read_force[d][l];
+                        }
+                        r
+                    });
+                    sink.record(&TraceStep {
+                        t: t1,
+                        x: &[x[0][l], x[1][l], x[2][l], x[3][l], x[4][l], x[5][l]],
+                        acc: &[acc_body[0][l], acc_body[1][l], acc_body[2][l]],
+                        v: &col(&v),
+                        f: &col(&f_meas),
+                        i: &col(&current),
+                        i_cmd: &col(&i_cmd),
+                        f_des: &col(&f_des),
+                        ft: &col(&ft),
+                        ft_total: ft_total[l],
+                        read: r.as_ref(),
+                    });
                 }
             }
         }

@@ -35,26 +35,69 @@ pub struct Metrics {
     pub mounts: usize,
 }
 
+/// What the controller of each damper read at one control sample: the sensors' output (the
+/// true signals with ideal sensors), the inputs of the control law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlRead {
+    /// Acceleration [m/s²] (the previous step's, as every controller sees it).
+    pub acc: [f64; MAX_DAMPERS],
+    /// Velocity [m/s].
+    pub vel: [f64; MAX_DAMPERS],
+    /// Displacement \[m\].
+    pub disp: [f64; MAX_DAMPERS],
+    /// The damper force the force loop read \[N\] (NaN where the law asked for a current).
+    pub force: [f64; MAX_DAMPERS],
+    /// The engine speed \[Hz\].
+    pub speed_hz: f64,
+}
+
+impl Default for ControlRead {
+    fn default() -> Self {
+        ControlRead {
+            acc: [0.0; MAX_DAMPERS],
+            vel: [0.0; MAX_DAMPERS],
+            disp: [0.0; MAX_DAMPERS],
+            force: [f64::NAN; MAX_DAMPERS],
+            speed_hz: 0.0,
+        }
+    }
+}
+
+/// Everything one integration step leaves for a trace. Per-damper slices have one entry per
+/// damper, per-mount slices one per mount.
+#[derive(Debug, Clone, Copy)]
+pub struct TraceStep<'a> {
+    /// Time at the end of the step \[s\].
+    pub t: f64,
+    /// Body state \[z, θ, φ, ż, θ̇, φ̇\] (the first six entries are read).
+    pub x: &'a [f64],
+    /// Body accelerations \[z̈, θ̈, φ̈\].
+    pub acc: &'a [f64; 3],
+    /// Per damper: relative velocity [m/s].
+    pub v: &'a [f64],
+    /// Per damper: damper force F_mr \[N\].
+    pub f: &'a [f64],
+    /// Per damper: coil current \[A\] (after the driver and the coil lag).
+    pub i: &'a [f64],
+    /// Per damper: the current the law commanded for this step \[A\], in \[0, I_max\].
+    pub i_cmd: &'a [f64],
+    /// Per damper: the damper force the law asked for, F_mr,d \[N\] (NaN when the command was
+    /// a current).
+    pub f_des: &'a [f64],
+    /// Per mount: force transmitted to the base F_T,i \[N\] (spec §4.6).
+    pub ft: &'a [f64],
+    /// Total transmitted force F_T \[N\] (a single damper away from the mounts counts in the
+    /// total only).
+    pub ft_total: f64,
+    /// What the controller read at the start of this step, when it ran (a control sample);
+    /// `None` between samples, where the previous command is held.
+    pub read: Option<&'a ControlRead>,
+}
+
 /// Receives every step's signals (for `--trace`, energy checks and plots).
 pub trait TraceSink {
-    /// Called once per step at time `t` (end of the step) with the body state
-    /// \[z, θ, φ, ż, θ̇, φ̇\], body accelerations, and per damper: velocity \[m/s\], force F_mr \[N\],
-    /// current \[A\] and demanded force F_mr,d \[N\] (NaN when the command was a current), and per
-    /// mount the force transmitted to the base F_T,i \[N\] and their total F_T (spec §4.6; a
-    /// single damper away from the mounts counts in the total only).
-    #[allow(clippy::too_many_arguments)]
-    fn record(
-        &mut self,
-        t: f64,
-        x: &[f64],
-        acc: &[f64; 3],
-        v: &[f64],
-        f: &[f64],
-        i: &[f64],
-        f_des: &[f64],
-        ft: &[f64],
-        ft_total: f64,
-    );
+    /// Called once per step, at its end.
+    fn record(&mut self, s: &TraceStep<'_>);
     /// False for a sink that ignores everything, so that the loop computes the transmitted
     /// force only where the metrics need it.
     const RECORDS: bool = true;
@@ -64,19 +107,7 @@ pub trait TraceSink {
 pub struct NoTrace;
 impl TraceSink for NoTrace {
     #[inline(always)]
-    fn record(
-        &mut self,
-        _: f64,
-        _: &[f64],
-        _: &[f64; 3],
-        _: &[f64],
-        _: &[f64],
-        _: &[f64],
-        _: &[f64],
-        _: &[f64],
-        _: f64,
-    ) {
-    }
+    fn record(&mut self, _: &TraceStep<'_>) {}
     const RECORDS: bool = false;
 }
 
@@ -89,35 +120,31 @@ pub struct MemoryTrace {
     pub v: Vec<Vec<f64>>,
     pub f: Vec<Vec<f64>>,
     pub i: Vec<Vec<f64>>,
+    /// Per damper commanded current \[A\].
+    pub i_cmd: Vec<Vec<f64>>,
     pub f_des: Vec<Vec<f64>>,
     /// Per mount transmitted force F_T,i \[N\].
     pub ft: Vec<Vec<f64>>,
     /// Total transmitted force F_T \[N\].
     pub ft_total: Vec<f64>,
+    /// What the controller read, on the steps that began with a control sample.
+    pub read: Vec<Option<ControlRead>>,
 }
 
 impl TraceSink for MemoryTrace {
-    fn record(
-        &mut self,
-        t: f64,
-        x: &[f64],
-        acc: &[f64; 3],
-        v: &[f64],
-        f: &[f64],
-        i: &[f64],
-        fd: &[f64],
-        ft: &[f64],
-        ft_total: f64,
-    ) {
-        self.ft.push(ft.to_vec());
-        self.ft_total.push(ft_total);
-        self.t.push(t);
+    fn record(&mut self, s: &TraceStep<'_>) {
+        let x = s.x;
+        self.ft.push(s.ft.to_vec());
+        self.ft_total.push(s.ft_total);
+        self.t.push(s.t);
         self.x.push([x[0], x[1], x[2], x[3], x[4], x[5]]);
-        self.acc.push(*acc);
-        self.v.push(v.to_vec());
-        self.f.push(f.to_vec());
-        self.i.push(i.to_vec());
-        self.f_des.push(fd.to_vec());
+        self.acc.push(*s.acc);
+        self.v.push(s.v.to_vec());
+        self.f.push(s.f.to_vec());
+        self.i.push(s.i.to_vec());
+        self.i_cmd.push(s.i_cmd.to_vec());
+        self.f_des.push(s.f_des.to_vec());
+        self.read.push(s.read.copied());
     }
 }
 

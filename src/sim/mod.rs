@@ -37,7 +37,9 @@ use crate::model::{BranchMode, DamperModel, Excitation, Held, Plant};
 use bank::{BankLines, Lanes, PolyBank, CHUNKS, LANES};
 pub use batch::{batch_width, Isa, LaneParams, RunResult};
 use metrics::Accum;
-pub use metrics::{reduction_pct, MemoryTrace, Metrics, NoTrace, TraceSink};
+pub use metrics::{
+    reduction_pct, ControlRead, MemoryTrace, Metrics, NoTrace, TraceSink, TraceStep,
+};
 pub use rk4::Rk4;
 
 /// One damper position and the signals its controller sees.
@@ -667,6 +669,7 @@ impl Simulator {
         let mut outer = [OuterState::default(); MAX_DAMPERS];
         let mut pi = [0.0_f64; MAX_DAMPERS];
         let mut parts = [(0.0_f64, 0.0_f64); MAX_DAMPERS];
+        let mut read = ControlRead::default();
 
         let dt = self.sim.dt_s;
         let steps = self.sim.steps();
@@ -699,9 +702,13 @@ impl Simulator {
             }
             // 2.–3. outer loop and force tracking, once per control period, on what the
             // sensors read
-            if clock.tick(k) {
+            let ticked = clock.tick(k);
+            if ticked {
                 sensors.sample(nd);
                 let speed = sensors.read(sensing::SPEED, 0, sc.excitation.kinematics(t).1 / two_pi);
+                if T::RECORDS {
+                    read.speed_hz = speed;
+                }
                 for d in 0..nd {
                     let (a, vel, disp) = if body_fb[d] {
                         (acc_body[0], x[3], x[0])
@@ -715,6 +722,10 @@ impl Simulator {
                         stiffness: stiff[d],
                         speed_hz: speed,
                     };
+                    if T::RECORDS {
+                        (read.acc[d], read.vel[d], read.disp[d]) = (sig.acc, sig.vel, sig.disp);
+                        read.force[d] = f64::NAN;
+                    }
                     match self.outer.step(&mut outer[d], &sig, dt_c) {
                         Command::Current(c) => {
                             f_des[d] = f64::NAN;
@@ -725,6 +736,9 @@ impl Simulator {
                             // the force loop's velocity is the mount's own, measured
                             let vm = sensors.read(sensing::VEL, d, v[d]);
                             let fm = sensors.read(sensing::FORCE, d, f_meas[d]);
+                            if T::RECORDS {
+                                read.force[d] = fm;
+                            }
                             i_cmd[d] = self.force_pi.step(&mut pi[d], fd, fm, vm, dt_c);
                         }
                     }
@@ -864,17 +878,21 @@ impl Simulator {
                 );
                 m.add_transmitted(ft_total, &ft, nm);
             }
-            sink.record(
-                t1,
-                x,
-                &acc_body,
-                &v[..nd],
-                &f_meas[..nd],
-                &current[..nd],
-                &f_des[..nd],
-                &ft[..nm],
-                ft_total,
-            );
+            if T::RECORDS {
+                sink.record(&TraceStep {
+                    t: t1,
+                    x,
+                    acc: &acc_body,
+                    v: &v[..nd],
+                    f: &f_meas[..nd],
+                    i: &current[..nd],
+                    i_cmd: &i_cmd[..nd],
+                    f_des: &f_des[..nd],
+                    ft: &ft[..nm],
+                    ft_total,
+                    read: ticked.then_some(&read),
+                });
+            }
         }
         Ok(m.finish(nd, nm))
     }

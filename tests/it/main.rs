@@ -7,6 +7,7 @@ mod alloc;
 mod batch;
 mod car;
 mod cli;
+mod clients;
 mod eval;
 mod export;
 mod fit;
