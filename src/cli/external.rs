@@ -45,6 +45,8 @@ struct Worker {
     stdin: ChildStdin,
     lines: Receiver<Line>,
     stderr_tail: Arc<Mutex<VecDeque<String>>>,
+    /// Disconnects when the stderr reader has read the worker's stderr to its end.
+    stderr_done: Receiver<()>,
     next_id: u64,
     /// Whether this process has answered once: until then its requests also wait for it to
     /// start ([`STARTUP_ALLOWANCE_S`]).
@@ -199,7 +201,10 @@ fn spawn(cmd: &[String], cwd: &PathBuf, cap: usize) -> std::io::Result<Worker> {
     });
     let tail = Arc::new(Mutex::new(VecDeque::new()));
     let tail2 = Arc::clone(&tail);
+    let (done_tx, done_rx) = mpsc::channel::<()>();
     std::thread::spawn(move || {
+        // dropped at the end of input: the worker's last words are in the tail
+        let _done = done_tx;
         let mut r = BufReader::new(stderr);
         let mut buf = Vec::new();
         loop {
@@ -221,6 +226,7 @@ fn spawn(cmd: &[String], cwd: &PathBuf, cap: usize) -> std::io::Result<Worker> {
         stdin,
         lines: rx,
         stderr_tail: tail,
+        stderr_done: done_rx,
         next_id: 0,
         started: false,
     })
@@ -231,7 +237,34 @@ impl Worker {
         let t = self.stderr_tail.lock().unwrap_or_else(|p| p.into_inner());
         t.iter().cloned().collect::<Vec<_>>().join("\n")
     }
+
+    /// Ends the worker and returns the last lines of its stderr, read to its end (not a guess
+    /// after a fixed pause: a worker that prints its error and exits has its last line read
+    /// however loaded the machine is), with a note where the end could not be reached.
+    fn finish(&mut self) -> String {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let complete = matches!(
+            self.stderr_done.recv_timeout(STDERR_DRAIN),
+            Err(RecvTimeoutError::Disconnected)
+        );
+        let tail = self.stderr_tail();
+        match (tail.is_empty(), complete) {
+            (true, true) => "(nothing: the worker wrote nothing to its stderr)".into(),
+            (true, false) => format!(
+                "(nothing read: its stderr stayed open {} s after it was killed; a process it started may hold it)",
+                STDERR_DRAIN.as_secs_f64()
+            ),
+            (false, true) => tail,
+            (false, false) => format!(
+                "{tail}\n(its stderr stayed open after it was killed; later lines may be missing)"
+            ),
+        }
+    }
 }
+
+/// How long a killed worker's stderr may take to reach its end.
+const STDERR_DRAIN: Duration = Duration::from_secs(5);
 
 impl Drop for Worker {
     fn drop(&mut self) {
@@ -383,10 +416,8 @@ impl CommandProblem {
                 }
                 Attempt::Cancelled => return Evaluation::failed(1.0, "cancelled"),
                 Attempt::Broken(why) => {
-                    if let Some(w) = slot.as_ref() {
-                        // give the stderr reader a moment to catch the last words
-                        std::thread::sleep(Duration::from_millis(20));
-                        tail = w.stderr_tail();
+                    if let Some(w) = slot.as_mut() {
+                        tail = w.finish();
                     }
                     // kill and forget: the next attempt starts a fresh worker
                     *slot = None;
@@ -401,7 +432,7 @@ impl CommandProblem {
                     "the external objective `{}` never gave a valid answer ({} attempt(s); last: {last}); its stderr ended with:\n{}",
                     self.cmd.join(" "),
                     self.cfg.retries + 1,
-                    if tail.is_empty() { "(nothing)".into() } else { tail }
+                    tail
                 ));
             }
             self.cancel.store(true, Ordering::SeqCst);

@@ -157,11 +157,21 @@ enum Command {
         /// The shell to complete for.
         shell: clap_complete::Shell,
     },
-    /// Print the man page (roff) to stdout.
+    /// Print a man page (roff) to stdout, or write every page into a folder.
     #[command(
-        after_long_help = "Examples:\n  mrtune man > ~/.local/share/man/man1/mrtune.1 && man mrtune"
+        after_long_help = "Examples:\n  mrtune man > ~/.local/share/man/man1/mrtune.1 && man mrtune\n  mrtune man tune | man -l -\n  mrtune man --out ~/.local/share/man/man1 && man mrtune-tune"
     )]
-    Man,
+    Man {
+        /// The subcommand whose page to print (mrtune-SUBCOMMAND(1)); default: mrtune(1).
+        subcommand: Option<String>,
+        /// Write every page (mrtune.1 and mrtune-SUBCOMMAND.1 for each subcommand) into this
+        /// folder instead.
+        #[arg(long, conflicts_with = "subcommand")]
+        out: Option<std::path::PathBuf>,
+        /// Replace pages that already exist in --out.
+        #[arg(long, requires = "out")]
+        force: bool,
+    },
     /// Evaluate a run config's objective over JSON lines on stdin (for external optimisers).
     #[command(
         allow_negative_numbers = true,
@@ -217,6 +227,62 @@ fn run_tune(a: tune::Args) -> CliResult {
     tune::run(a, None)
 }
 
+/// `mrtune man`: the top-level page, one subcommand's, or every page into a folder.
+fn man(sub: Option<&str>, out: Option<&std::path::Path>, force: bool) -> CliResult {
+    use clap::CommandFactory;
+    // built, so that each subcommand is named `mrtune-<name>` as its page is
+    let mut cmd = Cli::command().disable_help_subcommand(true);
+    cmd.build();
+    let render = |c: &clap::Command| -> Result<Vec<u8>, Failure> {
+        let mut buf = Vec::new();
+        clap_mangen::Man::new(c.clone())
+            .render(&mut buf)
+            .map_err(io)?;
+        Ok(buf)
+    };
+    let subs: Vec<&clap::Command> = cmd.get_subcommands().filter(|c| !c.is_hide_set()).collect();
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| io(anyhow::anyhow!("cannot create {}: {e}", dir.display())))?;
+        let mut pages = vec![(dir.join("mrtune.1"), &cmd)];
+        for c in &subs {
+            pages.push((
+                dir.join(format!(
+                    "{}.1",
+                    c.get_display_name().unwrap_or(c.get_name())
+                )),
+                c,
+            ));
+        }
+        for (path, _) in &pages {
+            util::ensure_new(path, force)?;
+        }
+        for (path, c) in &pages {
+            util::write_atomic(path, &render(c)?)?;
+        }
+        eprintln!("wrote {} man pages into {}", pages.len(), dir.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    let page = match sub {
+        None => render(&cmd)?,
+        Some(name) => {
+            let c = subs.iter().find(|c| c.get_name() == name).ok_or_else(|| {
+                input(anyhow::anyhow!(
+                    "no subcommand `{name}`; the pages are: {}",
+                    subs.iter()
+                        .map(|c| c.get_name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ))
+            })?;
+            render(c)?
+        }
+    };
+    use std::io::Write;
+    std::io::stdout().write_all(&page).map_err(io)?;
+    Ok(ExitCode::SUCCESS)
+}
+
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
     if std::env::args().nth(1).is_none_or(|a| a != "tune") {
@@ -250,13 +316,11 @@ pub fn main() -> ExitCode {
             clap_complete::generate(shell, &mut cmd, "mrtune", &mut std::io::stdout());
             Ok(ExitCode::SUCCESS)
         }
-        Command::Man => {
-            use clap::CommandFactory;
-            clap_mangen::Man::new(Cli::command())
-                .render(&mut std::io::stdout())
-                .map(|_| ExitCode::SUCCESS)
-                .map_err(io)
-        }
+        Command::Man {
+            subcommand,
+            out,
+            force,
+        } => man(subcommand.as_deref(), out.as_deref(), force),
     };
     match result {
         Ok(code) => code,

@@ -107,7 +107,9 @@ pub fn run(a: Args) -> CliResult {
             let Ok(v) = serde_json::from_str::<serde_json::Value>(l) else {
                 continue; // a line being written
             };
-            if v["feasible"] != true {
+            // one consistent snapshot: the log runs ahead of history.csv, which is written
+            // with the checkpoints
+            if v["feasible"] != true || v["generation"].as_u64().is_some_and(|g| g > gen) {
                 continue;
             }
             let c = v["cost"].as_f64().unwrap_or(f64::INFINITY);
@@ -132,28 +134,87 @@ pub fn run(a: Args) -> CliResult {
                 .collect();
             println!(
                 "best genes (generation {}): {}",
-                b["generation"],
+                b["generation"]
+                    .as_u64()
+                    .map_or("?".into(), |g| (g + 1).to_string()),
                 list.join(", ")
             );
         }
     }
-    // ETA from the files' times: time per generation so far × generations left
+    // ETA from the files' times: the rate so far against whichever budget ends first
+    let max_time = resolved
+        .get("ga")
+        .and_then(|g| g.get("termination"))
+        .and_then(|t| t.get("max_time_s"))
+        .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)));
     if live.is_some() {
-        if let (Some(m), Some(t0), Some(t1)) = (
-            max_gen,
-            modified(&dir.join(RESOLVED)),
-            modified(&dir.join(HISTORY)),
-        ) {
+        if let (Some(t0), Some(t1)) = (modified(&dir.join(RESOLVED)), modified(&dir.join(HISTORY)))
+        {
             if let Ok(spent) = t1.duration_since(t0) {
-                let per = spent.as_secs_f64() / (gen + 1) as f64;
-                let left = (m as f64 - (gen + 1) as f64).max(0.0) * per;
-                println!(
-                    "ETA about {} (from {:.2} s per generation; checkpoints lag by up to `checkpoint_every` generations)",
-                    humantime::format_duration(std::time::Duration::from_secs(left.round() as u64)),
-                    per
-                );
+                let spent = spent.as_secs_f64();
+                if let Some((left, basis)) =
+                    eta(spent, gen + 1, evals, max_gen, max_evals, max_time)
+                {
+                    println!(
+                        "ETA about {} ({basis}; history.csv lags by up to `checkpoint_every` generations)",
+                        humantime::format_duration(std::time::Duration::from_secs(left.round() as u64)),
+                    );
+                }
             }
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Seconds left and how they were found, from the time `spent` on `gens` generations and
+/// `evals` evaluations, against each budget the run has (the first one reached ends it).
+fn eta(
+    spent: f64,
+    gens: u64,
+    evals: u64,
+    max_gen: Option<i64>,
+    max_evals: Option<i64>,
+    max_time: Option<f64>,
+) -> Option<(f64, String)> {
+    let mut best: Option<(f64, String)> = None;
+    let mut offer = |left: f64, basis: String| {
+        if left.is_finite() && best.as_ref().is_none_or(|(b, _)| left < *b) {
+            best = Some((left.max(0.0), basis));
+        }
+    };
+    if let Some(m) = max_gen.filter(|_| gens > 0) {
+        let per = spent / gens as f64;
+        offer(
+            (m as f64 - gens as f64) * per,
+            format!("{per:.2} s per generation, {m} generations"),
+        );
+    }
+    if let Some(m) = max_evals.filter(|_| evals > 0) {
+        let per = spent / evals as f64;
+        offer(
+            (m as f64 - evals as f64) * per,
+            format!("{:.1} evaluations per second, {m} evaluations", 1.0 / per),
+        );
+    }
+    if let Some(t) = max_time {
+        offer(t - spent, format!("the {t} s time budget"));
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::eta;
+
+    #[test]
+    fn the_eta_follows_the_budget_that_ends_first() {
+        // 10 s for 5 generations and 100 evaluations
+        let (s, why) = eta(10.0, 5, 100, Some(20), None, None).unwrap();
+        assert_eq!((s, why.contains("generation")), (30.0, true));
+        let (s, why) = eta(10.0, 5, 100, None, Some(400), None).unwrap();
+        assert_eq!((s, why.contains("evaluations")), (30.0, true));
+        let (s, _) = eta(10.0, 5, 100, Some(20), Some(150), Some(100.0)).unwrap();
+        assert_eq!(s, 5.0);
+        assert!(eta(10.0, 5, 100, None, None, None).is_none());
+    }
 }

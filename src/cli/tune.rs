@@ -495,6 +495,8 @@ struct RunObserver<'a> {
     units: Vec<String>,
     free: Vec<bool>,
     bar: Option<ProgressBar>,
+    /// The bar counts evaluations (a run bounded by evaluations only), not generations.
+    bar_in_evaluations: bool,
     last_log: Instant,
     evals: BufWriter<fs::File>,
     error: Option<Failure>,
@@ -612,7 +614,11 @@ impl Observer for RunObserver<'_> {
         let line = self.line(s, engine, t);
         match &self.bar {
             Some(b) => {
-                b.set_position(g + 1);
+                b.set_position(if self.bar_in_evaluations {
+                    engine.state.evaluations
+                } else {
+                    g + 1
+                });
                 b.set_message(line);
             }
             None => {
@@ -839,18 +845,21 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
 
     let tty = std::io::stderr().is_terminal();
     let bar = tty.then(|| {
-        let b = match job.ga().termination.max_generations {
-            Some(n) => ProgressBar::new(n),
-            None => ProgressBar::new_spinner(),
+        // counted in generations, or in evaluations when only an evaluation budget is set
+        let term = &job.ga().termination;
+        let (b, unit, pos) = match (term.max_generations, term.max_evaluations) {
+            (Some(n), _) => (ProgressBar::new(n), "gen", engine.state.generation),
+            (None, Some(e)) => (ProgressBar::new(e), "evals", engine.state.evaluations),
+            (None, None) => (ProgressBar::new_spinner(), "gen", engine.state.generation),
         };
         b.set_style(
-            ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:28}] {pos}/{len} gen, ETA {eta}  {msg}",
-            )
+            ProgressStyle::with_template(&format!(
+                "{{elapsed_precise}} [{{bar:28}}] {{pos}}/{{len}} {unit}, ETA {{eta}}  {{msg}}"
+            ))
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
         );
-        b.set_position(engine.state.generation);
+        b.set_position(pos);
         b
     });
     say!(
@@ -881,6 +890,8 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
             .collect(),
         free: problem.genes().genes.iter().map(|g| g.is_free()).collect(),
         bar,
+        bar_in_evaluations: job.ga().termination.max_generations.is_none()
+            && job.ga().termination.max_evaluations.is_some(),
         last_log: Instant::now(),
         evals: BufWriter::new(evals),
         error: None,

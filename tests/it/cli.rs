@@ -281,7 +281,44 @@ fn completions_man_page_and_help_examples() {
             h.contains("Examples:\n  mrtune "),
             "{sub} --help has no examples"
         );
+        // each subcommand has the page the top-level one refers to
+        let o = run(&["man", sub]);
+        assert!(o.status.success(), "man {sub}");
+        let page = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            page.contains(&format!(".TH mrtune-{sub} 1")) && page.contains("Examples:"),
+            "man {sub}"
+        );
     }
+    let top = String::from_utf8_lossy(&run(&["man"]).stdout).into_owned();
+    let dir = tempfile::tempdir().unwrap();
+    let o = run(&["man", "--out", dir.path().to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for name in [
+        "mrtune.1",
+        "mrtune-tune.1",
+        "mrtune-simulate.1",
+        "mrtune-eval.1",
+    ] {
+        assert!(dir.path().join(name).is_file(), "{name}");
+    }
+    // every page the top-level page names exists
+    for line in top.lines().filter(|l| l.contains("mrtune\\-")) {
+        let sub = line.split("mrtune\\-").nth(1).unwrap();
+        let sub: String = sub
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric())
+            .collect();
+        assert!(
+            dir.path().join(format!("mrtune-{sub}.1")).is_file(),
+            "mrtune(1) names mrtune-{sub}(1)"
+        );
+    }
+    let o = run(&["man", "--out", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "never overwrites without --force");
+    let o = run(&["man", "nope"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("the pages are"));
 }
 
 /// `configs/characterize.toml` is the documented default of `characterize`: the same dataset,

@@ -121,7 +121,11 @@ fn endless_worker_line_is_capped_and_the_run_completes() {
 fn worker_that_never_answers_aborts_the_run_with_its_stderr() {
     let tmp = tempfile::tempdir().unwrap();
     for (mode, last, tail) in [
-        ("chatty", "no answer within 0.5 s", "(nothing)"),
+        (
+            "chatty",
+            "no answer within 0.5 s",
+            "(nothing: the worker wrote nothing",
+        ),
         ("dead", "worker exited", "cannot load model 'rig.slx'"),
     ] {
         let cfg = worker_config(tmp.path(), &format!("{mode}.toml"), &[mode], 50, 0.5);
