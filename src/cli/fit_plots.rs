@@ -55,52 +55,54 @@ fn peaks(path: &Path, p: &Part) -> Result<()> {
     let (s, pred) = (p.samples, p.pred);
     let levels = current_levels(s);
     let fmax = force_range(std::slice::from_ref(p));
-    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err_at(path, e))?;
-    let imax = levels.last().copied().unwrap_or(1.0).max(1e-3) * 1.05;
-    let peaks: Vec<(f64, f64, f64)> = levels
-        .iter()
-        .map(|&l| {
-            let idx = (0..s.len()).filter(|&j| same_level(s[j].current, l));
-            let (m, q) = idx.fold((0.0_f64, 0.0_f64), |(m, q), j| {
-                (m.max(s[j].force.abs()), q.max(pred[j].abs()))
-            });
-            (l, m, q)
-        })
-        .collect();
-    let mut chart = ChartBuilder::on(&root)
-        .caption("Peak damping force against current", ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0.0..imax, 0.0..fmax)
-        .map_err(|e| err_at(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("current [A]")
-        .y_desc("peak |force| [N]")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| err_at(path, e))?;
-    chart
-        .draw_series(LineSeries::new(peaks.iter().map(|p| (p.0, p.1)), BLACK).point_size(4))
-        .map_err(|e| err_at(path, e))?
-        .label("measured")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-    chart
-        .draw_series(
-            LineSeries::new(peaks.iter().map(|p| (p.0, p.2)), BLUE.stroke_width(2)).point_size(3),
-        )
-        .map_err(|e| err_at(path, e))?
-        .label("predicted")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
-    chart
-        .configure_series_labels()
-        .border_style(BLACK)
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| err_at(path, e))?;
-    root.present().map_err(|e| err_at(path, e))
+    super::plots::png(path, (800, 500), |root| {
+        root.fill(&WHITE).map_err(|e| err_at(path, e))?;
+        let imax = levels.last().copied().unwrap_or(1.0).max(1e-3) * 1.05;
+        let peaks: Vec<(f64, f64, f64)> = levels
+            .iter()
+            .map(|&l| {
+                let idx = (0..s.len()).filter(|&j| same_level(s[j].current, l));
+                let (m, q) = idx.fold((0.0_f64, 0.0_f64), |(m, q), j| {
+                    (m.max(s[j].force.abs()), q.max(pred[j].abs()))
+                });
+                (l, m, q)
+            })
+            .collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Peak damping force against current", ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..imax, 0.0..fmax)
+            .map_err(|e| err_at(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("current [A]")
+            .y_desc("peak |force| [N]")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err_at(path, e))?;
+        chart
+            .draw_series(LineSeries::new(peaks.iter().map(|p| (p.0, p.1)), BLACK).point_size(4))
+            .map_err(|e| err_at(path, e))?
+            .label("measured")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        chart
+            .draw_series(
+                LineSeries::new(peaks.iter().map(|p| (p.0, p.2)), BLUE.stroke_width(2))
+                    .point_size(3),
+            )
+            .map_err(|e| err_at(path, e))?
+            .label("predicted")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err_at(path, e))?;
+        root.present().map_err(|e| err_at(path, e))
+    })
 }
 
 fn stride(n: usize, most: usize) -> usize {
@@ -137,50 +139,51 @@ fn window(path: &Path, parts: &[Part]) -> Result<()> {
         .map_or(t0 + 1.0, |&k| p.samples[k].t)
         .max(t0 + 1e-6);
     let fm = force_range(parts);
-    let root = BitMapBackend::new(path, (1100, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err_at(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("Measured and predicted force, {} data", p.name),
-            ("sans-serif", 20),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(t0..t1, -fm..fm)
-        .map_err(|e| err_at(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("time [s]")
-        .y_desc("force [N]")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| err_at(path, e))?;
-    chart
-        .draw_series(LineSeries::new(
-            idx.iter().map(|&k| (p.samples[k].t, p.samples[k].force)),
-            BLACK.stroke_width(2),
-        ))
-        .map_err(|e| err_at(path, e))?
-        .label("measured")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    chart
-        .draw_series(LineSeries::new(
-            idx.iter().map(|&k| (p.samples[k].t, p.pred[k])),
-            RED.stroke_width(1),
-        ))
-        .map_err(|e| err_at(path, e))?
-        .label("predicted")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.85))
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| err_at(path, e))?;
-    root.present().map_err(|e| err_at(path, e))
+    super::plots::png(path, (1100, 500), |root| {
+        root.fill(&WHITE).map_err(|e| err_at(path, e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("Measured and predicted force, {} data", p.name),
+                ("sans-serif", 20),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(t0..t1, -fm..fm)
+            .map_err(|e| err_at(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("time [s]")
+            .y_desc("force [N]")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err_at(path, e))?;
+        chart
+            .draw_series(LineSeries::new(
+                idx.iter().map(|&k| (p.samples[k].t, p.samples[k].force)),
+                BLACK.stroke_width(2),
+            ))
+            .map_err(|e| err_at(path, e))?
+            .label("measured")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(
+                idx.iter().map(|&k| (p.samples[k].t, p.pred[k])),
+                RED.stroke_width(1),
+            ))
+            .map_err(|e| err_at(path, e))?
+            .label("predicted")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.85))
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err_at(path, e))?;
+        root.present().map_err(|e| err_at(path, e))
+    })
 }
 
 fn cloud(path: &Path, title: &str, xname: &str, pick: usize, parts: &[Part]) -> Result<()> {
@@ -192,57 +195,58 @@ fn cloud(path: &Path, title: &str, xname: &str, pick: usize, parts: &[Part]) -> 
         .max(1e-9)
         * 1.05;
     let fm = force_range(parts);
-    let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err_at(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!("{title}: measured (grey) and predicted (colour) samples"),
-            ("sans-serif", 20),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(-xm..xm, -fm..fm)
-        .map_err(|e| err_at(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc(xname)
-        .y_desc("force [N]")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| err_at(path, e))?;
-    for (k, p) in parts.iter().enumerate() {
-        let st = stride(p.samples.len(), 5000);
-        chart
-            .draw_series(
-                p.samples
-                    .iter()
-                    .step_by(st)
-                    .map(|x| Circle::new((xs(x), x.force), 1, BLACK.mix(0.25).filled())),
+    super::plots::png(path, (1000, 700), |root| {
+        root.fill(&WHITE).map_err(|e| err_at(path, e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("{title}: measured (grey) and predicted (colour) samples"),
+                ("sans-serif", 20),
             )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(-xm..xm, -fm..fm)
             .map_err(|e| err_at(path, e))?;
-        let col = Palette99::pick(k).to_rgba();
         chart
-            .draw_series(
-                p.samples
-                    .iter()
-                    .zip(p.pred)
-                    .step_by(st)
-                    .map(|(x, &f)| Circle::new((xs(x), f), 1, col.mix(0.6).filled())),
-            )
-            .map_err(|e| err_at(path, e))?
-            .label(format!("predicted, {} data", p.name))
-            .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled()));
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.85))
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| err_at(path, e))?;
-    root.present().map_err(|e| err_at(path, e))
+            .configure_mesh()
+            .x_desc(xname)
+            .y_desc("force [N]")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err_at(path, e))?;
+        for (k, p) in parts.iter().enumerate() {
+            let st = stride(p.samples.len(), 5000);
+            chart
+                .draw_series(
+                    p.samples
+                        .iter()
+                        .step_by(st)
+                        .map(|x| Circle::new((xs(x), x.force), 1, BLACK.mix(0.25).filled())),
+                )
+                .map_err(|e| err_at(path, e))?;
+            let col = Palette99::pick(k).to_rgba();
+            chart
+                .draw_series(
+                    p.samples
+                        .iter()
+                        .zip(p.pred)
+                        .step_by(st)
+                        .map(|(x, &f)| Circle::new((xs(x), f), 1, col.mix(0.6).filled())),
+                )
+                .map_err(|e| err_at(path, e))?
+                .label(format!("predicted, {} data", p.name))
+                .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.85))
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err_at(path, e))?;
+        root.present().map_err(|e| err_at(path, e))
+    })
 }
 
 fn residuals(path: &Path, parts: &[Part]) -> Result<()> {
@@ -266,47 +270,48 @@ fn residuals(path: &Path, parts: &[Part]) -> Result<()> {
         .fold(0.0, f64::max)
         .max(1e-9)
         * 1.1;
-    let root = BitMapBackend::new(path, (1100, 450)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err_at(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Residual (measured − predicted force) against time",
-            ("sans-serif", 20),
-        )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(t0..t1, -rm..rm)
-        .map_err(|e| err_at(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("time [s]")
-        .y_desc("residual [N]")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| err_at(path, e))?;
-    for (k, p) in parts.iter().enumerate() {
-        let col = Palette99::pick(k).to_rgba();
-        let st = stride(p.samples.len(), 8000);
-        chart
-            .draw_series(
-                p.samples
-                    .iter()
-                    .zip(p.pred)
-                    .step_by(st)
-                    .map(|(x, f)| Circle::new((x.t, x.force - f), 1, col.mix(0.6).filled())),
+    super::plots::png(path, (1100, 450), |root| {
+        root.fill(&WHITE).map_err(|e| err_at(path, e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Residual (measured − predicted force) against time",
+                ("sans-serif", 20),
             )
-            .map_err(|e| err_at(path, e))?
-            .label(format!("{} data", p.name))
-            .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled()));
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.85))
-        .label_font(("sans-serif", 13))
-        .draw()
-        .map_err(|e| err_at(path, e))?;
-    root.present().map_err(|e| err_at(path, e))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(t0..t1, -rm..rm)
+            .map_err(|e| err_at(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("time [s]")
+            .y_desc("residual [N]")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err_at(path, e))?;
+        for (k, p) in parts.iter().enumerate() {
+            let col = Palette99::pick(k).to_rgba();
+            let st = stride(p.samples.len(), 8000);
+            chart
+                .draw_series(
+                    p.samples
+                        .iter()
+                        .zip(p.pred)
+                        .step_by(st)
+                        .map(|(x, f)| Circle::new((x.t, x.force - f), 1, col.mix(0.6).filled())),
+                )
+                .map_err(|e| err_at(path, e))?
+                .label(format!("{} data", p.name))
+                .legend(move |(x, y)| Circle::new((x + 10, y), 3, col.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.85))
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| err_at(path, e))?;
+        root.present().map_err(|e| err_at(path, e))
+    })
 }

@@ -228,11 +228,7 @@ pub fn plot(path: &Path, set: &ParetoSet, baselines: &[(String, Score)]) -> Resu
             baselines,
         )
     } else {
-        plot_on(
-            BitMapBackend::new(path, size).into_drawing_area(),
-            set,
-            baselines,
-        )
+        super::plots::png(path, size, |root| plot_on(root, set, baselines))
     }
 }
 
@@ -311,7 +307,7 @@ where
             .configure_mesh()
             .x_desc(set.terms[a].as_str())
             .y_desc(set.terms[b].as_str())
-            .label_style(("sans-serif", 13))
+            .label_style(("sans-serif", 14))
             .draw()
             .map_err(err)?;
         let blue = RGBColor(31, 119, 180);
@@ -368,7 +364,7 @@ where
                 .draw_series(std::iter::once(Text::new(
                     names.join(" = "),
                     *p,
-                    ("sans-serif", 11).into_font(),
+                    ("sans-serif", 12).into_font(),
                 )))
                 .map_err(err)?;
         }
@@ -377,7 +373,7 @@ where
             .position(SeriesLabelPosition::UpperRight)
             .border_style(BLACK)
             .background_style(WHITE.mix(0.8))
-            .label_font(("sans-serif", 13))
+            .label_font(("sans-serif", 14))
             .draw()
             .map_err(err)?;
     }

@@ -29,6 +29,32 @@ fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
     anyhow!("{e}")
 }
 
+/// Draws into an RGB buffer of `size` with `draw`, then writes it to `path` as a PNG (with the
+/// `png` crate: plotters' own encoder needs the whole `image` crate).
+pub fn png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl for<'b> FnOnce(DrawingArea<BitMapBackend<'b>, Shift>) -> Result<()>,
+) -> Result<()> {
+    ensure_font();
+    let mut buf = vec![255u8; size.0 as usize * size.1 as usize * 3];
+    draw(BitMapBackend::with_buffer(&mut buf, size).into_drawing_area())?;
+    let file = std::fs::File::create(path)
+        .map_err(|e| anyhow!("cannot create {}: {e}", path.display()))?;
+    let mut enc = ::png::Encoder::new(std::io::BufWriter::new(file), size.0, size.1);
+    enc.set_color(::png::ColorType::Rgb);
+    enc.set_depth(::png::BitDepth::Eight);
+    // plots are mostly flat colour: per-row adaptive filters keep them small
+    enc.set_compression(::png::Compression::Default);
+    enc.set_adaptive_filter(::png::AdaptiveFilterType::Adaptive);
+    let mut w = enc
+        .write_header()
+        .map_err(|e| anyhow!("cannot write {}: {e}", path.display()))?;
+    w.write_image_data(&buf)
+        .and_then(|_| w.finish())
+        .map_err(|e| anyhow!("cannot write {}: {e}", path.display()))
+}
+
 /// Draws with `$draw(root, args…)` into `$path`: SVG when it ends in `.svg`, else PNG.
 macro_rules! to_file {
     ($path:expr, $size:expr, $draw:ident ( $($arg:expr),* )) => {{
@@ -37,7 +63,7 @@ macro_rules! to_file {
         if path.extension().is_some_and(|e| e == "svg") {
             $draw(SVGBackend::new(path, $size).into_drawing_area(), $($arg),*)
         } else {
-            $draw(BitMapBackend::new(path, $size).into_drawing_area(), $($arg),*)
+            png(path, $size, |root| $draw(root, $($arg),*))
         }
     }};
 }
@@ -233,7 +259,7 @@ where
         mesh.y_desc(panel.name)
             .y_label_formatter(&|y| tick(*y))
             .x_label_formatter(&|x| format!("{x:.2}"))
-            .label_style(("sans-serif", 13));
+            .label_style(("sans-serif", 14));
         if last {
             mesh.x_desc("time [s]");
         }
@@ -394,7 +420,7 @@ where
         .position(SeriesLabelPosition::UpperRight)
         .border_style(BLACK)
         .background_style(WHITE.mix(0.8))
-        .label_font(("sans-serif", 13))
+        .label_font(("sans-serif", 14))
         .draw()
         .map_err(err)?;
     Ok(())
@@ -508,92 +534,93 @@ pub fn signals(
     baselines: &[(&str, RGBColor, &MemoryTrace)],
     ctrl: &MemoryTrace,
 ) -> Result<()> {
-    ensure_font();
     let width = 1100u32;
-    let root = BitMapBackend::new(path, (width, 990)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
-    let (top, rest) = root.split_vertically(80);
-    top.draw(&Text::new(title.to_string(), (12, 10), ("sans-serif", 22)))
-        .map_err(err)?;
-    let mut legend: Vec<(&str, RGBColor)> = baselines.iter().map(|(n, c, _)| (*n, *c)).collect();
-    legend.push(("controller", BLUE));
-    for (k, (name, col)) in legend.into_iter().enumerate() {
-        let x = 14 + 220 * k as i32;
-        top.draw(&PathElement::new(
-            vec![(x, 56), (x + 30, 56)],
-            col.stroke_width(2),
-        ))
-        .map_err(err)?;
-        top.draw(&Text::new(name, (x + 36, 48), ("sans-serif", 15)))
+    png(path, (width, 990), |root| {
+        root.fill(&WHITE).map_err(err)?;
+        let (top, rest) = root.split_vertically(80);
+        top.draw(&Text::new(title.to_string(), (12, 10), ("sans-serif", 22)))
             .map_err(err)?;
-    }
-    let panels = rest.split_evenly((3, 1));
-    let step = (ctrl.t.len() / (2 * width as usize)).max(1);
-    let t_end = ctrl.t.last().copied().unwrap_or(1.0).max(1e-9);
-    let mean_i = |tr: &MemoryTrace, k: usize| -> f64 {
-        let i = &tr.i[k];
-        if i.is_empty() {
-            0.0
-        } else {
-            i.iter().sum::<f64>() / i.len() as f64
-        }
-    };
-    type Pick = fn(&MemoryTrace, usize) -> f64;
-    let rows: [(&str, Pick, bool); 3] = [
-        ("bounce acceleration [m/s²]", |tr, k| tr.acc[k][0], false),
-        ("mean coil current [A]", |_, _| 0.0, true),
-        ("transmitted force F_T [N]", |tr, k| tr.ft_total[k], false),
-    ];
-    for (p, (label, pick, current)) in panels.iter().zip(rows) {
-        let series = |tr: &MemoryTrace| -> Vec<(f64, f64)> {
-            (0..tr.t.len())
-                .step_by(step)
-                .map(|k| (tr.t[k], if current { mean_i(tr, k) } else { pick(tr, k) }))
-                .collect()
-        };
-        let c = series(ctrl);
-        // the passive mount has no coil: the current panel shows the constant currents only
-        let bs: Vec<(RGBColor, Vec<(f64, f64)>)> = baselines
-            .iter()
-            .filter(|(_, _, tr)| !current || tr.i.first().is_some_and(|i| !i.is_empty()))
-            .map(|(_, col, tr)| (*col, series(tr)))
-            .collect();
-        let ymax = c
-            .iter()
-            .chain(bs.iter().flat_map(|(_, s)| s))
-            .map(|(_, y)| y.abs())
-            .filter(|y| y.is_finite())
-            .fold(0.0_f64, f64::max)
-            .max(1e-9)
-            * 1.05;
-        let ymin = if current { 0.0 } else { -ymax };
-        let mut chart = ChartBuilder::on(p)
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(70)
-            .build_cartesian_2d(0.0..t_end, ymin..ymax)
+        let mut legend: Vec<(&str, RGBColor)> =
+            baselines.iter().map(|(n, c, _)| (*n, *c)).collect();
+        legend.push(("controller", BLUE));
+        for (k, (name, col)) in legend.into_iter().enumerate() {
+            let x = 14 + 220 * k as i32;
+            top.draw(&PathElement::new(
+                vec![(x, 56), (x + 30, 56)],
+                col.stroke_width(2),
+            ))
             .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("time [s]")
-            .y_desc(label)
-            .y_label_formatter(&|y| {
-                let v = if y.abs() < 1e-12 { 0.0 } else { *y };
-                format!("{v:.2}")
-            })
-            .label_style(("sans-serif", 13))
-            .draw()
-            .map_err(err)?;
-        for (col, b) in bs {
-            chart
-                .draw_series(LineSeries::new(b, col.stroke_width(1)))
+            top.draw(&Text::new(name, (x + 36, 48), ("sans-serif", 16)))
                 .map_err(err)?;
         }
-        chart
-            .draw_series(LineSeries::new(c, BLUE.stroke_width(1)))
-            .map_err(err)?;
-    }
-    root.present().map_err(err)
+        let panels = rest.split_evenly((3, 1));
+        let step = (ctrl.t.len() / (2 * width as usize)).max(1);
+        let t_end = ctrl.t.last().copied().unwrap_or(1.0).max(1e-9);
+        let mean_i = |tr: &MemoryTrace, k: usize| -> f64 {
+            let i = &tr.i[k];
+            if i.is_empty() {
+                0.0
+            } else {
+                i.iter().sum::<f64>() / i.len() as f64
+            }
+        };
+        type Pick = fn(&MemoryTrace, usize) -> f64;
+        let rows: [(&str, Pick, bool); 3] = [
+            ("bounce acceleration [m/s²]", |tr, k| tr.acc[k][0], false),
+            ("mean coil current [A]", |_, _| 0.0, true),
+            ("transmitted force F_T [N]", |tr, k| tr.ft_total[k], false),
+        ];
+        for (p, (label, pick, current)) in panels.iter().zip(rows) {
+            let series = |tr: &MemoryTrace| -> Vec<(f64, f64)> {
+                (0..tr.t.len())
+                    .step_by(step)
+                    .map(|k| (tr.t[k], if current { mean_i(tr, k) } else { pick(tr, k) }))
+                    .collect()
+            };
+            let c = series(ctrl);
+            // the passive mount has no coil: the current panel shows the constant currents only
+            let bs: Vec<(RGBColor, Vec<(f64, f64)>)> = baselines
+                .iter()
+                .filter(|(_, _, tr)| !current || tr.i.first().is_some_and(|i| !i.is_empty()))
+                .map(|(_, col, tr)| (*col, series(tr)))
+                .collect();
+            let ymax = c
+                .iter()
+                .chain(bs.iter().flat_map(|(_, s)| s))
+                .map(|(_, y)| y.abs())
+                .filter(|y| y.is_finite())
+                .fold(0.0_f64, f64::max)
+                .max(1e-9)
+                * 1.05;
+            let ymin = if current { 0.0 } else { -ymax };
+            let mut chart = ChartBuilder::on(p)
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(70)
+                .build_cartesian_2d(0.0..t_end, ymin..ymax)
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc("time [s]")
+                .y_desc(label)
+                .y_label_formatter(&|y| {
+                    let v = if y.abs() < 1e-12 { 0.0 } else { *y };
+                    format!("{v:.2}")
+                })
+                .label_style(("sans-serif", 14))
+                .draw()
+                .map_err(err)?;
+            for (col, b) in bs {
+                chart
+                    .draw_series(LineSeries::new(b, col.stroke_width(1)))
+                    .map_err(err)?;
+            }
+            chart
+                .draw_series(LineSeries::new(c, BLUE.stroke_width(1)))
+                .map_err(err)?;
+        }
+        root.present().map_err(err)
+    })
 }
 
 /// Labelled and light ticks of a log axis over \[lo, hi\]: 1, 2 and 5 in every decade (also 3
@@ -603,8 +630,8 @@ pub fn log_ticks(lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
     if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi > lo) {
         return (major, minor);
     }
-    let short = hi / lo < 40.0;
-    let (d0, d1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let short = hi / lo < 100.0;
+    let (d0, d1) = (libm::log10(lo).floor() as i32, libm::log10(hi).ceil() as i32);
     for d in d0..=d1 {
         let p = 10f64.powi(d);
         for m in 1..=9 {
@@ -627,7 +654,7 @@ pub fn log_tick_text(x: f64) -> String {
     if x >= 100.0 {
         format!("{x:.0}")
     } else {
-        let digits = (2 - x.log10().floor() as i32).clamp(0, 6) as usize;
+        let digits = (2 - libm::log10(x).floor() as i32).clamp(0, 6) as usize;
         let s = format!("{x:.digits$}");
         if s.contains('.') {
             s.trim_end_matches('0').trim_end_matches('.').to_string()
@@ -650,5 +677,70 @@ mod tests {
         let (major, _) = log_ticks(0.04, 1.3);
         let text: Vec<String> = major.iter().map(|x| log_tick_text(*x)).collect();
         assert_eq!(text, ["0.05", "0.1", "0.2", "0.3", "0.5", "1"]);
+    }
+}
+
+#[cfg(test)]
+mod glyph_tests {
+    use super::*;
+
+    /// The bottom pixel row of the dark pixels in columns `x0..x1` of a w-wide RGB buffer.
+    fn bottom(buf: &[u8], w: usize, x0: usize, x1: usize) -> Option<usize> {
+        (0..buf.len() / (3 * w))
+            .filter(|&y| (x0..x1).any(|x| buf[(y * w + x) * 3] < 128))
+            .max()
+    }
+
+    /// plotters' ab_glyph text places each glyph at `size / 2 + top` truncated toward zero, so
+    /// at an odd size a small glyph (a decimal point) lands a pixel above the baseline, which
+    /// at 13 px reads as a middle dot. At the even sizes the plots use, the point sits on the
+    /// baseline.
+    #[test]
+    fn decimal_points_sit_on_the_baseline_at_the_sizes_the_plots_use() {
+        ensure_font();
+        let (w, h) = (120usize, 60usize);
+        for size in [12, 14, 16, 18, 20, 22] {
+            let mut buf = vec![255u8; w * h * 3];
+            let adv = {
+                let root =
+                    BitMapBackend::with_buffer(&mut buf, (w as u32, h as u32)).into_drawing_area();
+                root.draw(&Text::new("0", (10, 10), ("sans-serif", size)))
+                    .unwrap();
+                root.present().unwrap();
+                root.estimate_text_size("0", &("sans-serif", size).into_text_style(&root))
+                    .unwrap()
+                    .0 as usize
+            };
+            let digit = bottom(&buf, w, 10, 10 + adv).unwrap();
+            let mut buf = vec![255u8; w * h * 3];
+            {
+                let root =
+                    BitMapBackend::with_buffer(&mut buf, (w as u32, h as u32)).into_drawing_area();
+                root.draw(&Text::new(".", (10, 10), ("sans-serif", size)))
+                    .unwrap();
+                root.present().unwrap();
+            }
+            let dot = bottom(&buf, w, 0, w).unwrap();
+            assert_eq!(dot, digit, "at {size} px the point's bottom row");
+        }
+    }
+
+    /// Every text size in the plotting code is even (see above).
+    #[test]
+    fn every_plot_font_size_is_even() {
+        for (file, text) in [
+            ("plots.rs", include_str!("plots.rs")),
+            ("sweep.rs", include_str!("sweep.rs")),
+            ("pareto.rs", include_str!("pareto.rs")),
+            ("fit_plots.rs", include_str!("fit_plots.rs")),
+            ("html_report.rs", include_str!("html_report.rs")),
+        ] {
+            for part in text.split("(\"sans-serif\", ").skip(1) {
+                let n: String = part.chars().take_while(char::is_ascii_digit).collect();
+                if let Ok(n) = n.parse::<u32>() {
+                    assert!(n % 2 == 0, "{file}: font size {n} is odd");
+                }
+            }
+        }
     }
 }
