@@ -631,7 +631,10 @@ pub fn log_ticks(lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
         return (major, minor);
     }
     let short = hi / lo < 100.0;
-    let (d0, d1) = (libm::log10(lo).floor() as i32, libm::log10(hi).ceil() as i32);
+    let (d0, d1) = (
+        libm::log10(lo).floor() as i32,
+        libm::log10(hi).ceil() as i32,
+    );
     for d in d0..=d1 {
         let p = 10f64.powi(d);
         for m in 1..=9 {

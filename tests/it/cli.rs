@@ -1,19 +1,8 @@
 //! The real binary on real files: output contracts and every bad-input path (exit 2).
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-pub fn mrtune() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mrtune"))
-}
-
-pub fn run(args: &[&str]) -> Output {
-    mrtune().args(args).output().expect("spawn mrtune")
-}
-
-pub fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+pub use super::common::{mrtune, run, stderr};
 
 fn rig_text() -> String {
     std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/rig.toml")).unwrap()
@@ -73,9 +62,19 @@ fn simulate_trace_writes_csv_and_never_overwrites() {
     let text = std::fs::read_to_string(&p).unwrap();
     let mut lines = text.lines();
     let header = lines.next().unwrap();
-    assert!(header.starts_with("frequency_hz,time_s,z_m,theta_rad,phi_rad,z_acc_m_s2"));
-    assert!(header.contains("v_front_m_s,f_front_n,i_front_a"));
+    assert!(header.starts_with("frequency_hz,time_s,speed_hz,z_m,theta_rad,phi_rad,z_acc_m_s2"));
+    assert!(header.contains("v_front_m_s,f_front_n,i_front_a,icmd_front_a,fdes_front_n"));
+    assert!(header.ends_with("read_force_right_n,read_speed_hz"));
     assert_eq!(lines.count(), 12000);
+    // the geometry beside it: the mounts by name, with positions
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("t.json")).unwrap()).unwrap();
+    assert_eq!(meta["dampers"][0]["name"], "front");
+    assert!(meta["mounts"][0]["position_m"][0].is_number());
+    assert_eq!(
+        meta["columns"].as_array().unwrap().len(),
+        header.split(',').count()
+    );
     let o = run(&[
         "simulate",
         "--freq",

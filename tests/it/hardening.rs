@@ -8,50 +8,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use super::cli::{mrtune, run, stderr};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// A Rosenbrock run through the fixture worker in `mode` (extra arguments after it).
-pub(super) fn worker_config(
-    dir: &Path,
-    name: &str,
-    mode: &[&str],
-    gens: u32,
-    timeout: f64,
-) -> PathBuf {
-    let worker = root().join("tests/fixtures/rosenbrock_worker.py");
-    let mut cmd = vec![
-        "\"python3\"".to_string(),
-        format!("{:?}", worker.to_str().unwrap()),
-    ];
-    cmd.extend(mode.iter().map(|m| format!("{m:?}")));
-    let text = format!(
-        r#"objective = {{ kind = "command", command = [{}], workers = 2, timeout_s = {timeout}, retries = 1, max_answer_bytes = 100000 }}
-seed = 3
-warm_start = false
-
-[genome]
-x0 = {{ lo = -2.0, hi = 2.0 }}
-x1 = {{ lo = -2.0, hi = 2.0 }}
-
-[ga]
-population = 30
-
-[ga.termination]
-max_generations = {gens}
-
-[output]
-checkpoint_every = 1
-plots = false
-"#,
-        cmd.join(", ")
-    );
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
-}
+pub(super) use super::common::{root, worker_config};
 
 /// configs/quick.toml without plots (see `tune::quick`), optionally edited.
 fn quick(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {

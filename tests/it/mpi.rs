@@ -7,15 +7,15 @@
 //! The tests run `mpirun` from the PATH (Open MPI or MPICH). Waits are bounded by generous
 //! deadlines, never by timing.
 
-use super::cli::stderr;
+use crate::common::stderr;
 
 #[cfg(feature = "mpi")]
 mod ranks {
     use std::path::Path;
     use std::process::{Command, Stdio};
 
-    use super::super::cli::run;
     use super::stderr;
+    use crate::common::run;
 
     fn mpirun(ranks: usize, args: &[&str]) -> Command {
         let mut c = Command::new("mpirun");
@@ -72,7 +72,7 @@ mod ranks {
     }
 
     fn quick(dir: &Path, name: &str, extra: &str) -> std::path::PathBuf {
-        super::super::tune::quick(dir, name, |t| {
+        crate::common::quick(dir, name, |t| {
             t.replace("plots = true", "plots = false") + extra
         })
     }
@@ -158,7 +158,7 @@ mod ranks {
     #[test]
     fn an_external_objective_runs_under_mpi_with_workers_on_every_rank() {
         let tmp = tempfile::tempdir().unwrap();
-        let cfg = super::super::hardening::worker_config(tmp.path(), "ext.toml", &[], 6, 30.0);
+        let cfg = crate::common::worker_config(tmp.path(), "ext.toml", &[], 6, 30.0);
         let one = tmp.path().join("single");
         let o = tune_one(&cfg, &one);
         assert!(o.status.success(), "{}", stderr(&o));
@@ -169,7 +169,7 @@ mod ranks {
     }
 
     fn long(dir: &Path) -> std::path::PathBuf {
-        super::super::tune::quick(dir, "long.toml", |t| {
+        crate::common::quick(dir, "long.toml", |t| {
             t.replace("max_generations = 12", "max_generations = 60")
                 .replace("plots = true", "plots = false")
                 + "\n[ga.islands]\ncount = 2\nmigration_every = 4\nmigrants = 1\n"
@@ -183,7 +183,7 @@ mod ranks {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        super::super::tune::wait_for_progress(out, 6, &mut job);
+        crate::common::wait_for_progress(out, 6, &mut job);
         job
     }
 
@@ -284,10 +284,10 @@ mod ranks {
 #[test]
 fn without_the_feature_tune_refuses_to_run_as_one_of_several_ranks() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = super::tune::quick(tmp.path(), "q.toml", |t| t);
+    let cfg = crate::common::quick(tmp.path(), "q.toml", |t| t);
     let out = tmp.path().join("r");
     for var in ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"] {
-        let o = super::cli::mrtune()
+        let o = crate::common::mrtune()
             .env(var, "4")
             .args([
                 "tune",

@@ -6,23 +6,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use super::cli::{mrtune, run, stderr};
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// configs/quick.toml with the objective path made absolute, optionally edited.
-pub fn quick(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/quick.toml")).unwrap();
-    let obj = root().join("objectives/thesis_rms_peak.toml");
-    let text = text.replace(
-        "\"../objectives/thesis_rms_peak.toml\"",
-        &format!("{:?}", obj.to_str().unwrap()),
-    );
-    let p = dir.join(name);
-    std::fs::write(&p, edit(text)).unwrap();
-    p
-}
+pub use super::common::{quick, root, wait_for_progress};
 
 fn tune(cfg: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
@@ -192,23 +176,6 @@ fn longer(dir: &Path) -> PathBuf {
         t.replace("max_generations = 12", "max_generations = 40")
             .replace("plots = true", "plots = false")
     })
-}
-
-/// Waits until the run has written a checkpoint and at least `rows` history rows.
-pub fn wait_for_progress(dir: &Path, rows: usize, child: &mut std::process::Child) {
-    let t0 = Instant::now();
-    loop {
-        let n = std::fs::read_to_string(dir.join("history.csv")).map_or(0, |h| h.lines().count());
-        if n > rows && dir.join("checkpoint.bin").exists() {
-            return;
-        }
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "run ended before it could be interrupted"
-        );
-        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 #[test]
