@@ -77,9 +77,14 @@ pub struct Args {
     /// Duration of the run-up ramp [s].
     #[arg(long, requires = "run_up_from")]
     ramp: Option<f64>,
-    /// Write the time series of every scenario to this CSV file.
+    /// Write the time series of every scenario to this CSV file (and its geometry to the
+    /// same name with `.json`).
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Keep every N-th integration step in the trace (a smaller file for plotting; a replay
+    /// of the control law needs every step).
+    #[arg(long, default_value_t = 1, requires = "trace", value_parser = clap::value_parser!(u64).range(1..))]
+    trace_every: u64,
     /// Plot bounce acceleration, coil current and transmitted force against time (passive
     /// against the controller), one PNG per scenario: FILE.png, or FILE_<f>Hz.png for several.
     #[arg(long)]
@@ -212,6 +217,9 @@ struct CsvTrace<W: Write> {
     row: Vec<String>,
     err: Option<csv::Error>,
     bar: Option<indicatif::ProgressBar>,
+    /// Keep every `every`-th step; `step` counts them within the scenario.
+    every: u64,
+    step: u64,
 }
 
 /// A trace cell: shortest round-trip text, so a reader gets mrtune's bits back.
@@ -221,7 +229,11 @@ fn cell(x: f64) -> String {
 
 impl<W: Write> TraceSink for CsvTrace<W> {
     fn record(&mut self, s: &TraceStep<'_>) {
-        if self.err.is_some() {
+        if let Some(b) = &self.bar {
+            b.inc(1);
+        }
+        self.step += 1;
+        if self.err.is_some() || !(self.step - 1).is_multiple_of(self.every) {
             return;
         }
         let nd = s.v.len();
@@ -261,9 +273,6 @@ impl<W: Write> TraceSink for CsvTrace<W> {
             .push(s.read.map_or(String::new(), |r| cell(r.speed_hz)));
         if let Err(e) = self.w.write_record(&self.row) {
             self.err = Some(e);
-        }
-        if let Some(b) = &self.bar {
-            b.inc(1);
         }
     }
 }
@@ -385,11 +394,14 @@ pub fn run(a: Args) -> CliResult {
             row: Vec::new(),
             err: None,
             bar: super::util::progress(steps, "steps traced"),
+            every: a.trace_every,
+            step: 0,
         };
         sink.w.write_record(&header).map_err(io)?;
         for sc in &scenarios {
             sink.freq = sc.frequency_hz;
             sink.excitation = Some(sc.excitation);
+            sink.step = 0;
             // a diverged run still leaves its trace up to the divergence
             let _ = sim.run_traced(sc, &mut sim.workspace(), &mut sink);
         }
@@ -406,6 +418,7 @@ pub fn run(a: Args) -> CliResult {
             b.finish_and_clear();
         }
         let mut meta = trace_meta(&sim, &cfg);
+        meta["trace_every_steps"] = serde_json::json!(a.trace_every);
         meta["columns"] = serde_json::json!(trace_header(&sim));
         let text = serde_json::to_string_pretty(&meta).map_err(io)?;
         super::util::write_atomic(&meta_path, text.as_bytes())?;

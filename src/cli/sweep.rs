@@ -284,6 +284,19 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
             for (k, c) in s.curves.iter().enumerate() {
                 let col = colours[k % colours.len()];
                 let ys = curve(c);
+                // the dip, in numbers: the curve's least ratio and where it is
+                let dip = s
+                    .frequencies_hz
+                    .iter()
+                    .zip(&ys)
+                    .filter(|(_, y)| y.is_finite() && **y > 0.0)
+                    .min_by(|a, b| a.1.total_cmp(b.1))
+                    .map(|(f, y)| (*f, *y));
+                if let Some((f, y)) = dip {
+                    chart
+                        .draw_series(std::iter::once(Circle::new((f, y), 4, col.filled())))
+                        .map_err(|e| err(&e))?;
+                }
                 chart
                     .draw_series(LineSeries::new(
                         s.frequencies_hz
@@ -294,7 +307,15 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
                         col.stroke_width(2),
                     ))
                     .map_err(|e| err(&e))?
-                    .label(c.name.clone())
+                    .label(match dip {
+                        Some((f, y)) => format!(
+                            "{}: least {} at {} Hz",
+                            c.name,
+                            super::plots::log_tick_text(y),
+                            super::plots::log_tick_text(f)
+                        ),
+                        None => c.name.clone(),
+                    })
                     .legend(move |(x, y)| {
                         PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
                     });

@@ -1064,14 +1064,21 @@ fn finish(
         return Ok(());
     }
     // the tuned controller against every baseline on the same objective, and its sensitivity
-    let (tuned, (baselines, _, _), sens) = pool.install(|| {
-        let tuned = problem.score(&r.best.genes);
-        let rows = super::study::baselines(&problem.evaluator, &run.rig);
-        let sens = mrtune::objective::sensitivity::sensitivity(problem, &r.best.genes);
-        (tuned, rows, sens)
-    });
-    eprintln!("checking the tuned controller at dt/2, on a dense sweep, a run-down, plant variants and sensor offsets ...");
-    let car = pool.install(|| super::car::compute(run, problem, &r.best.genes));
+    let (tuned, (baselines, _, _), sens) = {
+        let _p = super::util::phase("scoring the baselines and the sensitivity");
+        pool.install(|| {
+            let tuned = problem.score(&r.best.genes);
+            let rows = super::study::baselines(&problem.evaluator, &run.rig);
+            let sens = mrtune::objective::sensitivity::sensitivity(problem, &r.best.genes);
+            (tuned, rows, sens)
+        })
+    };
+    let car = {
+        let _p = super::util::phase(
+            "checking the tuned controller at dt/2, on a dense sweep, a run-down, plant variants and sensor offsets",
+        );
+        pool.install(|| super::car::compute(run, problem, &r.best.genes))
+    };
     let car_json = serde_json::to_string_pretty(&car).map_err(io)?;
     write_atomic(
         &dir.join(super::car::ROBUSTNESS),
@@ -1111,6 +1118,7 @@ fn finish(
     )?;
     if plots {
         let formats = run.output.formats.extensions();
+        let _p = super::util::phase("drawing the plots");
         pool.install(|| {
             super::plots::run_plots(dir, problem, &best, &r.best.genes, history, &formats)
         })

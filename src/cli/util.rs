@@ -126,3 +126,47 @@ pub fn progress(len: u64, unit: &str) -> Option<indicatif::ProgressBar> {
         b
     })
 }
+
+/// A step of unknown length, announced on stderr: a spinner with the elapsed time on a
+/// terminal, one line otherwise; dropping it says how long the step took.
+pub struct Phase {
+    bar: Option<indicatif::ProgressBar>,
+    what: String,
+    start: std::time::Instant,
+}
+
+/// Starts a [`Phase`].
+pub fn phase(what: &str) -> Phase {
+    use std::io::IsTerminal;
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new_spinner();
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+        );
+        b.set_message(what.to_string());
+        b.enable_steady_tick(std::time::Duration::from_millis(200));
+        b
+    });
+    if bar.is_none() {
+        eprintln!("{what} ...");
+    }
+    Phase {
+        bar,
+        what: what.to_string(),
+        start: std::time::Instant::now(),
+    }
+}
+
+impl Drop for Phase {
+    fn drop(&mut self) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+        eprintln!(
+            "{}: done in {:.1} s",
+            self.what,
+            self.start.elapsed().as_secs_f64()
+        );
+    }
+}

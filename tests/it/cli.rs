@@ -87,6 +87,25 @@ fn simulate_trace_writes_csv_and_never_overwrites() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("refusing to overwrite"));
     assert_eq!(std::fs::read_to_string(&p).unwrap(), text);
+    // every 10th step: the same rows, a tenth of them
+    let q = dir.path().join("t10.csv");
+    let o = run(&[
+        "simulate",
+        "--freq",
+        "10",
+        "--duration",
+        "1.2",
+        "--trace",
+        q.to_str().unwrap(),
+        "--trace-every",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let every: Vec<String> = text.lines().skip(1).step_by(10).map(String::from).collect();
+    let thin = std::fs::read_to_string(&q).unwrap();
+    let thin: Vec<&str> = thin.lines().skip(1).collect();
+    assert_eq!(thin.len(), 1200);
+    assert_eq!(thin, every);
 }
 
 /// Each bad input: exit 2 and a message that names the file and the key.
