@@ -326,9 +326,16 @@ pub fn caption(name: &str) -> String {
     } else if stem.starts_with("sweep") {
         "Frequency sweep: RMS acceleration and transmitted force relative to the passive mount, for the tuned controller and the constant currents".into()
     } else if let Some(label) = stem.strip_prefix("time_") {
+        // "5Hz" → "5 Hz", "nominal_10Hz" → "nominal 10 Hz"
+        let mut label = label.replace('_', " ");
+        if let Some(i) = label.rfind("Hz") {
+            if label[..i].ends_with(|c: char| c.is_ascii_digit()) {
+                label.insert(i, ' ');
+            }
+        }
         format!(
             "Time history at {}: bounce, pitch and roll acceleration, mean coil current and transmitted force over the last 0.4 s of the metric window, passive mount against the tuned controller",
-            label.replace('_', " ").trim()
+            label.trim()
         )
     } else {
         stem.replace('_', " ")

@@ -677,6 +677,28 @@ fn the_report_renders_at_desktop_and_phone_widths() {
     assert!(o.status.success(), "{}", stderr(&o));
     let page = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(page.contains("name=\"viewport\""), "a viewport meta");
+    // figures in frequency order, each with a caption that says what it shows
+    let (five, ten) = (
+        page.find("id=\"time_5Hz.svg\""),
+        page.find("id=\"time_10Hz.svg\""),
+    );
+    assert!(five.is_some() && five < ten, "5 Hz before 10 Hz");
+    assert!(
+        page.contains("Time history at 5 Hz"),
+        "a caption, not only a file name"
+    );
+    // `report` through a moving link writes the run's own folder into the page
+    let link = dir.path().join("latest");
+    std::os::unix::fs::symlink(&out, &link).unwrap();
+    let o = run(&["report", link.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let again = std::fs::read_to_string(out.join("report.html")).unwrap();
+    let real = std::fs::canonicalize(&out).unwrap();
+    assert!(
+        again.contains(&real.join("best.json").display().to_string())
+            && !again.contains("latest/best.json"),
+        "the page names the run's folder"
+    );
     for width in [1280, 390] {
         // the page in a frame of that width: Chromium's own window has a minimum width
         let wrap = dir.path().join(format!("wrap{width}.html"));
