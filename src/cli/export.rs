@@ -205,7 +205,7 @@ pub fn render(g: &GainSet, format: Format) -> String {
             }
         }
         Format::Matlab => s = super::controller_export::matlab_script(g, &prov),
-        Format::C => s = super::controller_export::c_header(g, &prov),
+        Format::C => s = super::c_export::c_header(g, &prov),
         Format::Fis => s = super::controller_export::fis(g).unwrap_or_else(|e| format!("{e}\n")),
     }
     s

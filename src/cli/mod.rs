@@ -7,6 +7,7 @@
 //! - 3: I/O failure while writing results
 //! - 130 / 143: interrupted by SIGINT / SIGTERM (state saved)
 
+mod c_export;
 mod car;
 mod cluster;
 mod controller_export;
