@@ -18,6 +18,7 @@ mod ga_local;
 mod hardening;
 mod islands;
 mod isolation;
+mod layers;
 mod pareto;
 mod physics;
 mod sd1000;

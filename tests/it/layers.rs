@@ -1,0 +1,113 @@
+//! The import graph between the library's rooms, read from the `crate::…` paths of `src/`:
+//! no room imports the optimiser, the objective or the binary's `cli/` from below, and no new
+//! arrow appears. The arrows between the physics and `config` are the known circle that issue
+//! 28 breaks; they are listed here so that the test fails on any other.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+const ROOMS: [&str; 8] = [
+    "model",
+    "control",
+    "sim",
+    "objective",
+    "ga",
+    "config",
+    "fit",
+    "cli",
+];
+
+/// Every `crate::<room>` a file of `room` names, by room.
+fn graph() -> BTreeMap<String, BTreeSet<String>> {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut g: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for room in ROOMS {
+        let dir = src.join(room);
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .map(|rd| rd.filter_map(|e| e.ok()).map(|e| e.path()).collect())
+            .unwrap_or_default();
+        files.retain(|p| p.extension().is_some_and(|e| e == "rs"));
+        let edges = g.entry(room.to_string()).or_default();
+        for f in files {
+            let text = std::fs::read_to_string(&f).unwrap();
+            for part in text.split("crate::").skip(1) {
+                let name: String = part
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                    .collect();
+                if ROOMS.contains(&name.as_str()) && name != room {
+                    edges.insert(name);
+                }
+            }
+            // the binary's modules reach the library as `mrtune::…`
+            if room == "cli" {
+                for part in text.split("mrtune::").skip(1) {
+                    let name: String = part
+                        .chars()
+                        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                        .collect();
+                    if ROOMS.contains(&name.as_str()) {
+                        edges.insert(name);
+                    }
+                }
+            }
+        }
+    }
+    g
+}
+
+#[test]
+fn the_rooms_import_one_way() {
+    let g = graph();
+    assert!(
+        g["model"].len() + g["sim"].len() > 0,
+        "the scan found the rooms"
+    );
+    // nothing below imports the optimiser, the objective, the fits or the binary
+    for low in ["model", "control", "sim", "config"] {
+        for high in ["ga", "objective", "fit", "cli"] {
+            assert!(
+                !g[low].contains(high),
+                "src/{low}/ imports crate::{high}: the physics and the configs sit below it"
+            );
+        }
+    }
+    // the optimiser knows nothing of the problem it solves
+    assert!(g["ga"].is_empty(), "src/ga/ imports {:?}", g["ga"]);
+    // no library room imports the binary's cli/
+    for room in ROOMS.iter().filter(|r| **r != "cli") {
+        assert!(!g[*room].contains("cli"), "src/{room}/ imports cli");
+    }
+    // every arrow there is: the known ones, and nothing new
+    let known: BTreeSet<(&str, &str)> = [
+        // the physics builds itself from the serde types (issue 28: move the conversion)
+        ("model", "config"),
+        ("control", "config"),
+        ("sim", "config"),
+        // config checks limits against the physics' constants (issue 28)
+        ("config", "control"),
+        ("config", "model"),
+        ("sim", "control"),
+        ("sim", "model"),
+        ("objective", "config"),
+        ("objective", "control"),
+        ("objective", "ga"),
+        ("objective", "sim"),
+        ("fit", "config"),
+        ("fit", "ga"),
+        ("fit", "model"),
+    ]
+    .into_iter()
+    .collect();
+    for (room, edges) in &g {
+        if room == "cli" {
+            continue; // the top: it may use every room of the library
+        }
+        for e in edges {
+            assert!(
+                known.contains(&(room.as_str(), e.as_str())),
+                "a new arrow src/{room}/ → crate::{e}: add it to ARCHITECTURE.md's layers and here, or remove it"
+            );
+        }
+    }
+}
