@@ -455,12 +455,7 @@ fn the_speed_schedule_holds_up_in_a_car() {
 /// another order).
 #[test]
 fn the_c_reference_law_has_the_leak_clamp_and_washout() {
-    let Some(cc) = ["cc", "gcc", "clang"].into_iter().find(|c| {
-        std::process::Command::new(c)
-            .arg("--version")
-            .output()
-            .is_ok_and(|o| o.status.success())
-    }) else {
+    let Some(cc) = super::common::cc() else {
         eprintln!("no C compiler: skipped");
         return;
     };
@@ -494,7 +489,7 @@ int main(void) {
         let src = t.path().join("m.c");
         std::fs::write(&src, prog).unwrap();
         let exe = t.path().join("m");
-        let b = std::process::Command::new(cc)
+        let b = std::process::Command::new(&cc)
             .args(["-std=c99", "-O0", "-ffp-contract=off", "-o"])
             .arg(&exe)
             .arg(&src)

@@ -168,9 +168,7 @@ int main(void) {
 }
 "#;
 
-fn cc() -> Option<String> {
-    client(&["cc", "gcc", "clang"], &[])
-}
+use super::common::cc;
 
 /// Replays the gain set's recorded trace through its exported C law and compares every
 /// current command, force demand and coil current with mrtune's.

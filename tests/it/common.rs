@@ -88,3 +88,16 @@ plots = false
     std::fs::write(&p, text).unwrap();
     p
 }
+
+/// The first C compiler that answers `--version`, if any.
+pub fn cc() -> Option<String> {
+    ["cc", "gcc", "clang"]
+        .into_iter()
+        .find(|c| {
+            Command::new(c)
+                .arg("--version")
+                .output()
+                .is_ok_and(|o| o.status.success())
+        })
+        .map(String::from)
+}

@@ -171,17 +171,7 @@ fn the_fis_parses_back_and_schedules_like_mrtune() {
     assert!(stderr(&o).contains("needs a fuzzy-pid gain set"));
 }
 
-fn cc() -> Option<String> {
-    ["cc", "gcc", "clang"]
-        .into_iter()
-        .find(|c| {
-            std::process::Command::new(c)
-                .arg("--version")
-                .output()
-                .is_ok_and(|o| o.status.success())
-        })
-        .map(String::from)
-}
+use super::common::cc;
 
 /// Every golden gain set's header is valid C99; for the PID and the fuzzy PID a test program
 /// runs the reference functions and matches mrtune's scheduler and force loop.
