@@ -92,10 +92,29 @@ fn bits(r: &RunResult, t: &MemoryTrace) -> Vec<u64> {
     for k in 0..t.t.len() {
         v.push(t.t[k].to_bits());
         v.extend(t.x[k].iter().chain(&t.acc[k]).map(|x| x.to_bits()));
-        for sig in [&t.v[k], &t.f[k], &t.i[k], &t.f_des[k], &t.ft[k]] {
+        for sig in [
+            &t.v[k],
+            &t.f[k],
+            &t.i[k],
+            &t.i_cmd[k],
+            &t.f_des[k],
+            &t.ft[k],
+        ] {
             v.extend(sig.iter().map(|x| x.to_bits()));
         }
         v.push(t.ft_total[k].to_bits());
+        // what the law read at a control sample (the exported C law's inputs)
+        match &t.read[k] {
+            Some(r) => {
+                v.push(1);
+                let nd = t.v[k].len();
+                for a in [&r.acc, &r.vel, &r.disp, &r.force] {
+                    v.extend(a[..nd].iter().map(|x| x.to_bits()));
+                }
+                v.push(r.speed_hz.to_bits());
+            }
+            None => v.push(0),
+        }
     }
     v
 }
