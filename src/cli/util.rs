@@ -164,7 +164,7 @@ impl Drop for Phase {
             b.finish_and_clear();
         }
         eprintln!(
-            "{}: done in {:.1} s",
+            "{}: {:.1} s",
             self.what,
             self.start.elapsed().as_secs_f64()
         );
