@@ -163,10 +163,6 @@ impl Drop for Phase {
         if let Some(b) = self.bar.take() {
             b.finish_and_clear();
         }
-        eprintln!(
-            "{}: {:.1} s",
-            self.what,
-            self.start.elapsed().as_secs_f64()
-        );
+        eprintln!("{}: {:.1} s", self.what, self.start.elapsed().as_secs_f64());
     }
 }

@@ -665,7 +665,7 @@ fn the_report_renders_at_desktop_and_phone_widths() {
     };
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/quick.toml");
+    let cfg = super::common::quick(dir.path(), "quick.toml", |t| t);
     let o = run(&[
         "tune",
         cfg.to_str().unwrap(),
