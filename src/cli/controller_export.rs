@@ -171,18 +171,13 @@ pub struct DamperSite {
 
 /// The dampers of a gain set's tuned rig, named by mount where there is one per mount.
 pub fn damper_sites(g: &GainSet) -> Vec<DamperSite> {
-    let rig = g.tuned_rig();
-    let sim = Simulator::new(&rig);
-    let per_mount = sim.dampers() == rig.plant.mounts.len();
-    sim.sites
-        .iter()
-        .enumerate()
-        .map(|(d, s)| DamperSite {
-            name: if per_mount {
-                rig.plant.mounts[d].name.clone()
-            } else {
-                format!("damper{d}")
-            },
+    let sim = Simulator::new(&g.tuned_rig());
+    // the same names as the trace's and the MAT-file's columns
+    super::simulate::damper_names(&sim)
+        .into_iter()
+        .zip(&sim.sites)
+        .map(|(name, s)| DamperSite {
+            name,
             x: s.x,
             y: s.y,
             stiffness: s.stiffness,
