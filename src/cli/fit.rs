@@ -11,7 +11,7 @@ use clap::ValueEnum;
 use super::fit_plots::{fit_plots, Part};
 use super::util::{read_text, write_atomic};
 use super::{input, io, CliResult, Failure};
-use mrtune::config::{parse_toml, DamperConfig, DamperModelConfig};
+use mrtune::config::{DamperConfig, DamperModelConfig};
 use mrtune::fit::data::{
     check_levels, dwell_levels, is_levelled, parse_record, to_csv, Dataset, ReadOptions, Sample,
     COLUMNS,
@@ -40,7 +40,7 @@ pub struct CharacterizeArgs {
 
 pub fn characterize_cmd(a: CharacterizeArgs) -> CliResult {
     let cfg: RigTestConfig = match &a.config {
-        Some(p) => parse_toml(&read_text(p)?)
+        Some(p) => RigTestConfig::from_toml(&read_text(p)?)
             .with_context(|| format!("invalid test-rig config {}", p.display()))
             .map_err(input)?,
         None => RigTestConfig::default(),
@@ -245,7 +245,7 @@ fn plan_of(a: &FitArgs) -> Result<(FitPlan, PathBuf, Option<PathBuf>), Failure> 
     check_flags(a)?;
     let (mut plan, base) = match &a.config {
         Some(p) => {
-            let plan: FitPlan = parse_toml(&read_text(p)?)
+            let plan = FitPlan::from_toml(&read_text(p)?)
                 .with_context(|| format!("invalid fit config {}", p.display()))
                 .map_err(input)?;
             let base = p.parent().map(Path::to_path_buf).unwrap_or_default();

@@ -10,11 +10,11 @@ use plotters::prelude::*;
 
 use mrtune::config::{ControllerConfig, RigConfig};
 use mrtune::ga::nsga2::pareto_dominates;
-use mrtune::objective::run::{ParetoSet, PARETO_FORMAT};
+use mrtune::objective::run::{GainSet, ParetoSet, PARETO_FORMAT};
 use mrtune::objective::{Evaluator, Score};
 
 use super::util::{read_text, write_atomic};
-use super::{input, io, Failure};
+use super::{input, Failure};
 
 /// File names.
 pub const PARETO_JSON: &str = "pareto.json";
@@ -39,9 +39,12 @@ pub fn constant_currents(ev: &Evaluator, rig: &RigConfig) -> Vec<(String, Score)
 }
 
 /// Reads a `pareto.json` of either kind, checking its format and that it has members.
-fn read_front<M: serde::de::DeserializeOwned>(path: &Path) -> Result<ParetoSet<M>, Failure> {
+fn read_front<M>(
+    path: &Path,
+    parse: fn(&str) -> Result<ParetoSet<M>, serde_json::Error>,
+) -> Result<ParetoSet<M>, Failure> {
     let text = read_text(path)?;
-    let p: ParetoSet<M> = serde_json::from_str(&text)
+    let p: ParetoSet<M> = parse(&text)
         .with_context(|| format!("{} is not a valid pareto.json", path.display()))
         .map_err(input)?;
     if p.format != PARETO_FORMAT {
@@ -62,7 +65,7 @@ fn read_front<M: serde::de::DeserializeOwned>(path: &Path) -> Result<ParetoSet<M
 
 /// Reads a `pareto.json`, checking its format and every member's two copies of the gains.
 pub fn load(path: &Path) -> Result<ParetoSet, Failure> {
-    let p: ParetoSet = read_front(path)?;
+    let p: ParetoSet = read_front(path, ParetoSet::<GainSet>::from_json)?;
     p.check().map_err(|e| {
         input(anyhow!(
             "{} is not a valid pareto.json: {e}",
@@ -210,7 +213,7 @@ pub fn summary(set: &ParetoSet, baselines: &[(String, Score)]) -> String {
 
 /// Writes `pareto.json` and `pareto.csv`.
 pub fn write(dir: &Path, set: &ParetoSet) -> Result<(), Failure> {
-    let json = serde_json::to_string_pretty(set).map_err(io)?;
+    let json = set.to_json_pretty();
     write_atomic(&dir.join(PARETO_JSON), format!("{json}\n").as_bytes())?;
     write_atomic(&dir.join(PARETO_CSV), csv(set).as_bytes())
 }
@@ -403,7 +406,7 @@ pub fn external_set(
 
 /// Writes the external front as `pareto.json` and `pareto.csv`.
 pub fn write_external(dir: &Path, set: &ExternalParetoSet) -> Result<(), Failure> {
-    let json = serde_json::to_string_pretty(set).map_err(io)?;
+    let json = set.to_json_pretty();
     write_atomic(&dir.join(PARETO_JSON), format!("{json}\n").as_bytes())?;
     let num = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
     let rows: Vec<CsvRow> = set
@@ -438,5 +441,5 @@ pub fn write_external(dir: &Path, set: &ExternalParetoSet) -> Result<(), Failure
 
 /// Reads the `pareto.json` of an external objective.
 pub fn load_external(path: &Path) -> Result<ExternalParetoSet, Failure> {
-    read_front(path)
+    read_front(path, ExternalParetoSet::from_json)
 }

@@ -403,18 +403,18 @@ fn read_resolved(path: &Path) -> Result<Resolved, Failure> {
 
 /// Parses the text of a `config.resolved.toml`; `origin` names it in errors.
 pub(super) fn parse_resolved(text: &str, origin: &str) -> Result<Resolved, Failure> {
-    let v: toml::Value = mrtune::config::parse_toml(text)
+    let v = mrtune::config::parse_toml_value(text)
         .with_context(|| format!("invalid {origin}"))
         .map_err(input)?;
     let r = if v.get("external").is_some() {
         Resolved::External(
-            mrtune::config::parse_toml(text)
+            ResolvedExternal::from_toml(text)
                 .with_context(|| format!("invalid {origin}"))
                 .map_err(input)?,
         )
     } else {
         Resolved::Model(
-            mrtune::config::parse_toml(text)
+            ResolvedRun::from_toml(text)
                 .with_context(|| format!("invalid {origin}"))
                 .map_err(input)?,
         )
@@ -1048,7 +1048,7 @@ fn finish(
 ) -> Result<(), Failure> {
     let best = GainSet::from_result(run, problem, r);
     let base = GainSet::from_genome(run, problem, &problem.codec.base_genome(), r);
-    let json = serde_json::to_string_pretty(&best).map_err(io)?;
+    let json = best.to_json_pretty();
     write_atomic(&dir.join(BEST), format!("{json}\n").as_bytes())?;
     if r.reason == mrtune::ga::TerminationReason::Cancelled {
         // a signal: best.json and a short summary now; the baselines, the sensitivity and

@@ -37,7 +37,7 @@ struct Checks {
 /// Reads and checks a gain set file.
 pub fn load(path: &std::path::Path) -> Result<GainSet, Failure> {
     let text = read_text(path)?;
-    let g: GainSet = serde_json::from_str(&text)
+    let g = GainSet::from_json(&text)
         .with_context(|| format!("{} is not a valid gain set", path.display()))
         .map_err(input)?;
     if g.format != GAIN_SET_FORMAT {

@@ -131,6 +131,12 @@ fn range(key: &str, v: f64, ok: bool, what: &str) -> Result<(), ConfigError> {
 }
 
 impl FitPlan {
+    /// Parses a fit config. Concrete, so that the TOML deserializer for this tree is compiled
+    /// once, in the library, and not in every caller.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        crate::config::parse_toml(text)
+    }
+
     /// Checks every value; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let d = &self.data;

@@ -70,6 +70,12 @@ impl Default for RigTestConfig {
 }
 
 impl RigTestConfig {
+    /// Parses a test-rig config; concrete for the reason [`super::plan::FitPlan::from_toml`]
+    /// gives.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        crate::config::parse_toml(text)
+    }
+
     /// Checks ranges; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let pos = |k: &str, v: f64| {

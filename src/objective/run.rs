@@ -353,6 +353,13 @@ pub struct ResolvedExternal {
 }
 
 impl ResolvedExternal {
+    /// Parses the text of a `config.resolved.toml` with an `[external]` table. Concrete, so
+    /// that the TOML deserializer for this tree is compiled once, here, and not in every
+    /// caller (see docs/benchmarks.md, "compile time").
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        parse_toml(text)
+    }
+
     /// The genes: one per `[genome]` entry, in name order.
     pub fn genes(&self) -> Result<crate::ga::GeneSet, ConfigError> {
         use crate::ga::{Gene, GeneKind};
@@ -433,6 +440,12 @@ pub struct ResolvedRun {
 }
 
 impl ResolvedRun {
+    /// Parses the text of a `config.resolved.toml`; concrete for the reason
+    /// [`ResolvedExternal::from_toml`] gives.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        parse_toml(text)
+    }
+
     /// Validates every part; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.rig.validate()?;
@@ -522,6 +535,18 @@ pub struct ObjectiveValue {
     pub objectives: Vec<f64>,
 }
 
+impl ParetoSet<serde_json::Value> {
+    /// Parses the `pareto.json` of an external objective.
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+
+    /// The pretty-printed JSON of an external objective's `pareto.json`.
+    pub fn to_json_pretty(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a front serialises to JSON")
+    }
+}
+
 /// Format tag of `best.json`.
 pub const GAIN_SET_FORMAT: u32 = 1;
 
@@ -602,6 +627,16 @@ impl<M> ParetoSet<M> {
 }
 
 impl ParetoSet<GainSet> {
+    /// Parses a `pareto.json`; concrete for the reason [`ResolvedExternal::from_toml`] gives.
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+
+    /// The pretty-printed JSON of a `pareto.json` (no trailing newline).
+    pub fn to_json_pretty(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a front serialises to JSON")
+    }
+
     /// A simulator front: its shape, terms the objective knows, and each member's objective
     /// vector one value per term, and its gains valid ([`GainSet::check_consistent`]).
     pub fn check(&self) -> Result<(), String> {
@@ -780,6 +815,16 @@ pub fn value_of(name: &str, s: Score) -> (ObjectiveValue, Vec<ScenarioReport>) {
 }
 
 impl GainSet {
+    /// Parses a `best.json`; concrete for the reason [`ResolvedExternal::from_toml`] gives.
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+
+    /// The pretty-printed JSON of a `best.json` (no trailing newline).
+    pub fn to_json_pretty(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a gain set serialises to JSON")
+    }
+
     /// The rig this gain set's controller was tuned on, at the objective's nominal plant: its
     /// own rig with the objective's simulation, run-up, sensors and current driver, its
     /// controller and force loop, at the objective's grid frequencies. `simulate --gains` and

@@ -339,7 +339,7 @@ fn a_tuning_run_is_the_same_batched_or_one_at_a_time() {
     ]);
     assert!(o.status.success(), "{}", super::cli::stderr(&o));
     let text = std::fs::read_to_string(out.join("config.resolved.toml")).unwrap();
-    let run: mrtune::objective::run::ResolvedRun = toml::from_str(&text).unwrap();
+    let run = mrtune::objective::run::ResolvedRun::from_toml(&text).unwrap();
     let problem = run.problem().unwrap();
     let engine = |p: &dyn Problem| {
         let mut e = Engine::new(run.ga.clone(), p.genes().clone(), run.seed, &[]).unwrap();

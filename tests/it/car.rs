@@ -347,7 +347,7 @@ fn bad_car_settings_are_exit_2_naming_the_key() {
 
 fn golden(name: &str) -> mrtune::objective::run::GainSet {
     let text = std::fs::read_to_string(root().join("results/golden").join(name)).unwrap();
-    serde_json::from_str(&text).unwrap()
+    mrtune::objective::run::GainSet::from_json(&text).unwrap()
 }
 
 /// Every golden gain set is converged in the time step: J moves by at most 1e-3 (relative)

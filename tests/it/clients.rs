@@ -20,7 +20,7 @@ fn golden_path(name: &str) -> PathBuf {
 }
 
 fn load(path: &Path) -> GainSet {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    GainSet::from_json(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 /// The first of `names` that answers `--version` (or `probe`), if any.

@@ -15,7 +15,7 @@ fn golden(name: &str) -> (String, GainSet) {
     let p = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("results/golden")
         .join(name);
-    let g: GainSet = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    let g = GainSet::from_json(&std::fs::read_to_string(&p).unwrap()).unwrap();
     (p.to_string_lossy().into_owned(), g)
 }
 

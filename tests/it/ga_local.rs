@@ -42,7 +42,7 @@ impl Observer for Events {
 
 /// On the functions where the plain GA fails (rotated ellipsoid 8.6e3, Rosenbrock 6.9 worst
 /// of 5 seeds at 20 000 evaluations, 10-D), the improved GA reaches the optimum. Bounds are
-/// the measured worst cases of `cargo run --release --example algo_explore` (sphere 2.6e-22,
+/// the measured worst cases of `cargo run --release --features dev --example algo_explore` (sphere 2.6e-22,
 /// Rosenbrock 7.6e-12, rotated ellipsoid 8.8e-22) with orders of margin.
 #[test]
 fn the_local_phase_solves_what_the_ga_cannot() {

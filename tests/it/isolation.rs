@@ -242,7 +242,7 @@ fn tuned_band_controllers_beat_every_constant_current() {
         ("isolation_fuzzy_rules.json", false),
     ] {
         let text = std::fs::read_to_string(root().join("results/golden").join(file)).unwrap();
-        let g: mrtune::objective::run::GainSet = serde_json::from_str(&text).unwrap();
+        let g = mrtune::objective::run::GainSet::from_json(&text).unwrap();
         let tuned = ev.score(&g.controller_config, &g.force_tracking).cost;
         assert_eq!(tuned, g.objective.cost, "{file} scores as recorded");
         let gain = (best.cost - tuned) / best.cost;

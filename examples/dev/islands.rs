@@ -1,7 +1,7 @@
 //! The island model against one population on multimodal sample functions: the median and
 //! worst best cost over seeds 0–9 at a fixed budget (docs/clusters.md).
 //!
-//!     cargo run --release --example islands
+//!     cargo run --release --features dev --example islands
 
 use mrtune::ga::islands::{Islands, Topology};
 use mrtune::ga::samples::{Function, TestProblem};

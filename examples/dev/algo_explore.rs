@@ -1,6 +1,6 @@
 //! Measures each algorithm on the sample functions over seeds: the worst gap to the optimum
 //! (the numbers behind the stated bounds of the engine tests).
-//! `cargo run --release --example algo_explore`
+//! `cargo run --release --features dev --example algo_explore`
 use mrtune::ga::samples::{Function, TestProblem};
 use mrtune::ga::*;
 

@@ -3,7 +3,7 @@
 //! root), trained on its first 75 % and scored on the rest, with the sub-step convergence and a
 //! synthetic rest at the end.
 //!
-//! `cargo run --release --example sd1000_explore -- [EVALUATIONS] [nfree]`, with `CUTOFF=Hz`
+//! `cargo run --release --features dev --example sd1000_explore -- [EVALUATIONS] [nfree]`, with `CUTOFF=Hz`
 //! (the acceleration's derivation, default 50) and `REST=N` (pin the rest force) in the
 //! environment.
 use mrtune::fit::data::{parse_record, ReadOptions};

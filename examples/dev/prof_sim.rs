@@ -1,5 +1,5 @@
 //! Profiling driver: times the default PID and fuzzy-PID 10 Hz scenarios (`perf record` it;
-//! `cargo build --profile profiling --example prof_sim` keeps line tables).
+//! `cargo build --profile profiling --features dev --example prof_sim` keeps line tables).
 use mrtune::config::{ControllerConfig, FuzzyPidConfig, RigConfig};
 fn main() {
     for fuzzy in [false, true] {

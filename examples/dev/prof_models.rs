@@ -1,5 +1,5 @@
 //! Median time per 3 s `pid` scenario for each damper model, with a digest of the metric bits
-//! (to compare builds). Run: `cargo run --release --example prof_models [runs]`
+//! (to compare builds). Run: `cargo run --release --features dev --example prof_models [runs]`
 mod common;
 
 use mrtune::config::{DamperModelConfig, RigConfig};

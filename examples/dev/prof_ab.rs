@@ -1,7 +1,7 @@
 //! A/B timing helper: median ms per 3 s scenario for `pid` and `fuzzy-pid`, plus a digest of
 //! the metric bits (so two builds can be compared for speed and for bit-identity).
 //!
-//! Run: `cargo run --release --example prof_ab [runs] [baseline]`; `baseline` times the
+//! Run: `cargo run --release --features dev --example prof_ab [runs] [baseline]`; `baseline` times the
 //! baseline x86-64 copy of the step loop instead of the one picked for this CPU.
 mod common;
 

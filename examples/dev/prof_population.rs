@@ -1,4 +1,4 @@
-//! Population throughput probe: `cargo run --release --example prof_population [REPS]`.
+//! Population throughput probe: `cargo run --release --features dev --example prof_population [REPS]`.
 //! Fastest of REPS runs of 64 `pid` candidates × 2 thesis scenarios, batched and scalar, on 1
 //! and 2 threads.
 use mrtune::config::{ControllerConfig, PidConfig, RigConfig};
@@ -13,7 +13,7 @@ fn main() {
         .and_then(|a| a.parse().ok())
         .unwrap_or(5);
     let objective =
-        ObjectiveConfig::from_toml(include_str!("../objectives/thesis_rms_peak.toml")).unwrap();
+        ObjectiveConfig::from_toml(include_str!("../../objectives/thesis_rms_peak.toml")).unwrap();
     let ev = Evaluator::new(&RigConfig::default(), &objective).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
     let ft = RigConfig::default().force_tracking;
