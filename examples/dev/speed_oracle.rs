@@ -21,11 +21,12 @@ fn main() {
     let i_max = g.rig.damper.i_max_a;
     let levels: Vec<f64> = (0..=12).map(|k| i_max * k as f64 / 12.0).collect();
     let mut cands = vec![(g.controller_config.clone(), g.force_tracking)];
-    cands.extend(
-        levels
-            .iter()
-            .map(|&c| (ControllerConfig::Constant { current_a: c }, g.force_tracking)),
-    );
+    cands.extend(levels.iter().map(|&c| {
+        (
+            ControllerConfig::Constant { current_a: c },
+            g.force_tracking,
+        )
+    }));
     for run_down in [false, true] {
         let mut o = g.objective_config.clone();
         o.frequency_weights = None;
