@@ -354,7 +354,7 @@ pub fn resolve(path: &Path) -> Result<Resolved, Failure> {
         rig.damper = load_damper(&relative(dir, d))?;
     }
     let base = rc.base.clone().unwrap_or_else(|| rig.controller.clone());
-    Ok(Resolved::Model(ResolvedRun {
+    let mut run = ResolvedRun {
         mrtune_version: env!("CARGO_PKG_VERSION").into(),
         seed: rc.seed,
         controller,
@@ -365,7 +365,18 @@ pub fn resolve(path: &Path) -> Result<Resolved, Failure> {
         ga: rc.ga,
         objective,
         rig,
-    }))
+    };
+    // `[crossings]`: searched once here (after the checks, it simulates), recorded in
+    // config.resolved.toml
+    if run.objective.crossings.is_some() {
+        run.validate()
+            .with_context(|| format!("invalid run config {}", path.display()))
+            .map_err(input)?;
+        mrtune::objective::crossings::pin(&mut run.objective, &run.rig)
+            .with_context(|| format!("invalid run config {}", path.display()))
+            .map_err(input)?;
+    }
+    Ok(Resolved::Model(run))
 }
 
 /// A fresh engine for `job` (generation 0); refuses a genome with nothing to tune.

@@ -16,6 +16,7 @@
 
 pub mod codec;
 pub mod convergence;
+pub mod crossings;
 pub mod robustness;
 pub mod run;
 pub mod scenarios;
@@ -170,6 +171,10 @@ pub struct ObjectiveConfig {
     /// Frequencies drawn between the grid points (`[jitter]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub jitter: Option<Jitter>,
+    /// Scenarios either side of each speed where the best constant current changes
+    /// (`[crossings]`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crossings: Option<crossings::Crossings>,
     /// The sensors the controllers see through (replaces the rig's `[sensors]`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensors: Option<crate::config::SensorsConfig>,
@@ -438,6 +443,9 @@ impl ObjectiveConfig {
         for (i, r) in self.ramps.iter().enumerate() {
             r.validate(&format!("ramps[{i}]"))?;
         }
+        if let Some(c) = &self.crossings {
+            c.validate("crossings")?;
+        }
         if let Some(j) = &self.jitter {
             j.validate("jitter")?;
         }
@@ -561,11 +569,22 @@ impl Evaluator {
         let mut prepared = Vec::new();
         let variants = objective.variants_or_nominal();
         let nominal_only = objective.variants.is_empty();
+        let crossing_hz = match &objective.crossings {
+            Some(c) => match &c.at_hz {
+                Some(at) => at.clone(),
+                None => crossings::find(rig, objective)?,
+            },
+            None => Vec::new(),
+        };
         let points = scenarios::points(
             &objective.frequencies_hz,
             objective.frequency_weights.as_deref(),
             objective.jitter.as_ref(),
             &objective.ramps,
+            objective
+                .crossings
+                .as_ref()
+                .map(|c| (c, crossing_hz.as_slice())),
         );
         for v in &variants {
             let r = objective.rig_of(rig, v)?;

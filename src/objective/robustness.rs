@@ -123,7 +123,7 @@ impl RobustnessReport {
 }
 
 /// The band of an objective: its lowest and highest frequency.
-fn band(o: &ObjectiveConfig) -> (f64, f64) {
+pub(super) fn band(o: &ObjectiveConfig) -> (f64, f64) {
     let lo = o
         .frequencies_hz
         .iter()
@@ -134,7 +134,7 @@ fn band(o: &ObjectiveConfig) -> (f64, f64) {
 }
 
 /// `n` log-spaced speeds over [lo, hi], rounded to 1e-3 Hz.
-fn log_grid(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+pub(super) fn log_grid(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     (0..n)
         .map(|k| {
             let f = lo * libm::pow(hi / lo, k as f64 / (n - 1).max(1) as f64);
@@ -150,6 +150,7 @@ fn plain(o: &ObjectiveConfig) -> ObjectiveConfig {
     p.variants.clear();
     p.ramps.clear();
     p.jitter = None;
+    p.crossings = None;
     p.run_up = None;
     p.pareto = None;
     p

@@ -7,7 +7,8 @@
 //! or one whole sweep when it names its end (`to_hz`). Jitter adds, per grid point, frequencies
 //! drawn log-uniformly from that point's cell (between the geometric midpoints to its
 //! neighbours), from a seeded stream, so a schedule cannot fit seven points and the
-//! objective stays deterministic.
+//! objective stays deterministic. The speeds where the best constant current changes are
+//! scored on either side (`[crossings]`, `super::crossings`).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -128,13 +129,16 @@ impl Jitter {
     }
 }
 
-/// Every scored frequency of an objective: the grid, its jittered draws, then each ramp's
-/// scenarios, in that order.
+/// Every scored frequency of an objective: the grid, its jittered draws, each ramp's
+/// scenarios, then the crossing speeds' scenarios (`crossings`: the settings and the
+/// speeds f*; each f* is scored at f* ± offset, from rest and, with `ramps = true`, after
+/// each ramp that has no `to_hz`), in that order.
 pub fn points(
     grid: &[f64],
     weights: Option<&[f64]>,
     jitter: Option<&Jitter>,
     ramps: &[Ramp],
+    crossings: Option<(&super::crossings::Crossings, &[f64])>,
 ) -> Vec<Point> {
     let w = |k: usize| weights.map_or(1.0, |w| w[k]);
     let mut out: Vec<Point> = grid
@@ -188,6 +192,29 @@ pub fn points(
             }
         }
     }
+    if let Some((c, at)) = crossings {
+        let speeds: Vec<f64> = at.iter().flat_map(|&f| c.around(f)).collect();
+        for &f in &speeds {
+            out.push(Point {
+                kind: "crossing".into(),
+                frequency_hz: f,
+                ramp: None,
+                weight: c.weight,
+            });
+        }
+        if c.ramps {
+            for r in ramps.iter().filter(|r| r.to_hz.is_none()) {
+                for &f in &speeds {
+                    out.push(Point {
+                        kind: format!("{}-crossing", r.name),
+                        frequency_hz: f,
+                        ramp: Some((r.from_hz, r.ramp_s)),
+                        weight: c.weight * r.weight,
+                    });
+                }
+            }
+        }
+    }
     out
 }
 
@@ -203,9 +230,9 @@ mod tests {
             seed: 4,
             weight: 1.0,
         };
-        let a = points(&grid, None, Some(&j), &[]);
+        let a = points(&grid, None, Some(&j), &[], None);
         assert_eq!(a.len(), 7 + 21);
-        assert_eq!(a, points(&grid, None, Some(&j), &[]));
+        assert_eq!(a, points(&grid, None, Some(&j), &[], None));
         for (k, &f) in grid.iter().enumerate() {
             let (lo, hi) = Jitter::cell(&grid, k);
             assert!(lo < f && f < hi);
@@ -216,7 +243,7 @@ mod tests {
                 );
             }
         }
-        let b = points(&grid, None, Some(&Jitter { seed: 5, ..j }), &[]);
+        let b = points(&grid, None, Some(&Jitter { seed: 5, ..j }), &[], None);
         assert_ne!(a, b);
     }
 
@@ -230,7 +257,7 @@ mod tests {
             to_hz: None,
             weight: 0.5,
         };
-        let p = points(&grid, None, None, std::slice::from_ref(&down));
+        let p = points(&grid, None, None, std::slice::from_ref(&down), None);
         let ramps: Vec<f64> = p
             .iter()
             .filter(|p| p.ramp.is_some())
@@ -241,7 +268,7 @@ mod tests {
             to_hz: Some(3.0),
             ..down
         };
-        let p = points(&grid, None, None, &[sweep]);
+        let p = points(&grid, None, None, &[sweep], None);
         assert_eq!(p.len(), 4);
         assert_eq!(p[3].ramp, Some((30.0, 2.0)));
         let bad = Ramp {

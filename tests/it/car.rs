@@ -264,6 +264,7 @@ fn jitter_and_ramps_add_labelled_scenarios() {
     for r in &mut short.ramps {
         r.ramp_s = 0.3;
     }
+    short.crossings = None; // crossings_bracket_the_switch_of_the_best_constant
     let ev = Evaluator::new(&rig, &short).unwrap();
     let labels: Vec<&str> = ev.prepared.iter().map(|p| p.label.as_str()).collect();
     assert_eq!(labels.len(), 7 + 7 + 6 + 6, "{labels:?}");
@@ -279,6 +280,80 @@ fn jitter_and_ramps_add_labelled_scenarios() {
     );
 }
 
+/// `[crossings]` finds the speeds where the best constant current changes: the best level
+/// 0.1 Hz below each differs from the best level 0.1 Hz above. The search is recorded by
+/// `pin`, and the recorded speeds give the same scenarios: either side of each crossing, from
+/// rest and after each ramp.
+#[test]
+fn crossings_bracket_the_switch_of_the_best_constant() {
+    use mrtune::objective::crossings;
+    let text = std::fs::read_to_string(root().join("objectives/isolation_car.toml")).unwrap();
+    let mut o = ObjectiveConfig::from_toml(&text).unwrap();
+    let mut s = o.simulation.unwrap();
+    s.duration_s = 1.0;
+    s.window_s = [0.5, 1.0];
+    o.simulation = Some(s);
+    for r in &mut o.ramps {
+        r.ramp_s = 0.4;
+    }
+    let rig = RigConfig::default();
+    let at = crossings::find(&rig, &o).unwrap();
+    assert!(
+        !at.is_empty(),
+        "the band has a switch from full current to 0 A"
+    );
+    let c = o.crossings.clone().unwrap();
+    let i_max = rig.damper.i_max_a;
+    let levels: Vec<(ControllerConfig, _)> = (0..c.levels)
+        .map(|k| {
+            (
+                ControllerConfig::Constant {
+                    current_a: i_max * k as f64 / (c.levels - 1) as f64,
+                },
+                rig.force_tracking,
+            )
+        })
+        .collect();
+    let mut plain = o.clone();
+    plain.crossings = None;
+    plain.jitter = None;
+    plain.ramps.clear();
+    plain.frequencies_hz = at.iter().flat_map(|&f| c.around(f)).collect();
+    let ev = Evaluator::new(&rig, &plain).unwrap();
+    let scores = ev.score_batch(&levels);
+    let best = |j: usize| {
+        (0..levels.len())
+            .min_by(|&a, &b| scores[a].scenario_costs[j].total_cmp(&scores[b].scenario_costs[j]))
+            .unwrap()
+    };
+    for k in 0..at.len() {
+        assert_ne!(best(2 * k), best(2 * k + 1), "crossing {} Hz", at[k]);
+    }
+    let mut pinned = o.clone();
+    crossings::pin(&mut pinned, &rig).unwrap();
+    assert_eq!(pinned.crossings.as_ref().unwrap().at_hz.as_ref(), Some(&at));
+    let (a, b) = (
+        Evaluator::new(&rig, &o).unwrap(),
+        Evaluator::new(&rig, &pinned).unwrap(),
+    );
+    let labels = |e: &Evaluator| {
+        e.prepared
+            .iter()
+            .map(|p| p.label.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(labels(&a), labels(&b));
+    let n = 2 * at.len();
+    for kind in ["crossing@", "run-down-crossing@", "run-up-crossing@"] {
+        assert_eq!(
+            labels(&a).iter().filter(|l| l.starts_with(kind)).count(),
+            n,
+            "{kind}: {:?}",
+            labels(&a)
+        );
+    }
+}
+
 /// Runs `args` and expects exit 2 naming `key`, with no results folder left behind.
 fn refused(args: &[&str], key: &str, out: &Path) {
     let o = run(args);
@@ -290,13 +365,14 @@ fn refused(args: &[&str], key: &str, out: &Path) {
 }
 
 /// The bad inputs: a negative noise level, a sample rate above 1/dt, a hysteresis
-/// wider than the schedule's range, and a run-down ending below 0 Hz.
+/// wider than the schedule's range, a run-down ending below 0 Hz, and a negative crossing
+/// offset.
 #[test]
 fn bad_car_settings_are_exit_2_naming_the_key() {
     let t = tempfile::tempdir().unwrap();
     let objective = std::fs::read_to_string(root().join("objectives/isolation_car.toml")).unwrap();
     let config = std::fs::read_to_string(root().join("configs/isolation_speed.toml")).unwrap();
-    let cases: [(&str, &str, &str, &str); 4] = [
+    let cases: [(&str, &str, &str, &str); 5] = [
         (
             "noise_rms = 0.05,",
             "noise_rms = -0.05,",
@@ -315,6 +391,12 @@ fn bad_car_settings_are_exit_2_naming_the_key() {
             "name = \"run-down\"\nto_hz = -5.0\n",
             "",
             "ramps[0].to_hz",
+        ),
+        (
+            "offset_hz = 0.1",
+            "offset_hz = -0.1",
+            "",
+            "crossings.offset_hz",
         ),
     ];
     for (k, (from, to, hyst, key)) in cases.iter().enumerate() {
