@@ -33,6 +33,7 @@ fn main() {
         o.variants.clear();
         o.ramps.clear();
         o.jitter = None;
+        o.crossings = None;
         o.pareto = None;
         o.frequencies_hz = speeds.clone();
         o.run_up = run_down.then_some(RunUpConfig {

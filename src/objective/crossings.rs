@@ -11,8 +11,11 @@
 //!
 //! `[crossings]` finds every f* once, when the run is resolved: the constant currents are
 //! scored on a log grid of the band, and each change of the best one is bisected to
-//! `resolution_hz`. The objective then scores f* − offset and f* + offset, from rest and
-//! after each of its `[[ramps]]`. The speeds found are written to `config.resolved.toml`
+//! `resolution_hz`. The objective then scores a ladder of speeds either side of each f*
+//! (f* ± each of `offsets_hz`), from rest and after each of its `[[ramps]]`. One pair alone
+//! is not enough: J is a step function of where a schedule switches, and with one pair the
+//! right switch is a basin 0.2 Hz wide between plateaus that score almost as well, which a
+//! GA does not find; each rung of the ladder rewards a switch that comes closer. The speeds found are written to `config.resolved.toml`
 //! (`at_hz`), so a resumed run, `verify` and the dt check score the same scenarios without
 //! searching again.
 
@@ -31,8 +34,8 @@ pub struct Crossings {
     pub search_points: usize,
     /// Bisection stops when the bracket is this narrow \[Hz\].
     pub resolution_hz: f64,
-    /// Scored at f* − offset and f* + offset \[Hz\].
-    pub offset_hz: f64,
+    /// Scored at f* − d and f* + d for each d \[Hz\].
+    pub offsets_hz: Vec<f64>,
     /// Weight of each crossing scenario.
     pub weight: f64,
     /// Score each crossing speed after each `[[ramps]]` entry too.
@@ -49,7 +52,7 @@ impl Default for Crossings {
             levels: 7,
             search_points: 28,
             resolution_hz: 0.02,
-            offset_hz: 0.1,
+            offsets_hz: vec![0.1, 0.3, 0.6],
             weight: 1.0,
             ramps: true,
             at_hz: None,
@@ -73,10 +76,14 @@ impl Crossings {
                 "must be in [2, 200]",
             ));
         }
-        for (k, v) in [
-            ("resolution_hz", self.resolution_hz),
-            ("offset_hz", self.offset_hz),
-        ] {
+        let offsets = self
+            .offsets_hz
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| (format!("offsets_hz[{i}]"), v));
+        for (k, v) in
+            std::iter::once(("resolution_hz".to_string(), self.resolution_hz)).chain(offsets)
+        {
             if !(v.is_finite() && v > 0.0 && v <= 10.0) {
                 return Err(ConfigError::range(
                     format!("{key}.{k}"),
@@ -85,14 +92,22 @@ impl Crossings {
                 ));
             }
         }
+        if !(1..=8).contains(&self.offsets_hz.len()) {
+            return Err(ConfigError::range(
+                format!("{key}.offsets_hz"),
+                self.offsets_hz.len(),
+                "needs 1 to 8 offsets",
+            ));
+        }
         non_negative(&format!("{key}.weight"), self.weight)?;
+        let widest = self.offsets_hz.iter().copied().fold(0.0, f64::max);
         if let Some(at) = &self.at_hz {
             for (i, &f) in at.iter().enumerate() {
-                if !(f.is_finite() && f > self.offset_hz) {
+                if !(f.is_finite() && f > widest) {
                     return Err(ConfigError::range(
                         format!("{key}.at_hz[{i}]"),
                         f,
-                        format!("must be finite and > offset_hz ({} Hz)", self.offset_hz),
+                        format!("must be finite and > the widest offset ({widest} Hz)"),
                     ));
                 }
             }
@@ -100,9 +115,13 @@ impl Crossings {
         Ok(())
     }
 
-    /// The scored speeds of crossing f*: below it, then above it.
-    pub fn around(&self, f: f64) -> [f64; 2] {
-        [f - self.offset_hz, f + self.offset_hz].map(|x| (x * 1e6).round() / 1e6)
+    /// The scored speeds of crossing f*: f* − d, then f* + d, for each offset d.
+    pub fn around(&self, f: f64) -> Vec<f64> {
+        self.offsets_hz
+            .iter()
+            .flat_map(|&d| [f - d, f + d])
+            .map(|x| (x * 1e6).round() / 1e6)
+            .collect()
     }
 }
 

@@ -281,7 +281,7 @@ fn jitter_and_ramps_add_labelled_scenarios() {
 }
 
 /// `[crossings]` finds the speeds where the best constant current changes: the best level
-/// 0.1 Hz below each differs from the best level 0.1 Hz above. The search is recorded by
+/// just below each (its nearest offset) differs from the best level just above. The search is recorded by
 /// `pin`, and the recorded speeds give the same scenarios: either side of each crossing, from
 /// rest and after each ramp.
 #[test]
@@ -326,8 +326,10 @@ fn crossings_bracket_the_switch_of_the_best_constant() {
             .min_by(|&a, &b| scores[a].scenario_costs[j].total_cmp(&scores[b].scenario_costs[j]))
             .unwrap()
     };
+    // around() lists f* ∓ the first offset (0.1 Hz) first
+    let per = 2 * c.offsets_hz.len();
     for k in 0..at.len() {
-        assert_ne!(best(2 * k), best(2 * k + 1), "crossing {} Hz", at[k]);
+        assert_ne!(best(per * k), best(per * k + 1), "crossing {} Hz", at[k]);
     }
     let mut pinned = o.clone();
     crossings::pin(&mut pinned, &rig).unwrap();
@@ -343,7 +345,7 @@ fn crossings_bracket_the_switch_of_the_best_constant() {
             .collect::<Vec<_>>()
     };
     assert_eq!(labels(&a), labels(&b));
-    let n = 2 * at.len();
+    let n = 2 * c.offsets_hz.len() * at.len();
     for kind in ["crossing@", "run-down-crossing@", "run-up-crossing@"] {
         assert_eq!(
             labels(&a).iter().filter(|l| l.starts_with(kind)).count(),
@@ -393,10 +395,10 @@ fn bad_car_settings_are_exit_2_naming_the_key() {
             "ramps[0].to_hz",
         ),
         (
-            "offset_hz = 0.1",
-            "offset_hz = -0.1",
+            "offsets_hz = [0.025,",
+            "offsets_hz = [-0.025,",
             "",
-            "crossings.offset_hz",
+            "crossings.offsets_hz[0]",
         ),
     ];
     for (k, (from, to, hyst, key)) in cases.iter().enumerate() {
@@ -468,8 +470,9 @@ fn every_golden_set_is_converged_in_the_time_step() {
 }
 
 /// The speed-scheduled band controller, on the car objective it was tuned on (jitter, ramps,
-/// sensors, sampling and the slew limit on): at least 10 % better than the best constant
-/// current on J, at least 8 % better under each ±20 % plant variant, and, from a run-down
+/// crossings, sensors, sampling and the slew limit on): at least 10 % better than the best
+/// constant current on J, at least 8 % better under each ±20 % plant variant, within 1 % of
+/// the best constant at every speed of the 28-point sweep and run-down, and, from a run-down
 /// at 8 and 10 Hz, within 5 % of the better of 0 A and I_max (the envelope scheduler's golden
 /// set is 60–90 % worse there).
 #[test]
@@ -485,16 +488,28 @@ fn the_speed_schedule_holds_up_in_a_car() {
         ..o.robustness.unwrap_or_default()
     };
     let r = robustness(&g.rig, o, &g.controller_config, &g.force_tracking, &cfg).unwrap();
-    // issue 23 asks for at most 1 % on the sweep and the run-down; this set loses 1.6 % and
-    // 2.2 % at 12.8 Hz, next to its switching speed (docs/limitations.md), so the test holds
-    // it to what it does and fails if it gets worse
+    // issue 23: at most 1 % on the 28-point sweep and the run-down, and a ≥ 8 % advantage
+    // under each plant variant
     for row in &r.rows {
         let limit = match row.case.as_str() {
-            "sweep" | "run-down" => 0.025,
+            "sweep" | "run-down" => 0.01,
             _ => -0.08,
         };
         assert!(row.rel <= limit, "{row:?}");
     }
+    // the schedule switches within 0.1 Hz of the objective's crossing speed (from full
+    // current to 0 A; the earlier set's ramp began 0.9 Hz before it), and is a step there:
+    // at most 0.03 Hz from I_max to 0 A
+    let f_star = o.crossings.as_ref().unwrap().at_hz.as_ref().unwrap()[0];
+    let ControllerConfig::Scheduled(sc) = &g.controller_config else {
+        panic!("a schedule")
+    };
+    let (b2, b3) = (sc.breakpoints[1], sc.breakpoints[2]);
+    assert!(
+        (b2 - f_star).abs() < 0.1 && (b3 - f_star).abs() < 0.1,
+        "{b2} {b3} vs {f_star}"
+    );
+    assert!(b3 - b2 < 0.03, "{b2} {b3}");
     // J against the best constant of the objective itself
     let ev = Evaluator::new(&g.rig, o).unwrap();
     let (_, best) = mrtune::objective::best_constant_current(&ev, &g.force_tracking);
