@@ -125,20 +125,6 @@ impl Crossings {
     }
 }
 
-/// The objective stripped to constant speed from rest at its own grid: what a constant
-/// current is compared on.
-fn plain(o: &ObjectiveConfig) -> ObjectiveConfig {
-    let mut p = o.clone();
-    p.frequency_weights = None;
-    p.variants.clear();
-    p.ramps.clear();
-    p.jitter = None;
-    p.crossings = None;
-    p.pareto = None;
-    p.robustness = None;
-    p
-}
-
 /// Finds the crossing speeds of `o`'s band on `rig` (its `[crossings]` settings, or the
 /// defaults): the speeds where the best of the constant currents changes, bisected.
 pub fn find(rig: &RigConfig, o: &ObjectiveConfig) -> Result<Vec<f64>, ObjectiveError> {
@@ -153,7 +139,8 @@ pub fn find(rig: &RigConfig, o: &ObjectiveConfig) -> Result<Vec<f64>, ObjectiveE
         .collect();
     let (lo, hi) = super::robustness::band(o);
     let grid = super::robustness::log_grid(lo, hi, c.search_points);
-    let base = plain(o);
+    // constant speed from rest, nominal plant: what the constants are compared on
+    let base = super::robustness::plain(o);
     // costs[level][speed] on the search grid
     let costs = scores(rig, &base, &grid, &levels, &ft)?;
     let best: Vec<usize> = (0..grid.len())

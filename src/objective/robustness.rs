@@ -143,8 +143,9 @@ pub(super) fn log_grid(lo: f64, hi: f64, n: usize) -> Vec<f64> {
         .collect()
 }
 
-/// The objective stripped to its grid at constant speed from rest, nominal plant.
-fn plain(o: &ObjectiveConfig) -> ObjectiveConfig {
+/// The objective stripped to its grid at constant speed from rest, nominal plant (the
+/// robustness cases and the crossing search start from it).
+pub(super) fn plain(o: &ObjectiveConfig) -> ObjectiveConfig {
     let mut p = o.clone();
     p.frequency_weights = None;
     p.variants.clear();
@@ -153,6 +154,7 @@ fn plain(o: &ObjectiveConfig) -> ObjectiveConfig {
     p.crossings = None;
     p.run_up = None;
     p.pareto = None;
+    p.robustness = None;
     p
 }
 
