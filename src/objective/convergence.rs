@@ -57,6 +57,10 @@ pub fn dt_check(
         let ev = Evaluator::new(rig, o)?;
         Ok(value_of(&o.name, ev.score(controller, ft)))
     };
+    // the crossing speeds are searched once, at dt, so that dt/2 scores the same scenarios
+    let mut objective = objective.clone();
+    super::crossings::pin(&mut objective, rig)?;
+    let objective = &objective;
     let full = at(objective)?;
     let half = at(&halved(rig, objective))?;
     let cost_rel_change = rel_diff(full.0.cost, half.0.cost);

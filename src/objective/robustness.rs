@@ -189,6 +189,10 @@ pub fn robustness(
     ft: &ForceTrackingConfig,
     cfg: &RobustnessConfig,
 ) -> Result<RobustnessReport, ObjectiveError> {
+    // searched once here, not again by each case's evaluator
+    let mut objective = objective.clone();
+    super::crossings::pin(&mut objective, rig)?;
+    let objective = &objective;
     let i_max = rig.damper.i_max_a;
     let levels: Vec<f64> = (0..cfg.constant_levels)
         .map(|k| i_max * k as f64 / (cfg.constant_levels - 1) as f64)
