@@ -83,7 +83,7 @@ pub fn check_sampling(key: &str, f_hz: f64, dt_s: f64) -> Result<(), ConfigError
 /// Parses TOML text into `T`, mapping errors to [`ConfigError::Parse`]. Crate-private on
 /// purpose: every instantiation compiles the TOML deserializer for `T`'s whole tree, so the
 /// library offers one concrete `from_toml` per file type and callers use those (measured in
-/// docs/benchmarks.md, "compile time").
+/// docs/benchmarks.md, "CI and build times").
 pub(crate) fn parse_toml<T: for<'de> Deserialize<'de>>(text: &str) -> Result<T, ConfigError> {
     toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string().trim_end().to_string()))
 }

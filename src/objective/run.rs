@@ -355,7 +355,7 @@ pub struct ResolvedExternal {
 impl ResolvedExternal {
     /// Parses the text of a `config.resolved.toml` with an `[external]` table. Concrete, so
     /// that the TOML deserializer for this tree is compiled once, here, and not in every
-    /// caller (see docs/benchmarks.md, "compile time").
+    /// caller (see docs/benchmarks.md, "CI and build times").
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         parse_toml(text)
     }

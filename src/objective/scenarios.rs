@@ -131,8 +131,8 @@ impl Jitter {
 
 /// Every scored frequency of an objective: the grid, its jittered draws, each ramp's
 /// scenarios, then the crossing speeds' scenarios (`crossings`: the settings and the
-/// speeds f*; each f* is scored at f* ± offset, from rest and, with `ramps = true`, after
-/// each ramp that has no `to_hz`), in that order.
+/// speeds f*; each f* is scored at f* ± each of its offsets, from rest and, with
+/// `ramps = true`, after each ramp that has no `to_hz`), in that order.
 pub fn points(
     grid: &[f64],
     weights: Option<&[f64]>,
