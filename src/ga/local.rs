@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde::{Deserialize, Serialize};
 
-use super::cmaes::{default_lambda, CmaState};
+use super::cmaes::{default_lambda, CmaOptions, CmaState};
 use super::engine::{
     better, bits, Engine, Evaluation, Event, Individual, Observer, Polish, Problem,
     TerminationReason,
@@ -86,6 +86,7 @@ impl Engine {
             sigma,
             self.integer_floor(),
             0,
+            CmaOptions::PASSIVE,
         );
         if let Some((s, c)) = self.elite_spread() {
             cma.sigma = s;
@@ -195,6 +196,7 @@ impl Engine {
                 sigma,
                 lp.cma.floor.clone(),
                 lp.cma.restarts + 1,
+                lp.cma.options,
             );
             self.state.reseeded = true;
             self.state.reseeded_count = lambda;

@@ -490,7 +490,8 @@ fn algo_config(a: Algorithm, population: usize, evals: u64) -> GaConfig {
     }
 }
 
-/// CMA-ES (IPOP) and SHADE reach known optima, rotated functions included, in 10-D with
+/// CMA-ES (the default BIPOP, active, projected form, and the IPOP, passive, reflected one)
+/// and SHADE reach known optima, rotated functions included, in 10-D with
 /// 20 000 evaluations, on 5 seeds. Bounds are the measured worst cases of
 /// `cargo run --release --features dev --example algo_explore` (CMA-ES: ≤ 6.6e-22 on sphere, Rosenbrock and
 /// both rotated functions; SHADE: ≤ 1.6e-30 sphere, 3.8e-18 rotated ellipsoid, 3.7e-15
@@ -499,7 +500,13 @@ fn algo_config(a: Algorithm, population: usize, evals: u64) -> GaConfig {
 /// follow a rotated valley.
 #[test]
 fn cmaes_and_shade_reach_known_optima_including_rotated_functions() {
-    let cases: [(Algorithm, usize, Function, f64); 9] = [
+    let old_form = Algorithm::Cmaes(cmaes::CmaesConfig {
+        restarts: cmaes::RestartPolicy::Ipop,
+        active: false,
+        bounds: cmaes::BoundHandling::Reflect,
+        ..Default::default()
+    });
+    let cases: [(Algorithm, usize, Function, f64); 11] = [
         (
             Algorithm::Cmaes(Default::default()),
             10,
@@ -524,12 +531,15 @@ fn cmaes_and_shade_reach_known_optima_including_rotated_functions() {
             Function::RotatedRosenbrock,
             1e-12,
         ),
+        // projected onto the box, the optimum on the bound is hit exactly
         (
             Algorithm::Cmaes(Default::default()),
             10,
             Function::BoundOptimum,
-            1e-6,
+            f64::MIN_POSITIVE,
         ),
+        (old_form, 10, Function::RotatedEllipsoid, 1e-12),
+        (old_form, 10, Function::BoundOptimum, 1e-6),
         (
             Algorithm::Shade(Default::default()),
             40,
@@ -584,11 +594,19 @@ fn cmaes_and_shade_reach_known_optima_including_rotated_functions() {
 
 /// Every algorithm gives the same bits at 1, 2 and 8 threads, and a run saved at any
 /// generation (with its algorithm state) and resumed ends exactly where an uninterrupted
-/// run does, CMA-ES restarts included.
+/// run does, CMA-ES restarts included: BIPOP (the default, resumed inside one of its
+/// small-population runs as well) and IPOP with the passive, reflected form.
 #[test]
 fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
+    let ipop = Algorithm::Cmaes(cmaes::CmaesConfig {
+        restarts: cmaes::RestartPolicy::Ipop,
+        active: false,
+        bounds: cmaes::BoundHandling::Reflect,
+        ..Default::default()
+    });
     for (a, pop, f) in [
         (Algorithm::Cmaes(Default::default()), 6, Function::Rastrigin),
+        (ipop, 6, Function::Rastrigin),
         (Algorithm::Shade(Default::default()), 20, Function::Ackley),
     ] {
         let cfg = algo_config(a, pop, 6_000);
@@ -602,11 +620,20 @@ fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
         }
         let full = &runs[0];
         if let (Algorithm::Cmaes(_), AlgoState::Cmaes(s)) = (a, &full.state.algo) {
-            assert!(s.restarts >= 1, "the Rastrigin run restarted (IPOP)");
+            assert!(s.restarts >= 2, "the Rastrigin run restarted");
         }
         let last = full.state.generation;
         let p = TestProblem::new(f, 10);
-        for k in [0, 1, last / 3, last - 2] {
+        let mut at = vec![0, 1, last / 3, last - 2];
+        if a == Algorithm::Cmaes(Default::default()) {
+            // the middle generation of BIPOP's small-population runs
+            let mut small = SmallRuns(Vec::new());
+            let mut e = Engine::new(cfg.clone(), p.genes().clone(), 3, &[]).unwrap();
+            e.run(&p, &mut small, None);
+            assert!(small.0.len() >= 2, "BIPOP ran a small-population restart");
+            at.push(small.0[small.0.len() / 2]);
+        }
+        for k in at {
             let mut e = Engine::new(cfg.clone(), p.genes().clone(), 3, &[]).unwrap();
             let mut snap = SnapAt(k, None);
             e.run(&p, &mut snap, None);
@@ -621,6 +648,19 @@ fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
             );
             assert_eq!(full.best(), resumed.best(), "{} resumed at {k}", a.name());
         }
+    }
+}
+
+/// Observer that records the generations spent in BIPOP's small-population restarts.
+struct SmallRuns(Vec<u64>);
+impl Observer for SmallRuns {
+    fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
+        if let AlgoState::Cmaes(st) = &e.state.algo {
+            if st.restarts > 0 && st.book.small {
+                self.0.push(s.generation);
+            }
+        }
+        Control::Continue
     }
 }
 
