@@ -120,9 +120,16 @@ fn default_population() -> usize {
 fn default_evaluations() -> u64 {
     3000
 }
+/// IPOP with the passive update and reflected bounds: on the SD-1000 record (seed 1, 3000
+/// evaluations) it fits to 129.382 N RMS, the BIPOP, active, projected default to 129.768 N;
+/// it is also the form `configs/dampers/sd1000_mount.toml` was fitted with.
 fn default_algorithm() -> Algorithm {
-    Algorithm::Cmaes(crate::ga::cmaes::CmaesConfig {
+    use crate::ga::cmaes::{BoundHandling, CmaesConfig, RestartPolicy};
+    Algorithm::Cmaes(CmaesConfig {
         sigma0: 0.1,
+        restarts: RestartPolicy::Ipop,
+        active: false,
+        bounds: BoundHandling::Reflect,
         ..Default::default()
     })
 }

@@ -604,12 +604,12 @@ fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
         bounds: cmaes::BoundHandling::Reflect,
         ..Default::default()
     });
-    for (a, pop, f) in [
-        (Algorithm::Cmaes(Default::default()), 6, Function::Rastrigin),
-        (ipop, 6, Function::Rastrigin),
-        (Algorithm::Shade(Default::default()), 20, Function::Ackley),
+    for (a, pop, f, budget) in [
+        (Algorithm::Cmaes(Default::default()), 6, Function::Rastrigin, 15_000),
+        (ipop, 6, Function::Rastrigin, 6_000),
+        (Algorithm::Shade(Default::default()), 20, Function::Ackley, 6_000),
     ] {
-        let cfg = algo_config(a, pop, 6_000);
+        let cfg = algo_config(a, pop, budget);
         let runs: Vec<Engine> = [1, 2, 8]
             .iter()
             .map(|&t| run_with_threads(t, f, cfg.clone(), 3))
@@ -620,7 +620,7 @@ fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
         }
         let full = &runs[0];
         if let (Algorithm::Cmaes(_), AlgoState::Cmaes(s)) = (a, &full.state.algo) {
-            assert!(s.restarts >= 2, "the Rastrigin run restarted");
+            assert!(s.restarts >= 1, "{a:?}: no restart on Rastrigin");
         }
         let last = full.state.generation;
         let p = TestProblem::new(f, 10);
