@@ -22,7 +22,7 @@ use rayon::prelude::*;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// GA-tuned gain sets (best.json) to add as rows; the first one's rig and objective are
+    /// Tuned gain sets (best.json) to add as rows; the first one's rig and objective are
     /// used for every row unless --config/--objective are given.
     gainsets: Vec<PathBuf>,
     /// Rig config (default: the first gain set's, else the embedded configs/rig.toml).
@@ -121,8 +121,10 @@ pub fn run(a: Args) -> CliResult {
             match tag {
                 Some(t) => format!("{kind} ({t} of `{}`)", p.display()),
                 None => format!(
-                    "{kind} (GA-tuned on `{}`, seed {})",
-                    g.objective.name, g.seed
+                    "{kind} ({}-tuned on `{}`, seed {})",
+                    tuner(&g.optimizer),
+                    g.objective.name,
+                    g.seed
                 ),
             },
             score,
@@ -134,7 +136,8 @@ pub fn run(a: Args) -> CliResult {
             .map(|p| format!("{} = {:.6} {}", p.name, p.value, p.unit))
             .collect();
         notes.push(format!(
-            "- {kind} (GA-tuned): `{}`, seed {}, {} generations, {} evaluations, J = {:.6} on `{}`{}\n  tuned: {}",
+            "- {kind} ({}-tuned): `{}`, seed {}, {} generations, {} evaluations, J = {:.6} on `{}`{}\n  tuned: {}",
+            tuner(&g.optimizer),
             p.display(),
             g.seed,
             g.generations,
@@ -305,4 +308,14 @@ pub fn baselines(ev: &Evaluator, rig: &RigConfig) -> (Vec<(String, Score)>, f64,
         ),
     );
     (rows, best_i, best_c)
+}
+
+/// The name of the algorithm a gain set was tuned with, for its row label.
+fn tuner(a: &crate::ga::Algorithm) -> &'static str {
+    match a {
+        crate::ga::Algorithm::Ga => "GA",
+        crate::ga::Algorithm::Cmaes(_) => "CMA-ES",
+        crate::ga::Algorithm::Shade(_) => "SHADE",
+        crate::ga::Algorithm::Nsga2(_) => "NSGA-II",
+    }
 }

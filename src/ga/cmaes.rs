@@ -323,9 +323,8 @@ impl CmaState {
         let cs = (mueff + 2.0) / (nf + mueff + 5.0);
         let c1 = 2.0 / ((nf + 1.3) * (nf + 1.3) + mueff);
         let cmu = if options.active {
-            (1.0 - c1).min(
-                2.0 * (0.25 + mueff + 1.0 / mueff - 2.0) / ((nf + 2.0) * (nf + 2.0) + mueff),
-            )
+            (1.0 - c1)
+                .min(2.0 * (0.25 + mueff + 1.0 / mueff - 2.0) / ((nf + 2.0) * (nf + 2.0) + mueff))
         } else {
             (1.0 - c1).min(2.0 * (mueff - 2.0 + 1.0 / mueff) / ((nf + 2.0) * (nf + 2.0) + mueff))
         };
@@ -488,7 +487,8 @@ impl CmaState {
         let ranked: Vec<Evaluation> = match self.options.bounds {
             BoundHandling::Reflect => Vec::new(),
             BoundHandling::Project => {
-                self.penalty.update(&evals[..lambda], &self.mean, self.sigma, &self.c);
+                self.penalty
+                    .update(&evals[..lambda], &self.mean, self.sigma, &self.c);
                 (0..lambda)
                     .map(|k| Evaluation {
                         cost: evals[k].cost + self.penalty.of(&self.pending[k]),
@@ -547,7 +547,11 @@ impl CmaState {
         };
         // the rank-λ terms: (weight, step) by rank; a negative weight is scaled by
         // n / ‖C^{-1/2} y‖² so that its term cannot break positive definiteness
-        let ranks = if short { mu } else { self.weights.len().min(lambda) };
+        let ranks = if short {
+            mu
+        } else {
+            self.weights.len().min(lambda)
+        };
         let mut terms: Vec<(f64, Vec<f64>)> = Vec::with_capacity(ranks);
         for (&w, &k) in self.weights.iter().zip(&idx).take(ranks) {
             let y: Vec<f64> = (0..n)
@@ -577,9 +581,8 @@ impl CmaState {
                 for (w, y) in &terms {
                     rmu += w * y[i] * y[j];
                 }
-                let v = decay * self.c[i * n + j]
-                    + self.c1 * self.pc[i] * self.pc[j]
-                    + self.cmu * rmu;
+                let v =
+                    decay * self.c[i * n + j] + self.c1 * self.pc[i] * self.pc[j] + self.cmu * rmu;
                 self.c[i * n + j] = v;
                 self.c[j * n + i] = v;
             }
@@ -816,7 +819,11 @@ mod tests {
         p.update(&evals, &[0.5, 1.05], 0.1, &c);
         // IQR of 0..7 (indices 2 and 6 of 9) = 4, over the variance 0.01
         let g0 = p.gamma[0];
-        assert!((g0 - 800.0).abs() < 1e-9 && p.gamma[1] == g0, "{:?}", p.gamma);
+        assert!(
+            (g0 - 800.0).abs() < 1e-9 && p.gamma[1] == g0,
+            "{:?}",
+            p.gamma
+        );
         // a mean far out in coordinate 1 raises its weight only
         p.update(&evals, &[0.5, 3.0], 0.1, &c);
         assert_eq!(p.gamma[0], g0);

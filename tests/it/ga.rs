@@ -605,9 +605,19 @@ fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
         ..Default::default()
     });
     for (a, pop, f, budget) in [
-        (Algorithm::Cmaes(Default::default()), 6, Function::Rastrigin, 15_000),
+        (
+            Algorithm::Cmaes(Default::default()),
+            6,
+            Function::Rastrigin,
+            15_000,
+        ),
         (ipop, 6, Function::Rastrigin, 6_000),
-        (Algorithm::Shade(Default::default()), 20, Function::Ackley, 6_000),
+        (
+            Algorithm::Shade(Default::default()),
+            20,
+            Function::Ackley,
+            6_000,
+        ),
     ] {
         let cfg = algo_config(a, pop, budget);
         let runs: Vec<Engine> = [1, 2, 8]
