@@ -311,11 +311,11 @@ pub fn baselines(ev: &Evaluator, rig: &RigConfig) -> (Vec<(String, Score)>, f64,
 }
 
 /// The name of the algorithm a gain set was tuned with, for its row label.
-fn tuner(a: &crate::ga::Algorithm) -> &'static str {
+fn tuner(a: &mrtune::ga::Algorithm) -> &'static str {
     match a {
-        crate::ga::Algorithm::Ga => "GA",
-        crate::ga::Algorithm::Cmaes(_) => "CMA-ES",
-        crate::ga::Algorithm::Shade(_) => "SHADE",
-        crate::ga::Algorithm::Nsga2(_) => "NSGA-II",
+        mrtune::ga::Algorithm::Ga => "GA",
+        mrtune::ga::Algorithm::Cmaes(_) => "CMA-ES",
+        mrtune::ga::Algorithm::Shade(_) => "SHADE",
+        mrtune::ga::Algorithm::Nsga2(_) => "NSGA-II",
     }
 }
