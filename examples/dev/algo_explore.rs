@@ -9,6 +9,15 @@ fn main() {
         ("ga", Algorithm::Ga),
         ("ga-local", Algorithm::Ga),
         ("cmaes", Algorithm::Cmaes(Default::default())),
+        (
+            "cmaes-before",
+            Algorithm::Cmaes(cmaes::CmaesConfig {
+                restarts: cmaes::RestartPolicy::Ipop,
+                active: false,
+                bounds: cmaes::BoundHandling::Reflect,
+                ..Default::default()
+            }),
+        ),
         ("shade", Algorithm::Shade(Default::default())),
     ];
     for f in [
@@ -26,7 +35,7 @@ fn main() {
             for seed in 0..5 {
                 let p = TestProblem::new(f, 10);
                 let cfg = GaConfig {
-                    population: if name == "cmaes" { 10 } else { 40 },
+                    population: if name.starts_with("cmaes") { 10 } else { 40 },
                     algorithm: a,
                     termination: Termination {
                         max_evaluations: Some(

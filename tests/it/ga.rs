@@ -493,7 +493,7 @@ fn algo_config(a: Algorithm, population: usize, evals: u64) -> GaConfig {
 /// CMA-ES (the default BIPOP, active, projected form, and the IPOP, passive, reflected one)
 /// and SHADE reach known optima, rotated functions included, in 10-D with
 /// 20 000 evaluations, on 5 seeds. Bounds are the measured worst cases of
-/// `cargo run --release --features dev --example algo_explore` (CMA-ES: ≤ 6.6e-22 on sphere, Rosenbrock and
+/// `cargo run --release --features dev --example algo_explore` (CMA-ES, both forms: ≤ 6.6e-22 on sphere, Rosenbrock and
 /// both rotated functions; SHADE: ≤ 1.6e-30 sphere, 3.8e-18 rotated ellipsoid, 3.7e-15
 /// Rosenbrock, 3.6e-13 Rastrigin) with several orders of magnitude of margin. The GA, for
 /// contrast, stalls at 8.6e3 on the rotated ellipsoid: coordinate-wise operators cannot
