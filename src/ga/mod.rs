@@ -9,6 +9,7 @@
 //! and restarts. Islands are slots of one population, so all islands' genomes are one batch
 //! for [`Problem::evaluate_batch`], whatever runs it (threads, or MPI ranks in the CLI).
 
+pub mod bound_penalty;
 pub mod checkpoint;
 pub mod cmaes;
 pub mod engine;
