@@ -8,13 +8,15 @@
 //!
 //! It works on the free genes in unit coordinates (log genes already in log space). Bounds:
 //! - `project` (default): the search point y ∈ ℝⁿ is evaluated at its projection onto the
-//!   box [0, 1]ⁿ, and the distribution learns from y itself, so an optimum on a bound (or in
-//!   a corner) is hit exactly as soon as the samples reach past it, with no need for σ to
-//!   shrink onto it. Samples with equal costs (several projected onto the same point) rank
-//!   by their distance from the box, nearest first. Past a bound the cost no longer depends
-//!   on that coordinate, so there the mean may wander as on an ineffective gene. (Learning from
-//!   the projected points instead shortens every step along a bound, and CSA then shrinks σ
-//!   before the other coordinates arrive: measured 0 of 5 on BBOB f5 in 5-D.)
+//!   box [0, 1]ⁿ and ranked by that cost plus Hansen's adaptive bound penalty
+//!   ([`super::bound_penalty`]), which keeps the mean at a bound it leans on instead of
+//!   letting it wander off where the cost no longer changes. The distribution learns from y
+//!   itself, so an optimum on a bound (or in a corner) is hit exactly as soon as samples
+//!   reach past it, with no need for σ to shrink onto it. Samples with equal ranking costs
+//!   rank by their distance from the box, nearest first. (Two simpler forms failed on BBOB
+//!   f5 in 5-D: learning from the projected points shortened every step along a bound and
+//!   CSA shrank σ before the other coordinates arrived, 0 of 5 solved; clamping the mean
+//!   without the penalty let σ collapse at a wrong corner.)
 //! - `reflect`: the search point y ∈ ℝⁿ is evaluated at its periodic reflection into [0, 1]ⁿ
 //!   and the distribution learns from y (the form before active updates).
 //!
@@ -195,8 +197,8 @@ pub struct CmaState {
     /// Eigenvectors (columns, row-major n×n) and the square roots of the eigenvalues.
     pub b: Vec<f64>,
     pub d: Vec<f64>,
-    /// The points the update learns from, one per sample of the generation in evaluation
-    /// (same order as the engine's genomes): y itself, or its repair.
+    /// The y samples of the generation in evaluation (same order as the engine's genomes);
+    /// the update learns from them, not from their projected or reflected images.
     pub pending: Vec<Vec<f64>>,
     /// Generations in this restart, and the restart count.
     pub iteration: u64,
@@ -355,24 +357,16 @@ impl CmaState {
             }
             ys.push(y);
         }
-        match self.options.bounds {
-            BoundHandling::Reflect => {
-                let us = ys
-                    .iter()
-                    .map(|y| y.iter().map(|&v| reflect(v)).collect())
-                    .collect();
-                self.pending = ys;
-                us
-            }
-            BoundHandling::Project => {
-                let us = ys
-                    .iter()
-                    .map(|y| y.iter().map(|v| v.clamp(0.0, 1.0)).collect())
-                    .collect();
-                self.pending = ys;
-                us
-            }
-        }
+        let image = |v: f64| match self.options.bounds {
+            BoundHandling::Reflect => reflect(v),
+            BoundHandling::Project => v.clamp(0.0, 1.0),
+        };
+        let us = ys
+            .iter()
+            .map(|y| y.iter().map(|&v| image(v)).collect())
+            .collect();
+        self.pending = ys;
+        us
     }
 
     /// How far a pending sample lies outside the unit box (Σ of squared excess; 0 when
