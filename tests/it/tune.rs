@@ -405,7 +405,8 @@ fn time_budget_stops_and_a_new_budget_continues() {
 
 /// `[optimizer] kind = "cmaes"` and `"shade"` run through the same executor: the results
 /// folder is complete, the summary and `best.json` name the algorithm, the gain set verifies,
-/// and 1 and 2 threads give the same files. Setting it twice is refused.
+/// and 1 and 2 threads give the same files. Setting it twice is refused, and so are bad
+/// CMA-ES settings.
 #[test]
 fn optimizer_section_selects_the_algorithm() {
     let tmp = tempfile::tempdir().unwrap();
@@ -443,6 +444,31 @@ fn optimizer_section_selects_the_algorithm() {
     let o = tune(&twice, &tmp.path().join("x"), &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("set twice"), "{}", stderr(&o));
+    // CMA-ES's own settings: an unknown restart policy and an out-of-range factor
+    for (name, line, needle) in [
+        (
+            "policy",
+            "restarts = \"bipopp\"",
+            "unknown variant `bipopp`",
+        ),
+        (
+            "factor",
+            "population_factor = 50.0",
+            "population_factor = 50 must be in [1, 10]",
+        ),
+    ] {
+        let cfg = quick(tmp.path(), &format!("{name}.toml"), |t| {
+            t.replace(
+                "[genome]",
+                &format!("[optimizer]\nkind = \"cmaes\"\n{line}\n\n[genome]"),
+            )
+        });
+        let out = tmp.path().join(name);
+        let o = tune(&cfg, &out, &[]);
+        assert_eq!(o.status.code(), Some(2), "{name}");
+        assert!(stderr(&o).contains(needle), "{name}: {}", stderr(&o));
+        assert!(!out.exists(), "{name}: nothing written");
+    }
 }
 
 /// `mrtune status` reads a run in progress without disturbing it, then the stopped and the
