@@ -26,6 +26,9 @@ pub struct BoundPenalty {
 impl BoundPenalty {
     /// The penalty of the sample y.
     pub(super) fn of(&self, y: &[f64]) -> f64 {
+        if y.is_empty() {
+            return 0.0;
+        }
         let n = y.len() as f64;
         y.iter()
             .enumerate()
@@ -41,6 +44,9 @@ impl BoundPenalty {
     /// Updates the weights from a generation's costs and the distribution that sampled it.
     pub(super) fn update(&mut self, evals: &[Evaluation], mean: &[f64], sigma: f64, c: &[f64]) {
         let n = mean.len();
+        if n == 0 {
+            return;
+        }
         let var: Vec<f64> = (0..n).map(|i| sigma * sigma * c[i * n + i]).collect();
         let mean_var = var.iter().sum::<f64>() / n as f64;
         let mut f: Vec<f64> = evals
@@ -69,7 +75,15 @@ impl BoundPenalty {
             0.5 * (h[h.len() / 2 - 1] + h[h.len() / 2])
         };
         let dmean: Vec<f64> = (0..n)
-            .map(|i| (mean[i] - mean[i].clamp(0.0, 1.0)) / var[i].sqrt())
+            .map(|i| {
+                // 0 inside the box, also when the variance has collapsed (0/0)
+                let out = mean[i] - mean[i].clamp(0.0, 1.0);
+                if out == 0.0 {
+                    0.0
+                } else {
+                    out / var[i].sqrt()
+                }
+            })
             .collect();
         if self.gamma.is_empty() {
             if dmean.iter().any(|&d| d != 0.0) {
