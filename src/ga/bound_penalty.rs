@@ -4,6 +4,11 @@ use serde::{Deserialize, Serialize};
 
 use super::engine::Evaluation;
 
+/// How far a unit coordinate lies outside [0, 1] (signed; 0 inside).
+pub fn outside(v: f64) -> f64 {
+    v - v.clamp(0.0, 1.0)
+}
+
 /// Hansen's adaptive bound penalty (Hansen, Niederberger, Guzzella & Koumoutsakos 2009, "A
 /// method for handling uncertainty in evolutionary optimization...", IEEE TEC, with its
 /// addendum; as in pycma's `BoundPenalty`): a sample y outside the box is ranked by its cost
@@ -33,7 +38,7 @@ impl BoundPenalty {
         y.iter()
             .enumerate()
             .map(|(i, &v)| {
-                let e = v - v.clamp(0.0, 1.0);
+                let e = outside(v);
                 let g = self.gamma.get(i).copied().unwrap_or(1.0);
                 g * e * e
             })
@@ -77,7 +82,7 @@ impl BoundPenalty {
         let dmean: Vec<f64> = (0..n)
             .map(|i| {
                 // 0 inside the box, also when the variance has collapsed (0/0)
-                let out = mean[i] - mean[i].clamp(0.0, 1.0);
+                let out = outside(mean[i]);
                 if out == 0.0 {
                     0.0
                 } else {

@@ -29,7 +29,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-use super::bound_penalty::BoundPenalty;
+use super::bound_penalty::{outside, BoundPenalty};
 use super::engine::{better, stream, AlgoState, Constraints, Engine, Evaluation};
 use super::genes::GeneKind;
 
@@ -305,16 +305,22 @@ impl CmaState {
         }
     }
 
-    /// C^{-1/2} v = B D⁻¹ Bᵀ v, written into `out` (`tmp` holds Bᵀ v / D).
-    fn inv_sqrt(&self, v: &[f64], tmp: &mut [f64], out: &mut [f64]) {
+    /// D⁻¹ Bᵀ v, written into `out`: v in the eigenbasis, scaled to unit variance.
+    fn whiten(&self, v: &[f64], out: &mut [f64]) {
         let n = self.n;
         for j in 0..n {
             let mut s = 0.0;
             for i in 0..n {
                 s += self.b[i * n + j] * v[i];
             }
-            tmp[j] = s / self.d[j];
+            out[j] = s / self.d[j];
         }
+    }
+
+    /// C^{-1/2} v = B D⁻¹ Bᵀ v, written into `out` (`tmp` holds D⁻¹ Bᵀ v).
+    fn inv_sqrt(&self, v: &[f64], tmp: &mut [f64], out: &mut [f64]) {
+        let n = self.n;
+        self.whiten(v, tmp);
         for i in 0..n {
             let mut s = 0.0;
             for j in 0..n {
@@ -324,19 +330,11 @@ impl CmaState {
         }
     }
 
-    /// ‖C^{-1/2} v‖² = Σ_j ((Bᵀ v)_j / d_j)².
+    /// ‖C^{-1/2} v‖² = ‖D⁻¹ Bᵀ v‖².
     fn mahalanobis2(&self, v: &[f64]) -> f64 {
-        let n = self.n;
-        let mut sum = 0.0;
-        for j in 0..n {
-            let mut s = 0.0;
-            for i in 0..n {
-                s += self.b[i * n + j] * v[i];
-            }
-            let t = s / self.d[j];
-            sum += t * t;
-        }
-        sum
+        let mut t = vec![0.0; self.n];
+        self.whiten(v, &mut t);
+        t.iter().map(|x| x * x).sum()
     }
 
     /// Samples the next λ points: y_k = m + σ B D z_k, z_k ~ N(0, I) from the engine's stream
@@ -377,7 +375,7 @@ impl CmaState {
             BoundHandling::Project => self.pending[k]
                 .iter()
                 .map(|&v| {
-                    let e = v - v.clamp(0.0, 1.0);
+                    let e = outside(v);
                     e * e
                 })
                 .sum(),
