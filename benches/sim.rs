@@ -17,7 +17,7 @@ fn sim(kind: &str, duration: f64) -> Simulator {
     }
     cfg.simulation.duration_s = duration;
     cfg.simulation.window_s = [0.0, duration];
-    Simulator::new(&cfg)
+    Simulator::from(&cfg)
 }
 
 /// One full 3 s scenario at 10 Hz (30 000 steps).

@@ -29,7 +29,7 @@
 //!
 //! let mut rig = RigConfig::from_toml(include_str!("../configs/rig.toml"))?;
 //! rig.controller = ControllerConfig::Constant { current_a: 1.0 };
-//! let sim = Simulator::new(&rig);
+//! let sim = Simulator::from(&rig);
 //! let metrics = sim.run(&sim.scenario(10.0), &mut sim.workspace()).expect("stable");
 //! assert!(metrics.rms[0] > 0.0 && metrics.mean_current_a > 0.9);
 //! # Ok::<(), Box<dyn std::error::Error>>(())

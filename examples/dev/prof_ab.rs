@@ -20,7 +20,7 @@ fn main() {
             cfg.controller = ControllerConfig::FuzzyPid(FuzzyPidConfig::default());
         }
         cfg.simulation.window_s = [0.0, cfg.simulation.duration_s];
-        let s = mrtune::sim::Simulator::new(&cfg);
+        let s = mrtune::sim::Simulator::from(&cfg);
         let sc = s.scenario(10.0);
         let mut ws = s.workspace();
         let bits = common::digest(&s.run(&sc, &mut ws).unwrap());

@@ -18,7 +18,7 @@ fn main() {
         },
         ..Default::default()
     };
-    let s = Simulator::new(&cfg);
+    let s = Simulator::from(&cfg);
     let sc = s.scenario(10.0);
     let (isa, lanes) = match isa {
         "avx512" => (Some(Isa::Avx512), 8),

@@ -16,7 +16,7 @@ fn main() {
             "bouc-wen" => cfg.damper.model = DamperModelConfig::BoucWen(Default::default()),
             _ => {}
         }
-        let s = mrtune::sim::Simulator::new(&cfg);
+        let s = mrtune::sim::Simulator::from(&cfg);
         let sc = s.scenario(10.0);
         let mut ws = s.workspace();
         let bits = common::digest(&s.run(&sc, &mut ws).unwrap());

@@ -7,7 +7,7 @@ fn main() {
             p.branch = mrtune::config::BranchKind::Mean;
         }
     }
-    let base = mrtune::sim::Simulator::new(&cfg);
+    let base = mrtune::sim::Simulator::from(&cfg);
     let which: Vec<ControllerConfig> = if std::env::args().nth(1).as_deref() == Some("on") {
         vec![ControllerConfig::PassiveOn; 3]
     } else {
@@ -18,7 +18,7 @@ fn main() {
         ]
     };
     for c in which {
-        let s = base.with_controller(&c);
+        let s = base.with_outer(c.outer(base.i_max));
         let sc = s.scenario(10.0);
         let mut ws = s.workspace();
         let t = std::time::Instant::now();

@@ -7,7 +7,7 @@ fn main() {
         if fuzzy {
             cfg.controller = ControllerConfig::FuzzyPid(FuzzyPidConfig::default());
         }
-        let s = mrtune::sim::Simulator::new(&cfg);
+        let s = mrtune::sim::Simulator::from(&cfg);
         let sc = s.scenario(10.0);
         let mut ws = s.workspace();
         let mut acc = 0.0;

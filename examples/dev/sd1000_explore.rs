@@ -64,7 +64,7 @@ fn main() {
         sc2.rms_error_n, sc2.r2
     );
     // convergence in the step factor
-    let m = mrtune::model::DamperModel::from_config(&d.model);
+    let m = mrtune::model::DamperModel::from(&d.model);
     for f in [2.0, 1.0, 0.5, 0.25] {
         let dr = Drive {
             step_factor: f,
@@ -108,7 +108,7 @@ fn main() {
         x.force = -160.0;
         tail.push(x);
     }
-    let m = mrtune::model::DamperModel::from_config(&r.damper.model);
+    let m = mrtune::model::DamperModel::from(&r.damper.model);
     let p = mrtune::fit::predict::predict(&m, &Drive::of(&r.damper), &tail).unwrap();
     for k in [0usize, 1000, 3000, 6000, 10000] {
         println!(

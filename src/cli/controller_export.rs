@@ -171,7 +171,7 @@ pub struct DamperSite {
 
 /// The dampers of a gain set's tuned rig, named by mount where there is one per mount.
 pub fn damper_sites(g: &GainSet) -> Vec<DamperSite> {
-    let sim = Simulator::new(&g.tuned_rig());
+    let sim = Simulator::from(&g.tuned_rig());
     // the same names as the trace's and the MAT-file's columns
     super::simulate::damper_names(&sim)
         .into_iter()

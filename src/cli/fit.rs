@@ -519,7 +519,7 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         });
     }
     // the same record at half the sub-step: the figure a converged integration must not move
-    let model = mrtune::model::DamperModel::from_config(&damper.model);
+    let model = mrtune::model::DamperModel::from(&damper.model);
     let fine = mrtune::fit::predict::rms_error(
         &model,
         &Drive {

@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use rayon::prelude::*;
 
-use mrtune::control::{ForcePi, Outer};
+use mrtune::control::ForcePi;
 use mrtune::ga::GenerationStats;
 use mrtune::objective::run::GainSet;
 use mrtune::objective::TuningProblem;
@@ -456,7 +456,7 @@ pub fn run_plots(
             let mut tp = MemoryTrace::default();
             let _ = pas.run_traced(&p.scenario, &mut pas.workspace(), &mut tp);
             let mut sim = p.sim.clone();
-            sim.outer = Outer::from_config(&c, sim.i_max);
+            sim.outer = c.outer(sim.i_max);
             sim.force_pi = ForcePi {
                 kp: ft.kp_a_per_n,
                 ki: ft.ki_a_per_n_s,

@@ -373,7 +373,7 @@ pub fn trace_meta(sim: &Simulator, cfg: &RigConfig) -> serde_json::Value {
 
 pub fn run(a: Args) -> CliResult {
     let cfg = resolve(&a)?;
-    let sim = Simulator::new(&cfg);
+    let sim = Simulator::from(&cfg);
     let name = cfg.controller.name();
     let scenarios = sim.scenarios();
     let reports: Vec<ScenarioReport> = scenarios.iter().map(|sc| compare(&sim, name, sc)).collect();
@@ -477,7 +477,7 @@ pub fn run(a: Args) -> CliResult {
             };
             ensure_new(&path, a.force)?;
             let base = |c: &ControllerConfig| {
-                let b = sim.with_controller(c);
+                let b = sim.with_outer(c.outer(sim.i_max));
                 let mut t = MemoryTrace::default();
                 let _ = b.run_traced(sc, &mut b.workspace(), &mut t);
                 t

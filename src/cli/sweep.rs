@@ -16,7 +16,7 @@ use super::plots::ensure_font;
 use super::util::{ensure_new, load_rig, write_atomic};
 use super::{input, io, CliResult};
 use mrtune::config::{ControllerConfig, ForceTrackingConfig, RigConfig};
-use mrtune::control::{ForcePi, Outer};
+use mrtune::control::ForcePi;
 use mrtune::sim::{Metrics, Simulator};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -103,13 +103,13 @@ pub fn compute(
     freqs: &[f64],
     controllers: &[(String, ControllerConfig, ForceTrackingConfig)],
 ) -> Sweep {
-    let sim0 = Simulator::new(rig);
+    let sim0 = Simulator::from(rig);
     let run = |c: Option<&(String, ControllerConfig, ForceTrackingConfig)>, f: f64| -> Metrics {
         let sim = match c {
             None => sim0.passive(),
             Some((_, c, ft)) => {
                 let mut s = sim0.clone();
-                s.outer = Outer::from_config(c, s.i_max);
+                s.outer = c.outer(s.i_max);
                 s.force_pi = ForcePi {
                     kp: ft.kp_a_per_n,
                     ki: ft.ki_a_per_n_s,

@@ -26,7 +26,7 @@ pub struct Args {
 const STUDY_MAX_GAIN: f64 = 1e4;
 
 fn ultimate(rig: &RigConfig, k_max: f64) -> Option<Ultimate> {
-    critical_gain(&Plant::new(&rig.plant), rig.simulation.dt_s, k_max)
+    critical_gain(&Plant::from(&rig.plant), rig.simulation.dt_s, k_max)
 }
 
 /// The ZN PID of `rig` as a study row, if a finite critical gain exists.

@@ -267,7 +267,7 @@ impl Default for SkyhookConfig {
 }
 
 /// Most breakpoints of a scheduled controller (`control::scheduled::MAX_BREAKPOINTS`).
-pub const MAX_SCHEDULE_BREAKPOINTS: usize = 8;
+pub const MAX_SCHEDULE_BREAKPOINTS: usize = crate::control::scheduled::MAX_BREAKPOINTS;
 
 /// Balance-logic form.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

@@ -8,6 +8,7 @@
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+mod build;
 mod controllers;
 mod damper;
 mod fuzzy;
@@ -57,7 +58,7 @@ impl ConfigError {
 }
 
 /// Most mounts (and so dampers) a rig may have.
-pub const MAX_MOUNTS: usize = 16;
+pub const MAX_MOUNTS: usize = crate::sim::MAX_DAMPERS;
 
 /// Fewest integration steps per excitation period that a scenario may have.
 pub const MIN_STEPS_PER_PERIOD: f64 = 10.0;

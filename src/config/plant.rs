@@ -1,6 +1,7 @@
 //! The rigid body, the unbalance and the mounts (spec §2, §5).
 
 use super::*;
+pub use crate::model::plant::ShaftAxis;
 
 /// Rigid body, unbalance and mounts (spec §2, §5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -77,15 +78,6 @@ impl PlantConfig {
         }
         Ok(())
     }
-}
-
-/// Shaft axis of the unbalance rotor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ShaftAxis {
-    #[default]
-    X,
-    Y,
 }
 
 /// One passive mount.

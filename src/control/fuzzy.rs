@@ -11,8 +11,6 @@
 //! - Z.-Y. Zhao, M. Tomizuka, S. Isaka, "Fuzzy gain scheduling of PID controllers",
 //!   IEEE Trans. SMC 23(5) (1993) 1392–1398, doi:10.1109/21.260670.
 
-use crate::config::FuzzyPidConfig;
-
 /// Most membership functions per input.
 pub const MAX_SETS: usize = 9;
 
@@ -51,28 +49,31 @@ fn memberships(c: &[f64; MAX_SETS], n: usize, u: f64) -> ([usize; 2], [f64; 2]) 
 }
 
 impl FuzzyScheduler {
-    /// Builds the scheduler from a validated config.
-    pub fn new(cfg: &FuzzyPidConfig) -> Self {
+    /// The scheduler with inputs normalised by `norms` = [A_n, V_n], ascending centres `ca`
+    /// (acceleration) and `cv` (velocity), at most [`MAX_SETS`] each, and the rule outputs
+    /// `kp[j][k]`, `ki[j][k]` (row acceleration, column velocity).
+    pub fn new(
+        norms: [f64; 2],
+        ca: &[f64],
+        cv: &[f64],
+        kp: &[[f64; MAX_SETS]; MAX_SETS],
+        ki: &[[f64; MAX_SETS]; MAX_SETS],
+    ) -> Self {
+        let (na, nv) = (ca.len().min(MAX_SETS), cv.len().min(MAX_SETS));
         let mut s = FuzzyScheduler {
-            accel_norm: cfg.accel_norm_m_s2,
-            vel_norm: cfg.vel_norm_m_s,
-            inv_accel_norm: 1.0 / cfg.accel_norm_m_s2,
-            inv_vel_norm: 1.0 / cfg.vel_norm_m_s,
-            na: cfg.accel_breakpoints.len(),
-            nv: cfg.vel_breakpoints.len(),
+            accel_norm: norms[0],
+            vel_norm: norms[1],
+            inv_accel_norm: 1.0 / norms[0],
+            inv_vel_norm: 1.0 / norms[1],
+            na,
+            nv,
             ca: [0.0; MAX_SETS],
             cv: [0.0; MAX_SETS],
-            kp: [[0.0; MAX_SETS]; MAX_SETS],
-            ki: [[0.0; MAX_SETS]; MAX_SETS],
+            kp: *kp,
+            ki: *ki,
         };
-        s.ca[..s.na].copy_from_slice(&cfg.accel_breakpoints);
-        s.cv[..s.nv].copy_from_slice(&cfg.vel_breakpoints);
-        for j in 0..s.na {
-            for k in 0..s.nv {
-                s.kp[j][k] = cfg.kp_rules[j][k].output(&cfg.kp_out);
-                s.ki[j][k] = cfg.ki_rules[j][k].output(&cfg.ki_out);
-            }
-        }
+        s.ca[..na].copy_from_slice(&ca[..na]);
+        s.cv[..nv].copy_from_slice(&cv[..nv]);
         s
     }
 
@@ -109,34 +110,16 @@ impl FuzzyScheduler {
 mod tests {
     use super::*;
 
-    /// Spec §4.4 fuzzy oracle, printed to 3 (Kp) and 1 (Ki) decimals: tolerance 1e-9 because the
-    /// oracle values are exact at these inputs.
-    #[test]
-    fn scheduler_matches_spec_oracle_4_4() {
-        let s = FuzzyScheduler::new(&FuzzyPidConfig::default());
-        let cases = [
-            ((0.0, 0.0), (2.0, 1250.0)),
-            ((5.0, 0.05), (10.0, 2000.0)),
-            ((-5.0, 0.05), (2.0, 2000.0)),
-            ((2.5, 0.0), (2.0, 500.0)),
-            ((1.0, 0.01), (2.64, 1070.0)),
-            ((-3.0, -0.04), (8.72, 1700.0)),
-        ];
-        for ((a, v), (kp, ki)) in cases {
-            let (gp, gi) = s.schedule(a, v);
-            assert!((gp - kp).abs() < 1e-9, "({a},{v}) Kp {gp} vs {kp}");
-            assert!((gi - ki).abs() < 1e-9, "({a},{v}) Ki {gi} vs {ki}");
-        }
+    /// The default centres (−1, −0.5, 0, 0.5, 1) on both inputs, with empty rule tables.
+    fn five_sets(ca: &[f64]) -> FuzzyScheduler {
+        let zero = [[0.0; MAX_SETS]; MAX_SETS];
+        FuzzyScheduler::new([5.0, 0.05], ca, &[-1.0, -0.5, 0.0, 0.5, 1.0], &zero, &zero)
     }
 
     /// Tuning may make two interior breakpoints coincide; the partition must stay finite.
     #[test]
     fn coincident_breakpoints_stay_a_partition_of_unity() {
-        let cfg = FuzzyPidConfig {
-            accel_breakpoints: vec![-1.0, 0.2, 0.2, 0.2, 1.0],
-            ..FuzzyPidConfig::default()
-        };
-        let s = FuzzyScheduler::new(&cfg);
+        let s = five_sets(&[-1.0, 0.2, 0.2, 0.2, 1.0]);
         for k in -100..=100 {
             let u = k as f64 / 100.0;
             let mu = s.accel_membership(u);
@@ -150,7 +133,7 @@ mod tests {
 
     #[test]
     fn memberships_are_a_partition_of_unity_and_match_triangles() {
-        let s = FuzzyScheduler::new(&FuzzyPidConfig::default());
+        let s = five_sets(&[-1.0, -0.5, 0.0, 0.5, 1.0]);
         for k in -120..=120 {
             let u = k as f64 / 100.0;
             let mu = s.accel_membership(u);

@@ -4,10 +4,6 @@
 //! makes Ki a skyhook coefficient, and the derivative is filtered with τ_d. The force asked
 //! of the damper is `F_mr,d = −F_d` (the damper resists; the body feels −F_mr).
 
-use crate::config::{
-    BalanceMode, ControllerConfig, EnvelopeSignal, FuzzyInputs, ScheduleKind, SkyhookMode,
-};
-use crate::control::scheduled::{EnvelopeInput, ScheduleOutput, MAX_BREAKPOINTS};
 use crate::control::{Balance, FuzzyScheduler, Scheduled, Signals};
 
 /// What the outer loop asks of one damper for the next control period.
@@ -80,70 +76,6 @@ pub struct OuterState {
 }
 
 impl Outer {
-    /// Builds the runtime controller from a validated config.
-    pub fn from_config(cfg: &ControllerConfig, i_max: f64) -> Self {
-        match cfg {
-            ControllerConfig::Passive => Outer::Passive,
-            ControllerConfig::PassiveOff => Outer::Current(0.0),
-            ControllerConfig::PassiveOn => Outer::Current(i_max),
-            ControllerConfig::Constant { current_a } => Outer::Current(current_a.min(i_max)),
-            ControllerConfig::Pid(p) => Outer::Pid {
-                kp: p.kp,
-                ki: p.ki,
-                kd: p.kd,
-                tau_d: p.derivative_filter_s,
-                leak: p.integrator_leak_s.map_or(0.0, |t| 1.0 / t),
-                limit: p.integral_limit_m_s.unwrap_or(f64::INFINITY),
-                washout: p.input_washout_s.unwrap_or(0.0),
-            },
-            ControllerConfig::FuzzyPid(f) => Outer::FuzzyPid {
-                sched: FuzzyScheduler::new(f),
-                kd: f.kd,
-                tau_d: f.derivative_filter_s,
-                leak: f.integrator_leak_s.map_or(0.0, |t| 1.0 / t),
-                limit: f.integral_limit_m_s.unwrap_or(f64::INFINITY),
-                washout: f.input_washout_s.unwrap_or(0.0),
-                envelope_tau: match f.inputs {
-                    FuzzyInputs::Signed => 0.0,
-                    FuzzyInputs::Envelope => f.envelope_tau_s,
-                },
-            },
-            ControllerConfig::Skyhook(s) => Outer::Skyhook {
-                c_sky: s.c_sky_n_s_per_m,
-                on_off: s.mode == SkyhookMode::OnOff,
-                i_max,
-            },
-            ControllerConfig::Balance(b) => Outer::Balance(Balance {
-                gain: b.gain,
-                on_off: b.mode == BalanceMode::OnOff,
-                i_max,
-            }),
-            ControllerConfig::Scheduled(c) => {
-                let n = c.breakpoints.len().min(MAX_BREAKPOINTS);
-                let mut s = Scheduled {
-                    input: match c.input {
-                        EnvelopeSignal::Accel => EnvelopeInput::Accel,
-                        EnvelopeSignal::Velocity => EnvelopeInput::Velocity,
-                        EnvelopeSignal::Displacement => EnvelopeInput::Displacement,
-                        EnvelopeSignal::Speed => EnvelopeInput::Speed,
-                    },
-                    output: match c.output {
-                        ScheduleKind::Current => ScheduleOutput::Current,
-                        ScheduleKind::Skyhook => ScheduleOutput::Skyhook,
-                    },
-                    tau: c.envelope_tau_s,
-                    n,
-                    breakpoints: [0.0; MAX_BREAKPOINTS],
-                    values: [0.0; MAX_BREAKPOINTS],
-                    hysteresis: c.hysteresis,
-                };
-                s.breakpoints[..n].copy_from_slice(&c.breakpoints[..n]);
-                s.values[..n].copy_from_slice(&c.values[..n.min(c.values.len())]);
-                Outer::Scheduled(s)
-            }
-        }
-    }
-
     /// True for the passive rig (no damper forces, no damper states).
     pub fn is_passive(&self) -> bool {
         matches!(self, Outer::Passive)
@@ -237,28 +169,19 @@ impl Outer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::PidConfig;
-
-    #[test]
-    fn config_and_runtime_agree_on_the_breakpoint_limit() {
-        assert_eq!(crate::config::MAX_SCHEDULE_BREAKPOINTS, MAX_BREAKPOINTS);
-    }
 
     #[test]
     fn pid_integral_is_minus_velocity_so_ki_is_skyhook() {
         // constant acceleration a from rest: ∫e dt = −a t = −v
-        let c = Outer::from_config(
-            &ControllerConfig::Pid(PidConfig {
-                kp: 0.0,
-                ki: 100.0,
-                kd: 0.0,
-                derivative_filter_s: 1e-3,
-                integrator_leak_s: None,
-                integral_limit_m_s: None,
-                input_washout_s: None,
-            }),
-            1.5,
-        );
+        let c = Outer::Pid {
+            kp: 0.0,
+            ki: 100.0,
+            kd: 0.0,
+            tau_d: 1e-3,
+            leak: 0.0,
+            limit: f64::INFINITY,
+            washout: 0.0,
+        };
         let mut st = OuterState::default();
         let mut cmd = Command::Current(0.0);
         for _ in 0..1000 {

@@ -531,7 +531,7 @@ pub fn non_monotonic(
     currents: &[f64],
     v_max: f64,
 ) -> Vec<(f64, f64, f64, f64)> {
-    let m = crate::model::damper::DamperModel::from_config(model);
+    let m = crate::model::damper::DamperModel::from(model);
     if m.internal_states() > 0 {
         return Vec::new();
     }

@@ -330,7 +330,7 @@ pub fn score(s: &[Sample], pred: &[f64]) -> Score {
 
 /// Drives a damper file along a record and scores it.
 pub fn score_damper(damper: &DamperConfig, s: &[Sample]) -> Result<(Score, Vec<f64>), Diverged> {
-    let model = DamperModel::from_config(&damper.model);
+    let model = DamperModel::from(&damper.model);
     let pred = predict(&model, &Drive::of(damper), s)?;
     Ok((score(s, &pred), pred))
 }

@@ -209,7 +209,7 @@ impl<'a> Driven<'a> {
 
 /// Runs the test matrix and returns the samples (first cycle dropped).
 pub fn characterize(cfg: &RigTestConfig) -> Vec<Sample> {
-    let model = DamperModel::from_config(&cfg.damper.model);
+    let model = DamperModel::from(&cfg.damper.model);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let nf = Normal::new(0.0, cfg.force_noise_n.max(0.0)).expect("validated noise");
     let nx = Normal::new(0.0, cfg.displacement_noise_m.max(0.0)).expect("validated noise");

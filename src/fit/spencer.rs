@@ -305,7 +305,7 @@ impl Problem for BoucWenProblem<'_> {
     }
     fn evaluate(&self, g: &[f64]) -> Evaluation {
         let d = damper_of(g, self.volts_per_amp, 1.0, self.rest);
-        let m = DamperModel::from_config(&d.model);
+        let m = DamperModel::from(&d.model);
         match rms_error(&m, &Drive::of(&d), self.samples) {
             Ok(rms) if rms.is_finite() => Evaluation::feasible(rms),
             Ok(_) => Evaluation::failed(1.0, "non-finite force"),

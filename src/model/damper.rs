@@ -16,8 +16,6 @@
 //!   magnetorheological damper", ASCE J. Eng. Mech. 123(3) (1997) 230–238,
 //!   doi:10.1061/(ASCE)0733-9399(1997)123:3(230).
 
-use crate::config::{BoucWenConfig, DamperModelConfig, HardPointConfig, PolynomialConfig};
-
 /// Highest supported polynomial order + 1 (coefficients are kept in fixed arrays).
 pub const MAX_COEFFS: usize = 11;
 
@@ -263,15 +261,6 @@ impl HardPoint {
 }
 
 impl DamperModel {
-    /// Builds the model from its validated configuration.
-    pub fn from_config(cfg: &DamperModelConfig) -> Self {
-        match cfg {
-            DamperModelConfig::Polynomial(p) => DamperModel::Polynomial(Polynomial::from_config(p)),
-            DamperModelConfig::HardPoint(h) => DamperModel::HardPoint(HardPoint::from_config(h)),
-            DamperModelConfig::BoucWen(b) => DamperModel::BoucWen(BoucWen::from_config(b)),
-        }
-    }
-
     /// Number of internal ODE states per damper.
     pub fn internal_states(&self) -> usize {
         match self {
@@ -417,171 +406,5 @@ impl DamperModel {
             }
         }
         worst
-    }
-}
-
-impl Polynomial {
-    fn from_config(c: &PolynomialConfig) -> Self {
-        let n = c.pos_b.len();
-        let mut p = Polynomial {
-            n,
-            pos_b: [0.0; MAX_COEFFS],
-            pos_c: [0.0; MAX_COEFFS],
-            neg_b: [0.0; MAX_COEFFS],
-            neg_c: [0.0; MAX_COEFFS],
-            v_lim: c.v_lim_m_s,
-            c_post: c.c_post,
-            antisymmetric: false,
-        };
-        for i in 0..n {
-            p.pos_b[i] = c.pos_b[i];
-            p.pos_c[i] = c.pos_c[i];
-            // F_neg(v) = −F_pos(−v)  ⇔  a_i^neg = (−1)^(i+1) a_i^pos, unless given explicitly.
-            let sign = if i % 2 == 0 { -1.0 } else { 1.0 };
-            p.neg_b[i] = c.neg_b.as_ref().map_or(sign * c.pos_b[i], |v| v[i]);
-            p.neg_c[i] = c.neg_c.as_ref().map_or(sign * c.pos_c[i], |v| v[i]);
-        }
-        p.antisymmetric = (0..n).all(|i| {
-            let sign = if i % 2 == 0 { -1.0 } else { 1.0 };
-            p.neg_b[i] == sign * p.pos_b[i] && p.neg_c[i] == sign * p.pos_c[i]
-        });
-        p
-    }
-}
-
-impl HardPoint {
-    fn from_config(c: &HardPointConfig) -> Self {
-        let neg = c.neg_forces_n.clone().unwrap_or_else(|| {
-            // F_neg(v) = −F_pos(−v): mirror each row; requires a symmetric velocity grid,
-            // which validation checks.
-            c.pos_forces_n
-                .iter()
-                .map(|row| row.iter().rev().map(|f| -f).collect())
-                .collect()
-        });
-        HardPoint {
-            velocities: c.velocities_m_s.clone(),
-            currents: c.currents_a.clone(),
-            pos: c.pos_forces_n.concat(),
-            neg: neg.concat(),
-            c_post: c.c_post,
-        }
-    }
-}
-
-impl BoucWen {
-    fn from_config(c: &BoucWenConfig) -> Self {
-        let s = c.force_scale;
-        BoucWen {
-            c0a: s * c.c0a,
-            c0b: s * c.c0b,
-            k0: s * c.k0,
-            c1a: s * c.c1a,
-            c1b: s * c.c1b,
-            k1: s * c.k1,
-            alpha_a: s * c.alpha_a,
-            alpha_b: s * c.alpha_b,
-            gamma: c.gamma,
-            beta: c.beta,
-            a: c.a,
-            n: c.n,
-            volts_per_amp: c.volts_per_amp,
-            kz: {
-                let g = c.gamma + c.beta.abs();
-                if g > 0.0 && c.a > 0.0 {
-                    c.n * g * libm::pow(c.a / g, (c.n - 1.0) / c.n)
-                } else {
-                    c.a.abs()
-                }
-            },
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::config::DamperConfig;
-
-    fn poly() -> DamperModel {
-        DamperModel::from_config(&DamperConfig::default().model)
-    }
-
-    /// Spec §3.1.3 oracle: hard-branch F_pos / F_neg in N, printed to 2 decimals, so the
-    /// tolerance is half a unit in the last printed digit (0.005 N) plus round-off.
-    #[test]
-    fn polynomial_matches_spec_oracle_3_1_3() {
-        let v = [
-            -0.20, -0.10, -0.05, -0.02, 0.0, 0.02, 0.05, 0.10, 0.15, 0.20,
-        ];
-        #[rustfmt::skip]
-        let table: [(f64, [(f64, f64); 10]); 3] = [
-            (0.0, [(-39.87,-39.71),(-24.97,-21.66),(-19.62,-12.86),(-12.19,-2.24),(-5.36,5.36),(2.24,12.19),(12.86,19.62),(21.66,24.97),(31.31,31.47),(39.71,39.87)]),
-            (0.75, [(-83.84,-83.63),(-66.19,-63.35),(-54.59,-47.96),(-28.33,-18.45),(-5.32,5.32),(18.45,28.33),(47.96,54.59),(63.35,66.19),(73.65,73.87),(83.63,83.84)]),
-            (1.5, [(-127.82,-127.55),(-107.40,-105.05),(-89.57,-83.06),(-44.47,-34.66),(-5.29,5.29),(34.66,44.47),(83.06,89.57),(105.05,107.40),(116.00,116.27),(127.55,127.82)]),
-        ];
-        let d = poly();
-        for (i, row) in table {
-            for (k, &(fp, fneg)) in row.iter().enumerate() {
-                let gp = d.force_at(i, 0.0, v[k], 1.0, &[]);
-                let gn = d.force_at(i, 0.0, v[k], -1.0, &[]);
-                assert!(
-                    (gp - fp).abs() <= 0.0051,
-                    "I={i} v={} pos {gp} vs {fp}",
-                    v[k]
-                );
-                assert!(
-                    (gn - fneg).abs() <= 0.0051,
-                    "I={i} v={} neg {gn} vs {fneg}",
-                    v[k]
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn branches_are_point_antisymmetric_and_mean_is_odd() {
-        let d = poly();
-        for &i in &[0.0, 0.7, 1.5] {
-            for k in -30..=30 {
-                let v = k as f64 * 0.01;
-                let fp = d.force_at(i, 0.0, v, 1.0, &[]);
-                let fn_ = d.force_at(i, 0.0, -v, -1.0, &[]);
-                assert!((fp + fn_).abs() < 1e-9 * (1.0 + fp.abs()), "v={v}");
-                let m = d.force_at(i, 0.0, v, 0.0, &[]);
-                let m2 = d.force_at(i, 0.0, -v, 0.0, &[]);
-                assert!((m + m2).abs() < 1e-9 * (1.0 + m.abs()));
-            }
-        }
-    }
-
-    #[test]
-    fn extrapolation_is_linear_with_c_post() {
-        let d = poly();
-        let f1 = d.force_at(1.0, 0.0, 0.25, 1.0, &[]);
-        let f2 = d.force_at(1.0, 0.0, 0.30, 1.0, &[]);
-        assert!(((f2 - f1) / 0.05 - (168.0 + 42.0)).abs() < 1e-9);
-        // without the tail the raw polynomial would exceed 1.6 kN at 0.3 m/s (spec §6.3 #3)
-        assert!(f2.abs() < 200.0);
-    }
-
-    #[test]
-    fn hard_point_interpolates_bilinearly() {
-        let d = DamperModel::from_config(&crate::config::DamperModelConfig::HardPoint(
-            HardPointConfig::default(),
-        ));
-        // grid node (I = 0.5, v = 0.05): 37.77 N on the positive branch
-        assert!((d.force_at(0.5, 0.0, 0.05, 1.0, &[]) - 37.77).abs() < 1e-12);
-        // midpoint in v and I: mean of four corners
-        let want = (11.84 + 20.21 + 37.77 + 46.97) / 4.0;
-        assert!((d.force_at(0.25, 0.0, 0.075, 1.0, &[]) - want).abs() < 1e-12);
-        // negative branch mirrors the positive one
-        assert!((d.force_at(1.0, 0.0, -0.03, -1.0, &[]) + 54.38).abs() < 1e-12);
-    }
-
-    #[test]
-    fn hysteresis_offset_is_the_branch_intercept() {
-        let off = poly().hysteresis_offset(1.5);
-        assert!((off - 5.35618).abs() < 1e-9, "{off}");
     }
 }

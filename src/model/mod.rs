@@ -7,4 +7,4 @@ pub mod plant;
 pub mod tanh;
 
 pub use damper::{BranchMode, DamperModel, Held};
-pub use plant::{Excitation, Mount, Plant};
+pub use plant::{Excitation, Mount, Plant, ShaftAxis, Unbalance};

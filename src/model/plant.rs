@@ -15,7 +15,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::config::{PlantConfig, ShaftAxis};
+use serde::{Deserialize, Serialize};
 
 /// One passive mount as the simulator sees it.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,29 +64,46 @@ pub struct Plant {
     pub diagonal: bool,
 }
 
+/// The unbalance rotor as the plant sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Unbalance {
+    /// Location \[a, b\] from the COG \[m\].
+    pub offset: [f64; 2],
+    /// M_u·e [kg·m].
+    pub moment: f64,
+    /// Shaft height above the COG for the horizontal component \[m\] (0 = off).
+    pub shaft_height: f64,
+    /// Axis of the shaft.
+    pub shaft_axis: ShaftAxis,
+}
+
+/// Shaft axis of the unbalance rotor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShaftAxis {
+    #[default]
+    X,
+    Y,
+}
+
 impl Plant {
-    /// Builds the plant from a validated [`PlantConfig`].
-    pub fn new(cfg: &PlantConfig) -> Self {
+    /// Assembles the plant from its mounts, the diagonal of its mass matrix
+    /// [M_t, I_θ, I_φ] and its unbalance; the rubber damping is left out of the semi-active
+    /// damping matrix when `replace_passive_damping` (the dampers replace it).
+    pub fn new(
+        mounts: Vec<Mount>,
+        mass: [f64; 3],
+        unbalance: Unbalance,
+        replace_passive_damping: bool,
+    ) -> Self {
         let mut k = Matrix3::<f64>::zeros();
         let mut c = Matrix3::<f64>::zeros();
-        let mounts: Vec<Mount> = cfg
-            .mounts
-            .iter()
-            .map(|m| Mount {
-                name: m.name.clone(),
-                x: m.position_m[0],
-                y: m.position_m[1],
-                k: m.stiffness_n_per_m,
-                c: m.damping_n_s_per_m,
-            })
-            .collect();
         for m in &mounts {
             let t = Vector3::new(1.0, m.x, m.y);
             k += m.k * t * t.transpose();
             c += m.c * t * t.transpose();
         }
-        let total_mass = cfg.engine_mass_kg + cfg.unbalance_mass_kg;
-        let mass = [total_mass, cfg.pitch_inertia_kg_m2, cfg.roll_inertia_kg_m2];
+        let total_mass = mass[0];
         let to_arr = |m: &Matrix3<f64>| {
             let mut a = [[0.0; 3]; 3];
             for (r, row) in a.iter_mut().enumerate() {
@@ -108,16 +125,16 @@ impl Plant {
             inv_mass: [1.0 / mass[0], 1.0 / mass[1], 1.0 / mass[2]],
             mass,
             k,
-            c_semi_active: if cfg.replace_passive_damping {
+            c_semi_active: if replace_passive_damping {
                 [[0.0; 3]; 3]
             } else {
                 c_passive
             },
             c_passive,
-            unbalance_offset: cfg.unbalance_offset_m,
-            unbalance_moment: cfg.unbalance_mass_kg * cfg.eccentricity_m,
-            shaft_height: cfg.shaft_height_m,
-            shaft_axis: cfg.shaft_axis,
+            unbalance_offset: unbalance.offset,
+            unbalance_moment: unbalance.moment,
+            shaft_height: unbalance.shaft_height,
+            shaft_axis: unbalance.shaft_axis,
         }
     }
 
@@ -251,26 +268,6 @@ impl Excitation {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::RigConfig;
-
-    #[test]
-    fn default_matrices_match_spec_2_5() {
-        let p = Plant::new(&RigConfig::default().plant);
-        // spec §2.5: K = diag(80000, 3600, 1600), C = diag(320, 14.4, 6.4); exact up to round-off.
-        let kd = [80000.0, 3600.0, 1600.0];
-        let cd = [320.0, 14.4, 6.4];
-        for r in 0..3 {
-            for c in 0..3 {
-                let (ke, ce) = if r == c { (kd[r], cd[r]) } else { (0.0, 0.0) };
-                assert!((p.k[r][c] - ke).abs() < 1e-9 * 8e4, "K[{r}][{c}]");
-                assert!(
-                    (p.c_passive[r][c] - ce).abs() < 1e-12 * 320.0,
-                    "C[{r}][{c}]"
-                );
-            }
-        }
-        assert!((p.total_mass - 40.4).abs() < 1e-12);
-    }
 
     #[test]
     fn run_up_is_continuous_at_ramp_end() {

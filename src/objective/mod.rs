@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{
     parse_toml, ConfigError, ControllerConfig, ForceTrackingConfig, RigConfig, SimulationConfig,
 };
-use crate::control::{ForcePi, Outer};
+use crate::control::ForcePi;
 use crate::ga::{Evaluation, GeneSet, Problem, Report};
 use crate::sim::report::ScenarioReport;
 use crate::sim::{batch_width, LaneParams, Metrics, RunResult, Scenario, Simulator};
@@ -588,7 +588,7 @@ impl Evaluator {
         );
         for v in &variants {
             let r = objective.rig_of(rig, v)?;
-            let sim = Simulator::new(&r);
+            let sim = Simulator::from(&r);
             let passive = sim.passive();
             // the grid comes first, in order, so a grid point's index is its position
             for (i, pt) in points.iter().enumerate() {
@@ -652,7 +652,7 @@ impl Evaluator {
     /// The control law and force loop of one candidate on scenario `p`'s rig.
     fn lane(p: &Prepared, controller: &ControllerConfig, ft: &ForceTrackingConfig) -> LaneParams {
         LaneParams {
-            outer: Outer::from_config(controller, p.sim.i_max),
+            outer: controller.outer(p.sim.i_max),
             force_pi: ForcePi {
                 kp: ft.kp_a_per_n,
                 ki: ft.ki_a_per_n_s,

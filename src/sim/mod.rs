@@ -21,6 +21,7 @@ mod metrics;
 pub mod report;
 pub mod rk4;
 pub mod sensing;
+mod settings;
 pub mod tracking;
 pub mod zn;
 
@@ -28,9 +29,6 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{
-    ControllerConfig, Feedback, Placement, RigConfig, SensorsConfig, SimulationConfig,
-};
 use crate::control::{Command, ForcePi, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
 use crate::model::{BranchMode, DamperModel, Excitation, Held, Plant};
@@ -41,6 +39,8 @@ pub use metrics::{
     reduction_pct, ControlRead, MemoryTrace, Metrics, NoTrace, TraceSink, TraceStep,
 };
 pub use rk4::Rk4;
+use sensing::SensorsConfig;
+pub use settings::SimulationConfig;
 
 /// One damper position and the signals its controller sees.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -139,6 +139,43 @@ impl Workspace {
     fn fits(&self, n_state: usize) -> bool {
         self.x.len() == n_state
     }
+}
+
+/// Where the dampers sit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Layout {
+    /// One damper beside each mount, fed by its mount's signals.
+    PerMount,
+    /// One damper at `position` (x, y) \[m\], fed by the local signals or the body's.
+    Single {
+        position: [f64; 2],
+        body_feedback: bool,
+    },
+}
+
+/// Everything a [`Simulator`] is assembled from, in the physics' own types.
+#[derive(Debug, Clone)]
+pub struct Parts {
+    pub plant: Plant,
+    pub damper: DamperModel,
+    pub branch: BranchMode,
+    pub layout: Layout,
+    pub outer: Outer,
+    pub force_pi: ForcePi,
+    /// Coil lag rate η [1/s] (0 = none).
+    pub coil_rate: f64,
+    /// Most coil current \[A\].
+    pub i_max: f64,
+    pub sim: SimulationConfig,
+    /// The scenarios' excitation frequencies \[Hz\], in order.
+    pub frequencies: Vec<f64>,
+    /// A run-up from this speed \[Hz\] over this time \[s\], for every scenario.
+    pub run_up: Option<(f64, f64)>,
+    pub sensors: SensorsConfig,
+    /// The current driver's slew limit [A/s] (∞ = none).
+    pub slew: f64,
+    /// The rubber damping is removed when dampers are fitted.
+    pub replace_passive_damping: bool,
 }
 
 /// The simulator of one rig with one controller.
@@ -263,18 +300,33 @@ impl rk4::Derivatives for StageRhs<'_> {
 }
 
 /// Most dampers a simulator supports (validated in the config).
-pub const MAX_DAMPERS: usize = crate::config::MAX_MOUNTS;
+pub const MAX_DAMPERS: usize = 16;
 
 /// The damper-count parameter of the step loop for a count known only at run time.
 const ANY: usize = usize::MAX;
 
 impl Simulator {
-    /// Builds the simulator from a validated rig config.
-    pub fn new(cfg: &RigConfig) -> Self {
-        let plant = Plant::new(&cfg.plant);
-        let damper = DamperModel::from_config(&cfg.damper.model);
-        let sites = match cfg.placement {
-            Placement::PerMount => plant
+    /// Assembles the simulator from its parts (`Simulator::from(&RigConfig)` builds the parts
+    /// from a validated rig file).
+    pub fn new(parts: Parts) -> Self {
+        let Parts {
+            plant,
+            damper,
+            branch,
+            layout,
+            outer,
+            force_pi,
+            coil_rate,
+            sim,
+            frequencies,
+            run_up,
+            sensors,
+            slew,
+            i_max,
+            replace_passive_damping,
+        } = parts;
+        let sites = match layout {
+            Layout::PerMount => plant
                 .mounts
                 .iter()
                 .map(|m| Site {
@@ -284,17 +336,17 @@ impl Simulator {
                     stiffness: m.k,
                 })
                 .collect(),
-            Placement::Single {
-                position_m,
-                feedback,
+            Layout::Single {
+                position,
+                body_feedback,
             } => vec![Site {
-                x: position_m[0],
-                y: position_m[1],
-                body_feedback: feedback == Feedback::Body,
+                x: position[0],
+                y: position[1],
+                body_feedback,
                 stiffness: plant.mounts.iter().map(|m| m.k).sum(),
             }],
         };
-        let per_mount_dampers = matches!(cfg.placement, Placement::PerMount);
+        let per_mount_dampers = matches!(layout, Layout::PerMount);
         let mut mount_lines = MountLines {
             n: plant.mounts.len().min(MAX_DAMPERS),
             ..MountLines::default()
@@ -335,42 +387,52 @@ impl Simulator {
         Simulator {
             mount_lines,
             per_mount_dampers,
-            replace_passive_damping: cfg.plant.replace_passive_damping,
+            replace_passive_damping,
             site_x,
             site_y,
             bank_eligible,
             bank_lines,
             plant,
-            branch: cfg.damper.model.branch_mode(),
+            branch,
             damper,
             sites,
-            outer: Outer::from_config(&cfg.controller, cfg.damper.i_max_a),
-            force_pi: ForcePi {
-                kp: cfg.force_tracking.kp_a_per_n,
-                ki: cfg.force_tracking.ki_a_per_n_s,
-                i_max: cfg.damper.i_max_a,
-            },
-            coil_rate: cfg.damper.coil_lag_per_s,
-            i_max: cfg.damper.i_max_a,
-            sim: cfg.simulation,
+            i_max,
+            outer,
+            force_pi,
+            coil_rate,
+            sim,
             v_lim,
-            frequencies: cfg.excitation.frequencies(),
-            run_up: cfg.excitation.run_up.map(|r| (r.from_hz, r.ramp_s)),
-            sensors: cfg.sensors,
-            slew: cfg.damper.slew_limit_a_per_s.unwrap_or(f64::INFINITY),
+            frequencies,
+            run_up,
+            sensors,
+            slew,
         }
     }
 
     /// The same rig with another outer controller.
-    pub fn with_controller(&self, c: &ControllerConfig) -> Self {
+    pub fn with_outer(&self, outer: Outer) -> Self {
         let mut s = self.clone();
-        s.outer = Outer::from_config(c, self.i_max);
+        s.outer = outer;
         s
     }
 
     /// The passive baseline of this rig (no MR force).
     pub fn passive(&self) -> Self {
-        self.with_controller(&ControllerConfig::Passive)
+        self.with_outer(Outer::Passive)
+    }
+
+    /// True when the dampers' forces come from the structure-of-arrays polynomial bank.
+    #[doc(hidden)]
+    pub fn uses_bank(&self) -> bool {
+        self.bank_eligible
+    }
+
+    /// The same simulator on the generic per-damper path (for the bank's bit-for-bit test).
+    #[doc(hidden)]
+    pub fn without_bank(&self) -> Self {
+        let mut s = self.clone();
+        s.bank_eligible = false;
+        s
     }
 
     /// Scenario at frequency `f` with this rig's run-up setting.
@@ -895,66 +957,5 @@ impl Simulator {
             }
         }
         Ok(m.finish(nd, nm))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::config::{MountConfig, PidConfig};
-
-    /// The default damper's structure-of-arrays bank and the generic per-damper path
-    /// (`DamperModel::hold` + `force_parts`) must give the same bits, step by step, for the
-    /// four-damper shape and for six dampers (two lane groups, two padding lanes). Exact
-    /// equality: the bank's comments promise the same operations in the same order.
-    #[test]
-    fn damper_bank_agrees_with_the_generic_damper_path_bit_for_bit() {
-        for mounts in [4usize, 6] {
-            let mut cfg = RigConfig {
-                controller: ControllerConfig::Pid(PidConfig {
-                    kp: 20.0,
-                    ki: 3000.0,
-                    kd: 0.01,
-                    ..Default::default()
-                }),
-                ..Default::default()
-            };
-            let template = cfg.plant.mounts[0].clone();
-            cfg.plant.mounts = (0..mounts)
-                .map(|i| {
-                    let a = 2.0 * std::f64::consts::PI * i as f64 / mounts as f64 + 0.3;
-                    MountConfig {
-                        name: format!("m{i}"),
-                        position_m: [0.12 * libm::cos(a), 0.09 * libm::sin(a)],
-                        ..template.clone()
-                    }
-                })
-                .collect();
-            cfg.simulation.duration_s = 0.5;
-            cfg.simulation.window_s = [0.1, 0.5];
-            cfg.validate().unwrap();
-            let banked = Simulator::new(&cfg);
-            assert!(banked.bank_eligible, "{mounts} mounts");
-            let mut generic = banked.clone();
-            generic.bank_eligible = false;
-            let sc = banked.scenario(10.0);
-            let (mut a, mut b) = (MemoryTrace::default(), MemoryTrace::default());
-            let ma = banked.run_traced(&sc, &mut banked.workspace(), &mut a);
-            let mb = generic.run_traced(&sc, &mut generic.workspace(), &mut b);
-            assert_eq!(ma.unwrap(), mb.unwrap(), "{mounts} mounts: metrics");
-            assert_eq!(a.t.len(), 5000);
-            for k in 0..a.t.len() {
-                let same = a.x[k].map(f64::to_bits) == b.x[k].map(f64::to_bits)
-                    && a.f[k]
-                        .iter()
-                        .zip(&b.f[k])
-                        .all(|(p, q)| p.to_bits() == q.to_bits())
-                    && a.i[k]
-                        .iter()
-                        .zip(&b.i[k])
-                        .all(|(p, q)| p.to_bits() == q.to_bits());
-                assert!(same, "{mounts} mounts: paths part at step {k}");
-            }
-        }
     }
 }

@@ -12,7 +12,96 @@
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{SensorNoise, SensorsConfig, SimulationConfig};
+use serde::{Deserialize, Serialize};
+
+use super::SimulationConfig;
+
+/// One sensor: the controller sees `quantise(x + bias + n)`, where `n` is a seeded,
+/// band-limited Gaussian noise of RMS `noise_rms` (a first-order low-pass of white noise at
+/// the control rate, with cut-off `bandwidth_hz`; white at the control rate without one).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorNoise {
+    /// Constant offset, in the signal's unit.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub bias: f64,
+    /// RMS of the noise, in the signal's unit (0 = none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub noise_rms: f64,
+    /// Cut-off of the noise's first-order low-pass \[Hz\] (absent = white at the control rate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bandwidth_hz: Option<f64>,
+    /// Resolution of the converter, in the signal's unit (0 = none): the signal is rounded to
+    /// the nearest multiple.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub quantum: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
+impl SensorNoise {
+    /// True when the sensor passes the signal through unchanged.
+    pub fn is_ideal(&self) -> bool {
+        self.bias == 0.0 && self.noise_rms == 0.0 && self.quantum == 0.0
+    }
+}
+
+/// The sensors of every measured signal.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorsConfig {
+    /// Seed of the noise streams. Each scenario draws its own stream from this seed and its
+    /// excitation, the same for every candidate (common random numbers), so that results
+    /// stay bit-identical at any thread count, rank count or batch.
+    #[serde(default)]
+    pub seed: u64,
+    /// Mount acceleration z̈ [m/s²].
+    #[serde(default, skip_serializing_if = "SensorNoise::is_default")]
+    pub acceleration: SensorNoise,
+    /// Mount velocity ż [m/s].
+    #[serde(default, skip_serializing_if = "SensorNoise::is_default")]
+    pub velocity: SensorNoise,
+    /// Mount displacement z \[m\].
+    #[serde(default, skip_serializing_if = "SensorNoise::is_default")]
+    pub displacement: SensorNoise,
+    /// Damper force, as the force-tracking loop sees it \[N\].
+    #[serde(default, skip_serializing_if = "SensorNoise::is_default")]
+    pub force: SensorNoise,
+    /// Engine speed, as the ECU reports it \[Hz\].
+    #[serde(default, skip_serializing_if = "SensorNoise::is_default")]
+    pub speed: SensorNoise,
+}
+
+impl SensorNoise {
+    fn is_default(&self) -> bool {
+        *self == SensorNoise::default()
+    }
+}
+
+impl SensorsConfig {
+    /// True when every sensor is ideal (the thesis's assumption).
+    pub fn is_ideal(&self) -> bool {
+        self.channels().iter().all(|(_, s)| s.is_ideal())
+    }
+
+    /// True for the default table (nothing to write in a resolved config).
+    pub fn is_default(&self) -> bool {
+        *self == SensorsConfig::default()
+    }
+
+    /// The sensors by name, in the fixed order of the noise streams.
+    pub fn channels(&self) -> [(&'static str, SensorNoise); 5] {
+        [
+            ("acceleration", self.acceleration),
+            ("velocity", self.velocity),
+            ("displacement", self.displacement),
+            ("force", self.force),
+            ("speed", self.speed),
+        ]
+    }
+}
 
 /// Channels of a mount's sensors, in stream order.
 pub const ACC: usize = 0;

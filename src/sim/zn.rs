@@ -149,33 +149,3 @@ pub fn critical_gain(plant: &Plant, dt: f64, k_max: f64) -> Option<Ultimate> {
     };
     Some(Ultimate { kcr: hi, pcr })
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The spec's caveat, measured: the critical gain comes from the one-step delay, so it
-    /// scales with the sample rate's period of two steps and sits near the effective mass.
-    #[test]
-    fn critical_gain_is_a_sampling_artefact_near_two_steps() {
-        let plant = Plant::new(&crate::config::RigConfig::default().plant);
-        for dt in [1e-4, 2e-4] {
-            let u = critical_gain(&plant, dt, 1e4).expect("the one-step delay destabilises");
-            assert!(
-                (u.pcr / dt - 2.0).abs() < 0.05,
-                "period {} steps",
-                u.pcr / dt
-            );
-            // the effective mass of one mount's DOF is a fraction of the 40.4 kg body
-            assert!(u.kcr > 1.0 && u.kcr < 40.4, "{}", u.kcr);
-        }
-        let t = zn_table(&Ultimate {
-            kcr: 10.0,
-            pcr: 0.5,
-        });
-        assert_eq!(t[2].1.kp, 6.0);
-        assert_eq!(t[2].1.ki, 6.0 / 0.25);
-        assert_eq!(t[2].1.kd, 6.0 * 0.0625);
-        assert_eq!(t[1].1.ki, 4.5 / (0.5 / 1.2));
-    }
-}

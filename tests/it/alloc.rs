@@ -75,7 +75,7 @@ fn a_run_on_a_prepared_workspace_allocates_nothing() {
         cfgs.push(r);
     }
     for cfg in cfgs {
-        let s = Simulator::new(&cfg);
+        let s = Simulator::from(&cfg);
         let sc = s.scenario(10.0);
         let mut ws = s.workspace();
         let n = allocations_of(|| {
@@ -101,7 +101,7 @@ fn a_batched_run_allocates_per_call_not_per_step() {
         r.controller = c;
         r.simulation.duration_s = duration;
         r.simulation.window_s = [0.1, duration];
-        let s = Simulator::new(&r);
+        let s = Simulator::from(&r);
         let sc = s.scenario(10.0);
         let lanes: Vec<LaneParams> = (0..mrtune::sim::batch_width() * 2 + 1)
             .map(|_| LaneParams {

@@ -4,7 +4,7 @@ use mrtune::config::{
     BalanceConfig, ControllerConfig, DamperModelConfig, FuzzyPidConfig, PidConfig, Placement,
     RigConfig, ScheduledConfig, SkyhookConfig,
 };
-use mrtune::control::{ForcePi, Outer};
+use mrtune::control::ForcePi;
 use mrtune::objective::{Evaluator, ObjectiveConfig};
 use mrtune::sim::{DivergenceReason, Isa, LaneParams, MemoryTrace, RunResult, Simulator};
 use rand::{Rng, SeedableRng};
@@ -66,7 +66,7 @@ fn random_lane(rng: &mut ChaCha8Rng, kind: &str, i_max: f64) -> LaneParams {
     };
     let nan = rng.gen_bool(0.12);
     LaneParams {
-        outer: Outer::from_config(&c, i_max),
+        outer: c.outer(i_max),
         force_pi: ForcePi {
             kp: if nan {
                 f64::NAN
@@ -150,7 +150,7 @@ fn every_lane_is_bit_identical_to_the_scalar_loop() {
         let mut cfg = short_rig();
         // a bound between the weakly and the strongly damped candidates' bounce at 10 Hz
         cfg.simulation.max_displacement_m = 3.0e-4;
-        let sim = Simulator::new(&cfg);
+        let sim = Simulator::from(&cfg);
         assert!(sim.batchable());
         for (round, &isa) in isas.iter().enumerate() {
             let sc = sim.scenario(if round % 2 == 0 { 10.0 } else { 5.0 });
@@ -197,7 +197,7 @@ fn every_lane_is_bit_identical_to_the_scalar_loop() {
 #[test]
 fn full_scenarios_agree_with_the_scalar_loop() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let sim = Simulator::new(&RigConfig::default());
+    let sim = Simulator::from(&RigConfig::default());
     let sc = sim.scenario(10.0);
     let n = 2 * Isa::detect().lanes() + 1;
     for family in ["pid", "fuzzy-pid"] {
@@ -244,7 +244,7 @@ fn other_shapes_take_the_scalar_loop_with_the_same_results() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     for (name, cfg) in shapes {
         cfg.validate().unwrap();
-        let sim = Simulator::new(&cfg);
+        let sim = Simulator::from(&cfg);
         assert!(!sim.batchable(), "{name}");
         let sc = sim.scenario(10.0);
         let lanes: Vec<LaneParams> = (0..5)

@@ -7,7 +7,7 @@ use mrtune::config::{
     ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, ScheduledConfig, SensorNoise,
     SensorsConfig,
 };
-use mrtune::control::{ForcePi, Outer};
+use mrtune::control::ForcePi;
 use mrtune::objective::{Evaluator, ObjectiveConfig};
 use mrtune::sim::{Isa, LaneParams, MemoryTrace, Simulator};
 
@@ -49,7 +49,7 @@ fn car_rig() -> RigConfig {
 
 fn lane(c: &ControllerConfig, i_max: f64) -> LaneParams {
     LaneParams {
-        outer: Outer::from_config(c, i_max),
+        outer: c.outer(i_max),
         force_pi: ForcePi {
             kp: 0.01,
             ki: 5.0,
@@ -91,7 +91,7 @@ fn controllers() -> Vec<ControllerConfig> {
 /// constant speed and on a run-down.
 #[test]
 fn noisy_sampled_slewed_lanes_are_bit_identical_to_the_scalar_loop() {
-    let sim = Simulator::new(&car_rig());
+    let sim = Simulator::from(&car_rig());
     assert!(sim.batchable());
     let mut down = sim.scenario(8.0);
     let mut ex = down.excitation;
@@ -143,7 +143,7 @@ fn sensor_noise_is_seeded_and_reaches_the_controller() {
     let cfg = car_rig();
     let pid = controllers()[0].clone();
     let run = |cfg: &RigConfig| {
-        let sim = Simulator::new(cfg).with_controller(&pid);
+        let sim = Simulator::from(cfg).with_outer(pid.outer(cfg.damper.i_max_a));
         sim.run(&sim.scenario(10.0), &mut sim.workspace()).unwrap()
     };
     let a = run(&cfg);
@@ -165,12 +165,11 @@ fn the_driver_slews_no_faster_than_its_limit() {
     cfg.simulation.window_s = [0.1, 0.3];
     cfg.damper.coil_lag_per_s = 0.0;
     cfg.damper.slew_limit_a_per_s = Some(50.0);
-    let sim = Simulator::new(&cfg).with_controller(&ControllerConfig::Skyhook(
-        mrtune::config::SkyhookConfig {
-            c_sky_n_s_per_m: 0.0,
-            mode: mrtune::config::SkyhookMode::OnOff,
-        },
-    ));
+    let sky = ControllerConfig::Skyhook(mrtune::config::SkyhookConfig {
+        c_sky_n_s_per_m: 0.0,
+        mode: mrtune::config::SkyhookMode::OnOff,
+    });
+    let sim = Simulator::from(&cfg).with_outer(sky.outer(cfg.damper.i_max_a));
     let mut t = MemoryTrace::default();
     sim.run_traced(&sim.scenario(10.0), &mut sim.workspace(), &mut t)
         .unwrap();
@@ -197,7 +196,7 @@ fn a_speed_schedule_has_one_state_per_speed() {
     cfg.simulation.duration_s = 4.0;
     cfg.simulation.window_s = [3.0, 4.0];
     let c = ControllerConfig::Scheduled(ScheduledConfig::speed_default());
-    let sim = Simulator::new(&cfg).with_controller(&c);
+    let sim = Simulator::from(&cfg).with_outer(c.outer(cfg.damper.i_max_a));
     let rest = sim.scenario(7.0);
     let mut ex = rest.excitation;
     ex.omega0 = 2.0 * std::f64::consts::PI * 30.0;
@@ -221,7 +220,7 @@ fn a_speed_schedule_has_one_state_per_speed() {
 fn the_fuzzy_pids_leak_and_clamp_stop_the_drift_of_an_offset() {
     let mut f = FuzzyPidConfig::default();
     let integral = |f: &FuzzyPidConfig| {
-        let o = Outer::from_config(&ControllerConfig::FuzzyPid(f.clone()), 1.5);
+        let o = ControllerConfig::FuzzyPid(f.clone()).outer(1.5);
         let mut st = mrtune::control::OuterState::default();
         let s = mrtune::control::Signals {
             acc: 0.05, // an offset, nothing else
@@ -601,7 +600,7 @@ int main(void) {
             .lines()
             .map(String::from)
             .collect();
-        let law = Outer::from_config(&cfg, 1.5);
+        let law = cfg.outer(1.5);
         let mut st = mrtune::control::OuterState::default();
         let mut clamped = false;
         for (k, line) in c_lines.iter().enumerate() {

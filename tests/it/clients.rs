@@ -453,7 +453,7 @@ fn every_fis_loads_and_evaluates_in_octave() {
                 fis.display()
             ),
         );
-        let s = FuzzyScheduler::new(cfg);
+        let s = FuzzyScheduler::from(cfg);
         let ys: Vec<Vec<f64>> = out
             .lines()
             .map(|l| l.split_whitespace().map(|x| x.parse().unwrap()).collect())

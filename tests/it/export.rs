@@ -144,7 +144,7 @@ fn the_fis_parses_back_and_schedules_like_mrtune() {
         let n = cfg.accel_breakpoints.len() * cfg.vel_breakpoints.len();
         assert_eq!(sys["NumRules"], n.to_string());
         assert_eq!(fis["Rules"].len(), n);
-        let s = FuzzyScheduler::new(cfg);
+        let s = FuzzyScheduler::from(cfg);
         for (a, v) in [
             (0.0, 0.0),
             (0.3, -0.7),
@@ -243,7 +243,7 @@ int main(void) {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8(std::process::Command::new(&exe).output().unwrap().stdout).unwrap();
-    let s = FuzzyScheduler::new(cfg);
+    let s = FuzzyScheduler::from(cfg);
     let pi = mrtune::control::ForcePi {
         kp: g.force_tracking.kp_a_per_n,
         ki: g.force_tracking.ki_a_per_n_s,

@@ -1,7 +1,7 @@
 //! The import graph between the library's rooms, read from the `crate::…` paths of `src/`:
-//! no room imports the optimiser, the objective or the binary's `cli/` from below, and no new
-//! arrow appears. The arrows between the physics and `config` are the known circle that issue
-//! 28 breaks; they are listed here so that the test fails on any other.
+//! no room imports the optimiser, the objective or the binary's `cli/` from below, the physics
+//! imports nothing from `config` (the conversions live on the config side, in
+//! `src/config/build.rs`), and no new arrow appears.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -63,6 +63,13 @@ fn the_rooms_import_one_way() {
         g["model"].len() + g["sim"].len() > 0,
         "the scan found the rooms"
     );
+    // the physics knows nothing of the serde layer that describes it
+    for low in ["model", "control", "sim"] {
+        assert!(
+            !g[low].contains("config"),
+            "src/{low}/ imports crate::config: put the conversion in src/config/build.rs"
+        );
+    }
     // nothing below imports the optimiser, the objective, the fits or the binary
     for low in ["model", "control", "sim", "config"] {
         for high in ["ga", "objective", "fit", "cli"] {
@@ -80,13 +87,10 @@ fn the_rooms_import_one_way() {
     }
     // every arrow there is: the known ones, and nothing new
     let known: BTreeSet<(&str, &str)> = [
-        // the physics builds itself from the serde types (issue 28: move the conversion)
-        ("model", "config"),
-        ("control", "config"),
-        ("sim", "config"),
-        // config checks limits against the physics' constants (issue 28)
+        // config builds the physics from its types, and checks limits against its constants
         ("config", "control"),
         ("config", "model"),
+        ("config", "sim"),
         ("sim", "control"),
         ("sim", "model"),
         ("objective", "config"),

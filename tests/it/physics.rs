@@ -15,7 +15,7 @@ fn rig() -> RigConfig {
 /// Spec §5 closed-form passive steady state; RK4 at dt = 1e-4 over (1, 3] s must agree to 0.1 %.
 #[test]
 fn passive_rms_matches_closed_form_steady_state() {
-    let sim = Simulator::new(&rig()).passive();
+    let sim = Simulator::from(&rig()).passive();
     let mut ws = sim.workspace();
     let want = [
         (5.0, [0.3330, 0.4668, 0.7398]),
@@ -54,7 +54,7 @@ fn constant_current_reductions_match_spec_3_1_6() {
         (BranchKind::Mean, [[40.0, 31.0, 35.0], [85.0, 81.0, 83.0], [37.0, 62.0, 46.0], [85.0, 93.0, 88.0]]),
     ];
     for (mode, rows) in table {
-        let base = Simulator::new(&with_branch(rig(), mode));
+        let base = Simulator::from(&with_branch(rig(), mode));
         let pas = base.passive();
         let mut wp = pas.workspace();
         let cases = [
@@ -64,7 +64,7 @@ fn constant_current_reductions_match_spec_3_1_6() {
             (10.0, ControllerConfig::PassiveOn),
         ];
         for ((f, c), want) in cases.iter().zip(rows) {
-            let s = base.with_controller(c);
+            let s = base.with_outer(c.outer(base.i_max));
             let mut ws = s.workspace();
             let p = pas.run(&pas.scenario(*f), &mut wp).unwrap();
             let m = s.run(&s.scenario(*f), &mut ws).unwrap();
@@ -88,7 +88,7 @@ fn constant_current_reductions_match_spec_3_1_6() {
 #[test]
 fn force_tracking_matches_spec_4_2() {
     let cfg = rig();
-    let d = DamperModel::from_config(&cfg.damper.model);
+    let d = DamperModel::from(&cfg.damper.model);
     let pi = ForcePi {
         kp: 0.005,
         ki: 5.0,
@@ -125,9 +125,9 @@ fn force_tracking_matches_spec_4_2() {
 #[test]
 fn pid_rms_converges_in_dt() {
     let mut cfg = rig();
-    let a = Simulator::new(&cfg);
+    let a = Simulator::from(&cfg);
     cfg.simulation.dt_s = 5e-5;
-    let b = Simulator::new(&cfg);
+    let b = Simulator::from(&cfg);
     for f in [5.0, 10.0] {
         let ma = a.run(&a.scenario(f), &mut a.workspace()).unwrap();
         let mb = b.run(&b.scenario(f), &mut b.workspace()).unwrap();
@@ -142,7 +142,7 @@ fn pid_rms_converges_in_dt() {
 /// quadrature on the 1e-4 s trace has relative error ~(ω dt)²/12 ≈ 3e-6; tolerance 1e-4.
 #[test]
 fn passive_energy_balance_holds() {
-    let sim = Simulator::new(&rig()).passive();
+    let sim = Simulator::from(&rig()).passive();
     for f in [5.0, 10.0] {
         let sc = sim.scenario(f);
         let mut tr = MemoryTrace::default();
@@ -182,7 +182,7 @@ fn single_damper_at_cog_leaves_pitch_and_roll_passive() {
         position_m: [0.0, 0.0],
         feedback: Default::default(),
     };
-    let s = Simulator::new(&cfg);
+    let s = Simulator::from(&cfg);
     let p = s.passive();
     for f in [5.0, 10.0] {
         let m = s.run(&s.scenario(f), &mut s.workspace()).unwrap();
@@ -201,7 +201,7 @@ fn single_damper_at_cog_leaves_pitch_and_roll_passive() {
 #[test]
 fn no_controller_makes_a_damper_active() {
     let cfg = rig();
-    let base = Simulator::new(&cfg);
+    let base = Simulator::from(&cfg);
     let offset = base.damper.hysteresis_offset(base.i_max);
     let ctrls = [
         ControllerConfig::PassiveOn,
@@ -215,7 +215,7 @@ fn no_controller_makes_a_damper_active() {
         ControllerConfig::Skyhook(SkyhookConfig::default()),
     ];
     for c in &ctrls {
-        let s = base.with_controller(c);
+        let s = base.with_outer(c.outer(base.i_max));
         for f in [5.0, 10.0] {
             let mut tr = MemoryTrace::default();
             s.run_traced(&s.scenario(f), &mut s.workspace(), &mut tr)
@@ -240,7 +240,7 @@ fn no_controller_makes_a_damper_active() {
 fn huge_unbalance_is_reported_as_divergence() {
     let mut cfg = rig();
     cfg.plant.eccentricity_m = 500.0;
-    let s = Simulator::new(&cfg);
+    let s = Simulator::from(&cfg);
     let e = s.run(&s.scenario(10.0), &mut s.workspace()).unwrap_err();
     assert!(
         matches!(e.reason, DivergenceReason::Displacement { .. }),
@@ -256,7 +256,7 @@ fn stiff_bouc_wen_at_large_step_is_infeasible_not_a_panic() {
     cfg.damper.model = DamperModelConfig::BoucWen(Default::default());
     cfg.controller = ControllerConfig::PassiveOn;
     cfg.simulation.dt_s = 5e-3;
-    let s = Simulator::new(&cfg);
+    let s = Simulator::from(&cfg);
     assert!(s.run(&s.scenario(10.0), &mut s.workspace()).is_err());
 }
 
@@ -264,8 +264,8 @@ fn stiff_bouc_wen_at_large_step_is_infeasible_not_a_panic() {
 /// 8 mm / 3 Hz velocity peak its force must be within 10 % of the polynomial's mean curve.
 #[test]
 fn scaled_bouc_wen_agrees_with_polynomial_at_velocity_peak() {
-    let bw = DamperModel::from_config(&DamperModelConfig::BoucWen(Default::default()));
-    let poly = DamperModel::from_config(&rig().damper.model);
+    let bw = DamperModel::from(&DamperModelConfig::BoucWen(Default::default()));
+    let poly = DamperModel::from(&rig().damper.model);
     let (amp, f, dt) = (0.008, 3.0, 1e-5);
     let w = 2.0 * std::f64::consts::PI * f;
     for i in [0.0, 0.75, 1.5] {
@@ -333,7 +333,7 @@ proptest! {
             ControllerConfig::Pid(PidConfig { kp, ki, kd, ..Default::default() })
         };
         cfg.validate().unwrap();
-        let s = Simulator::new(&cfg);
+        let s = Simulator::from(&cfg);
         match s.run(&s.scenario(f), &mut s.workspace()) {
             Ok(m) => {
                 prop_assert!(m.rms.iter().all(|x| x.is_finite()));
@@ -346,7 +346,7 @@ proptest! {
 
 #[test]
 fn hard_branch_mode_runs() {
-    let s = Simulator::new(&with_branch(rig(), BranchKind::Hard));
+    let s = Simulator::from(&with_branch(rig(), BranchKind::Hard));
     assert!(matches!(s.branch, BranchMode::Hard { .. }));
     s.run(&s.scenario(5.0), &mut s.workspace()).unwrap();
 }
@@ -396,7 +396,7 @@ fn instruction_set_copies_of_the_step_loop_agree_bit_for_bit() {
     for (name, mut cfg) in cases {
         cfg.simulation.duration_s = 0.5;
         cfg.simulation.window_s = [0.1, 0.5];
-        let s = Simulator::new(&cfg);
+        let s = Simulator::from(&cfg);
         let sc = s.scenario(10.0);
         let (mut a, mut b) = (MemoryTrace::default(), MemoryTrace::default());
         let ma = s.run_traced(&sc, &mut s.workspace(), &mut a).unwrap();

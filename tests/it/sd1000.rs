@@ -95,7 +95,7 @@ fn the_coil_lag_filters_a_commanded_step() {
         coil_lag_per_s: 50.0,
         ..poly_damper()
     };
-    let m = DamperModel::from_config(&d.model);
+    let m = DamperModel::from(&d.model);
     let mut f = vec![0.0; s.len()];
     drive(&m, &Drive::of(&d), &s, |k, x| f[k] = x).unwrap();
     let (lo, hi) = (f[99], m.force_at(1.5, 0.0, 0.1, 0.0, &[]));
@@ -133,7 +133,7 @@ fn spencer_published_model_is_converged_in_the_sub_step() {
             force: 0.0,
         });
     }
-    let m = DamperModel::from_config(&d.model);
+    let m = DamperModel::from(&d.model);
     let run = |factor: f64| {
         let mut f = vec![0.0; s.len()];
         let dr = Drive {
