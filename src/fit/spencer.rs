@@ -341,7 +341,7 @@ pub fn fit(
         rest,
     };
     let free = gs.free();
-    let mut rng = crate::ga::engine::stream(f.seed, 0, 0, 0xF17_5EED);
+    let mut rng = crate::ga::stream(f.seed, 0, 0, 0xF17_5EED);
     let mut seeds = vec![start.clone()];
     for _ in 1..f.population {
         let mut g = start.clone();

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::engine::Evaluation;
+use super::core::Evaluation;
 
 /// How far a unit coordinate lies outside [0, 1] (signed; 0 inside).
 pub fn outside(v: f64) -> f64 {

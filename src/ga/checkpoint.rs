@@ -14,8 +14,10 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use thiserror::Error;
 
-use super::engine::{Engine, GaConfig, GaState};
+use super::engine::Engine;
 use super::genes::GeneSet;
+use super::settings::GaConfig;
+use super::state::GaState;
 
 /// Leading bytes of every checkpoint.
 pub const MAGIC: &[u8; 12] = b"MRTUNE-CKPT\0";

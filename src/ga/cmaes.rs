@@ -30,7 +30,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::bound_penalty::{outside, BoundPenalty};
-use super::engine::{better, stream, AlgoState, Constraints, Engine, Evaluation};
+use super::core::{better, stream, Constraints, Evaluation, Generation};
 use super::genes::GeneKind;
 
 const P_CMA: u64 = 0xC3A5_0001;
@@ -619,64 +619,62 @@ pub fn default_lambda(n: usize) -> usize {
     4 + (3.0 * libm::log(n.max(1) as f64)).floor() as usize
 }
 
-impl Engine {
-    /// The step-size floor of each free gene in unit coordinates: half a step of an integer
-    /// gene, 0 for a real one.
-    pub(super) fn integer_floor(&self) -> Vec<f64> {
-        self.free
-            .iter()
-            .map(|&j| match self.genes.genes[j].kind {
-                GeneKind::Integer { lo, hi } => 0.5 / ((hi - lo + 1) as f64),
-                _ => 0.0,
-            })
-            .collect()
-    }
+/// The step-size floor of each free gene in unit coordinates: half a step of an integer
+/// gene, 0 for a real one.
+pub fn integer_floor(gen: &Generation) -> Vec<f64> {
+    gen.free
+        .iter()
+        .map(|&j| match gen.genes.genes[j].kind {
+            GeneKind::Integer { lo, hi } => 0.5 / ((hi - lo + 1) as f64),
+            _ => 0.0,
+        })
+        .collect()
+}
 
-    /// CMA-ES: generation 0 (the GA's initial design) sets the first mean by weighted
-    /// recombination of its best half; later generations update the distribution, and a
-    /// stalled distribution restarts by the configured policy (BIPOP or IPOP).
-    pub(super) fn breed_cmaes(&mut self, cfg: &CmaesConfig) {
-        let seed = self.state.seed;
-        let gen_next = self.state.generation + 1;
-        let c = self.config.constraints;
-        let floor = self.integer_floor();
-        let mut st = match std::mem::take(&mut self.state.algo) {
-            AlgoState::Cmaes(mut st) => {
-                let restart = st.update(&self.state.evals, &c);
-                if restart && cfg.restarts != RestartPolicy::None {
-                    st = st.restart(cfg, seed, gen_next);
-                }
-                st
+/// CMA-ES as an algorithm of the executor: generation 0 (the executor's initial design) sets
+/// the first mean by weighted recombination of its best half; later generations update the
+/// distribution, and a stalled distribution restarts by the configured policy (BIPOP or
+/// IPOP). Returns the state to keep and the next generation's unit points.
+pub fn breed(
+    cfg: &CmaesConfig,
+    state: Option<CmaState>,
+    gen: &Generation,
+) -> (CmaState, Vec<Vec<f64>>) {
+    let c = gen.constraints;
+    let mut st = match state {
+        Some(mut st) => {
+            let restart = st.update(gen.evals, &c);
+            if restart && cfg.restarts != RestartPolicy::None {
+                st = st.restart(cfg, gen.seed, gen.next);
             }
-            _ => {
-                let rank = self.ranking();
-                let n0 = rank.len();
-                let lambda = self.config.population;
-                let mut st = CmaState::start(
-                    vec![0.5; self.free.len()],
-                    lambda,
-                    cfg.sigma0,
-                    floor,
-                    0,
-                    cfg.options(),
-                );
-                let mu = st.mu.min(n0);
-                let mut mean = vec![0.0; self.free.len()];
-                let wsum: f64 = st.weights.iter().take(mu).sum();
-                for (w, &i) in st.weights.iter().zip(&rank).take(mu) {
-                    let u = self.units(&self.state.genomes[i]);
-                    for (m, x) in mean.iter_mut().zip(&u) {
-                        *m += w / wsum * x;
-                    }
+            st
+        }
+        None => {
+            let rank = gen.ranking();
+            let n0 = rank.len();
+            let mut st = CmaState::start(
+                vec![0.5; gen.free.len()],
+                gen.population,
+                cfg.sigma0,
+                integer_floor(gen),
+                0,
+                cfg.options(),
+            );
+            let mu = st.mu.min(n0);
+            let mut mean = vec![0.0; gen.free.len()];
+            let wsum: f64 = st.weights.iter().take(mu).sum();
+            for (w, &i) in st.weights.iter().zip(&rank).take(mu) {
+                let u = gen.units(&gen.genomes[i]);
+                for (m, x) in mean.iter_mut().zip(&u) {
+                    *m += w / wsum * x;
                 }
-                st.mean = mean;
-                st
             }
-        };
-        let units = st.sample(seed, gen_next);
-        self.state.algo = AlgoState::Cmaes(st);
-        self.next_generation(units);
-    }
+            st.mean = mean;
+            st
+        }
+    };
+    let units = st.sample(gen.seed, gen.next);
+    (st, units)
 }
 
 #[cfg(test)]

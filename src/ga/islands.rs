@@ -134,7 +134,7 @@ impl Engine {
         let demes = self.demes();
         let ranks: Vec<Vec<usize>> = demes
             .iter()
-            .map(|&(lo, hi)| self.ranking_in(lo, hi))
+            .map(|&(lo, hi)| self.view().ranking_in(lo, hi))
             .collect();
         let moves: Vec<(usize, usize)> = (0..demes.len())
             .flat_map(|from| {

@@ -14,10 +14,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use serde::{Deserialize, Serialize};
 
 use super::cmaes::{default_lambda, CmaOptions, CmaState};
-use super::engine::{
-    better, bits, Engine, Evaluation, Event, Individual, Observer, Polish, Problem,
-    TerminationReason,
-};
+use super::core::{better, bits, Evaluation, Individual, Problem};
+use super::engine::Engine;
+use super::observer::{Event, Observer};
+use super::settings::Polish;
+use super::state::TerminationReason;
 
 /// The state of a running local CMA-ES phase (stored in checkpoints).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -84,7 +85,7 @@ impl Engine {
             mean,
             default_lambda(self.free.len()),
             sigma,
-            self.integer_floor(),
+            super::cmaes::integer_floor(&self.view()),
             0,
             CmaOptions::PASSIVE,
         );
@@ -222,8 +223,9 @@ impl Engine {
             });
         }
         let h = &self.state.history;
-        if h.len() > super::engine::CACHED_ONLY
-            && h[h.len() - 1].evaluations == h[h.len() - 1 - super::engine::CACHED_ONLY].evaluations
+        if h.len() > super::settings::CACHED_ONLY
+            && h[h.len() - 1].evaluations
+                == h[h.len() - 1 - super::settings::CACHED_ONLY].evaluations
         {
             return Some(lp.reason);
         }

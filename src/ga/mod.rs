@@ -10,23 +10,28 @@
 //! for [`Problem::evaluate_batch`], whatever runs it (threads, or MPI ranks in the CLI).
 
 pub mod bound_penalty;
+mod breed;
 pub mod checkpoint;
 pub mod cmaes;
+pub mod core;
 pub mod engine;
 pub mod genes;
 pub mod genetic;
 pub mod islands;
 pub mod local;
 pub mod nsga2;
+pub mod observer;
 pub mod operators;
 pub mod restarts;
 pub mod samples;
+pub mod settings;
 pub mod shade;
+pub mod state;
 
-pub use engine::{
-    better, AlgoState, Algorithm, Constraints, Control, Engine, Evaluation, Event, GaConfig,
-    GaError, GaResult, GaState, GenerationStats, Individual, Init, Observer, Polish, Problem,
-    Quiet, Report, StallReseed, Termination, TerminationReason, Timing,
-};
+pub use core::{better, stream, Constraints, Evaluation, Generation, Individual, Problem, Report};
+pub use engine::Engine;
 pub use genes::{Gene, GeneKind, GeneSet, Scale};
+pub use observer::{Control, Event, Observer, Quiet, Timing};
 pub use operators::{Crossover, Mutation, Selection};
+pub use settings::{Algorithm, GaConfig, GaError, Init, Polish, StallReseed, Termination};
+pub use state::{AlgoState, GaResult, GaState, GenerationStats, TerminationReason};

@@ -15,7 +15,8 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::engine::{stream, AlgoState, Engine, Evaluation, Individual};
+use super::core::{stream, Evaluation, Generation, Individual};
+use super::operators::{Crossover, Mutation};
 
 const P_NSGA: u64 = 0x0005_0A92_0001;
 
@@ -185,7 +186,7 @@ impl Nsga2State {
     #[allow(clippy::too_many_arguments)]
     pub fn next(
         &mut self,
-        engine: &Engine,
+        ops: (Crossover, Mutation),
         units: Vec<Vec<f64>>,
         evals: &[Evaluation],
         n: usize,
@@ -215,7 +216,7 @@ impl Nsga2State {
         keep.extend(copies.iter().take(n.saturating_sub(keep.len())));
         self.parents = keep.iter().map(|&i| all_u[i].clone()).collect();
         self.parent_evals = keep.iter().map(|&i| all_e[i].clone()).collect();
-        self.offspring(engine, n, seed, generation)
+        self.offspring(ops, n, seed, generation)
     }
 
     /// Adds the feasible members of a told batch (genomes) to the archive and keeps its first
@@ -231,7 +232,13 @@ impl Nsga2State {
         self.archive_evals = e;
     }
 
-    fn offspring(&self, engine: &Engine, n: usize, seed: u64, generation: u64) -> Vec<Vec<f64>> {
+    fn offspring(
+        &self,
+        (crossover, mutation): (Crossover, Mutation),
+        n: usize,
+        seed: u64,
+        generation: u64,
+    ) -> Vec<Vec<f64>> {
         let np = self.parents.len();
         let (rank, crowd) = rank_and_crowding(&self.parent_evals);
         // binary tournament on the crowded comparison: lower rank, then larger crowding
@@ -263,12 +270,9 @@ impl Nsga2State {
             let (i, j) = (pick(&mut rng), pick(&mut rng));
             let (mut a, mut b) = (self.parents[i].clone(), self.parents[j].clone());
             let (mut ta, mut tb) = (vec![false; nf], vec![false; nf]);
-            engine
-                .config
-                .crossover
-                .apply(&mut rng, &mut a, &mut b, &mut ta, &mut tb);
-            engine.config.mutation.apply(&mut rng, &mut a, &mut ta);
-            engine.config.mutation.apply(&mut rng, &mut b, &mut tb);
+            crossover.apply(&mut rng, &mut a, &mut b, &mut ta, &mut tb);
+            mutation.apply(&mut rng, &mut a, &mut ta);
+            mutation.apply(&mut rng, &mut b, &mut tb);
             out.push(a);
             if out.len() < n {
                 out.push(b);
@@ -278,59 +282,62 @@ impl Nsga2State {
     }
 }
 
-impl Engine {
-    /// NSGA-II: survival of parents ∪ the told offspring, then the next offspring.
-    pub(super) fn breed_nsga2(&mut self) {
-        let seed = self.state.seed;
-        let gen_next = self.state.generation + 1;
-        let mut st = match std::mem::take(&mut self.state.algo) {
-            AlgoState::Nsga2(st) => st,
-            _ => Nsga2State::default(),
-        };
-        let units: Vec<Vec<f64>> = self.state.genomes.iter().map(|g| self.units(g)).collect();
-        let n = self.config.population;
-        st.update_archive(&self.state.genomes, &self.state.evals);
-        let kids = st.next(self, units, &self.state.evals, n, seed, gen_next);
-        self.state.algo = AlgoState::Nsga2(st);
-        self.next_generation(kids);
-    }
+/// NSGA-II as an algorithm of the executor: survival of parents ∪ the told offspring, then
+/// the next offspring, bred with the run's crossover and mutation. Returns the state to keep
+/// and the offspring's unit points.
+pub fn breed(
+    state: Option<Nsga2State>,
+    gen: &Generation,
+    ops: (Crossover, Mutation),
+) -> (Nsga2State, Vec<Vec<f64>>) {
+    let mut st = state.unwrap_or_default();
+    st.update_archive(gen.genomes, gen.evals);
+    let kids = st.next(
+        ops,
+        gen.all_units(),
+        gen.evals,
+        gen.population,
+        gen.seed,
+        gen.next,
+    );
+    (st, kids)
+}
 
-    /// The feasible non-dominated individuals among everything NSGA-II evaluated (its archive
-    /// and the current evaluated generation), without duplicate genomes, ordered by the first
-    /// objective (then the next ones). Empty for other algorithms.
-    pub fn pareto_front(&self) -> Vec<Individual> {
-        let (mut front, mut front_evals) = (Vec::new(), Vec::new());
-        if let AlgoState::Nsga2(st) = &self.state.algo {
-            front.clone_from(&st.archive);
-            front_evals.clone_from(&st.archive_evals);
-        } else if !matches!(self.config.algorithm, super::engine::Algorithm::Nsga2(_)) {
-            return Vec::new();
-        }
-        let told = self.state.evals.len() == self.state.genomes.len();
-        let n = if told { self.state.genomes.len() } else { 0 };
-        let (g, e) = insert_front(
-            front,
-            front_evals,
-            self.state.genomes[..n].iter().cloned(),
-            self.state.evals[..n].iter().cloned(),
-        );
-        let mut out: Vec<Individual> = g
-            .into_iter()
-            .zip(e)
-            .map(|(genes, eval)| Individual { genes, eval })
-            .collect();
-        out.sort_by(|a, b| {
-            let (x, y) = (&a.eval.objectives, &b.eval.objectives);
-            for (p, q) in x.iter().zip(y) {
-                match p.total_cmp(q) {
-                    std::cmp::Ordering::Equal => continue,
-                    o => return o,
-                }
-            }
-            std::cmp::Ordering::Equal
-        });
-        out
+/// The feasible non-dominated individuals among an archive and a told generation, without
+/// duplicate genomes, ordered by the first objective (then the next ones).
+pub fn front(
+    archive: Option<&Nsga2State>,
+    genomes: &[Vec<f64>],
+    evals: &[Evaluation],
+) -> Vec<Individual> {
+    let (mut front, mut front_evals) = (Vec::new(), Vec::new());
+    if let Some(st) = archive {
+        front.clone_from(&st.archive);
+        front_evals.clone_from(&st.archive_evals);
     }
+    let n = genomes.len().min(evals.len());
+    let (g, e) = insert_front(
+        front,
+        front_evals,
+        genomes[..n].iter().cloned(),
+        evals[..n].iter().cloned(),
+    );
+    let mut out: Vec<Individual> = g
+        .into_iter()
+        .zip(e)
+        .map(|(genes, eval)| Individual { genes, eval })
+        .collect();
+    out.sort_by(|a, b| {
+        let (x, y) = (&a.eval.objectives, &b.eval.objectives);
+        for (p, q) in x.iter().zip(y) {
+            match p.total_cmp(q) {
+                std::cmp::Ordering::Equal => continue,
+                o => return o,
+            }
+        }
+        std::cmp::Ordering::Equal
+    });
+    out
 }
 
 /// The feasible, non-dominated, distinct members of a set, in their order (a member that a

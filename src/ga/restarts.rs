@@ -9,9 +9,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::engine::{
-    draw_population, stream, AlgoState, Engine, Event, Observer, TerminationReason,
-};
+use super::core::stream;
+use super::engine::{draw_population, Engine};
+use super::observer::{Event, Observer};
+use super::state::{AlgoState, TerminationReason};
 
 /// Purpose of the restart populations' streams.
 const P_RESTART_POP: u64 = 0x5245_5354;

@@ -2,7 +2,7 @@
 //! optimum, a constrained problem, and rotated ellipsoid and Rosenbrock that no
 //! coordinate-wise operator can exploit), used by tests and benchmarks.
 
-use super::engine::{Evaluation, Problem};
+use super::core::{Evaluation, Problem};
 use super::genes::{Gene, GeneSet, Scale};
 
 /// Which function.

@@ -10,7 +10,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use super::engine::{better, stream, AlgoState, Constraints, Engine, Evaluation};
+use super::core::{better, stream, Constraints, Evaluation, Generation};
 
 const P_SHADE: u64 = 0x0005_AADE_0001;
 const P_ARCHIVE: u64 = 0x0005_AADE_0002;
@@ -254,19 +254,22 @@ fn pick<R: Rng>(rng: &mut R, n: usize, avoid: &[usize]) -> usize {
         }
     }
 }
-impl Engine {
-    /// SHADE: selection between parents and the told trials, memory update, new trials.
-    pub(super) fn breed_shade(&mut self, cfg: &ShadeConfig) {
-        let seed = self.state.seed;
-        let gen_next = self.state.generation + 1;
-        let c = self.config.constraints;
-        let mut st = match std::mem::take(&mut self.state.algo) {
-            AlgoState::Shade(st) => st,
-            _ => ShadeState::new(cfg),
-        };
-        let units: Vec<Vec<f64>> = self.state.genomes.iter().map(|g| self.units(g)).collect();
-        let trials = st.next(cfg, &c, units, &self.state.evals, seed, gen_next);
-        self.state.algo = AlgoState::Shade(st);
-        self.next_generation(trials);
-    }
+
+/// SHADE as an algorithm of the executor: selection between parents and the told trials,
+/// memory update, new trials. Returns the state to keep and the trials' unit points.
+pub fn breed(
+    cfg: &ShadeConfig,
+    state: Option<ShadeState>,
+    gen: &Generation,
+) -> (ShadeState, Vec<Vec<f64>>) {
+    let mut st = state.unwrap_or_else(|| ShadeState::new(cfg));
+    let trials = st.next(
+        cfg,
+        &gen.constraints,
+        gen.all_units(),
+        gen.evals,
+        gen.seed,
+        gen.next,
+    );
+    (st, trials)
 }

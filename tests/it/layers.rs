@@ -115,3 +115,64 @@ fn the_rooms_import_one_way() {
         }
     }
 }
+
+/// The `super::<file>` names of one file of `src/ga/`, outside comments.
+fn ga_imports(file: &str) -> (BTreeSet<String>, bool) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("src/ga")
+        .join(format!("{file}.rs"));
+    let text = std::fs::read_to_string(&path).unwrap();
+    let code: String = text
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("//"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let mut names = BTreeSet::new();
+    for part in code.split("super::").skip(1) {
+        let name: String = part
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect();
+        if !name.is_empty() {
+            names.insert(name);
+        }
+    }
+    let names_engine = code.contains("Engine");
+    (names, names_engine)
+}
+
+/// Inside `ga/`, one-way layers: the core (`core`, `genes`, `operators`, `bound_penalty`)
+/// imports only itself; each algorithm imports only the core and never names the executor's
+/// `Engine`; only the executor (`engine`, `breed`, `local`, `restarts`, `islands`,
+/// `checkpoint`) knows the algorithms.
+#[test]
+fn inside_ga_the_algorithms_see_only_the_core() {
+    let core: BTreeSet<&str> = ["core", "genes", "operators", "bound_penalty"].into();
+    for f in &core {
+        let (names, engine) = ga_imports(f);
+        let outside: Vec<_> = names
+            .iter()
+            .filter(|n| !core.contains(n.as_str()))
+            .collect();
+        assert!(
+            outside.is_empty(),
+            "src/ga/{f}.rs (core) imports {outside:?}"
+        );
+        assert!(!engine, "src/ga/{f}.rs (core) names Engine");
+    }
+    for f in ["cmaes", "shade", "nsga2", "genetic"] {
+        let (names, engine) = ga_imports(f);
+        let outside: Vec<_> = names
+            .iter()
+            .filter(|n| !core.contains(n.as_str()))
+            .collect();
+        assert!(
+            outside.is_empty(),
+            "src/ga/{f}.rs (an algorithm) imports {outside:?}: algorithms see only the core"
+        );
+        assert!(
+            !engine,
+            "src/ga/{f}.rs (an algorithm) names the executor's Engine"
+        );
+    }
+}
