@@ -1,5 +1,7 @@
-//! A results folder as a resource one run owns: an exclusive lock for the whole run, and the
-//! list of the files a run writes (what `--force` clears, and nothing else).
+//! The results folder, the one module that knows it: the names of the files a run writes,
+//! the exclusive lock one run holds for its whole life, the list of what `--force` clears
+//! (and nothing else), `run.json` and the `results/latest` link. `tune`, `status`,
+//! `report` and `verify` reach the folder through it.
 
 use std::fs;
 use std::io::{Read, Seek, Write};
@@ -7,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Context};
 
+use super::util::write_atomic;
 use super::{input, io, Failure};
 
 /// The lock file inside a results folder; it holds the pid of the run that owns the folder.
@@ -65,26 +68,78 @@ impl FolderLock {
     }
 }
 
+/// File names inside a results folder.
+pub const RESOLVED: &str = "config.resolved.toml";
+pub const CHECKPOINT: &str = "checkpoint.bin";
+pub const HISTORY: &str = "history.csv";
+pub const EVALUATIONS: &str = "evaluations.jsonl";
+pub const BEST: &str = "best.json";
+pub const SUMMARY: &str = "summary.md";
+/// Wall-clock facts of the run (start, end, wall time, status): the one file that depends on
+/// the clock, kept out of the reproducible files.
+pub const RUN: &str = "run.json";
+/// The self-contained HTML report.
+pub const REPORT: &str = "report.html";
+/// The Pareto set of a multi-objective run, as JSON and as CSV.
+pub const PARETO_JSON: &str = "pareto.json";
+pub const PARETO_CSV: &str = "pareto.csv";
+
+/// Writes `run.json` (ignoring a failure: it is information, not a result).
+pub fn write_run_info(
+    dir: &Path,
+    status: &str,
+    termination: Option<&str>,
+    wall_s: f64,
+    threads: usize,
+    ranks: usize,
+) {
+    let v = serde_json::json!({
+        "status": status,
+        "termination": termination,
+        "wall_time_s": wall_s,
+        "updated": humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+        "mrtune_version": env!("CARGO_PKG_VERSION"),
+        "threads": threads,
+        "ranks": ranks,
+        "pid": std::process::id(),
+    });
+    let _ = write_atomic(&dir.join(RUN), format!("{v:#}\n").as_bytes());
+}
+
+/// Points `results/latest` at a new default results folder (Unix; atomic via rename).
+pub fn link_latest(dir: &Path) {
+    #[cfg(unix)]
+    if let (Some(parent), Some(name)) = (dir.parent(), dir.file_name()) {
+        let tmp = parent.join(format!(".latest.tmp{}", std::process::id()));
+        let _ = fs::remove_file(&tmp);
+        if std::os::unix::fs::symlink(name, &tmp).is_ok()
+            && fs::rename(&tmp, parent.join("latest")).is_err()
+        {
+            let _ = fs::remove_file(&tmp);
+        }
+    }
+}
+
 /// Whether `name` is a file that a `tune` run writes into its folder (including the temporary
 /// files of an interrupted atomic write).
 pub fn is_run_file(name: &str) -> bool {
     const FIXED: &[&str] = &[
-        super::tune::RESOLVED,
-        super::tune::CHECKPOINT,
-        super::tune::HISTORY,
-        super::tune::EVALUATIONS,
-        super::tune::BEST,
-        super::tune::SUMMARY,
-        super::tune::RUN,
+        RESOLVED,
+        CHECKPOINT,
+        HISTORY,
+        EVALUATIONS,
+        BEST,
+        SUMMARY,
+        RUN,
         "sweep.csv",
         "convergence.png",
         "reductions.png",
         "convergence.svg",
         "reductions.svg",
-        super::html_report::REPORT,
+        REPORT,
         "sensitivity.json",
-        super::pareto::PARETO_JSON,
-        super::pareto::PARETO_CSV,
+        PARETO_JSON,
+        PARETO_CSV,
         "pareto.png",
         "pareto.svg",
     ];

@@ -15,7 +15,7 @@ use mrtune::objective::sensitivity::{MetricMeans, Sensitivity};
 use mrtune::objective::Score;
 
 /// The name of the page in a results folder.
-pub const REPORT: &str = "report.html";
+pub use super::folder::REPORT;
 
 pub(super) fn esc(s: &str) -> String {
     s.replace('&', "&amp;")

@@ -24,6 +24,7 @@ mod mpi;
 mod pareto;
 mod plots;
 mod report;
+mod report_cmd;
 mod score;
 mod simulate;
 mod status;
@@ -149,7 +150,7 @@ enum Command {
     Zn(zn::Args),
     /// Rewrite a finished run's report.html: baselines, sensitivity and every plot, from its files.
     #[command(after_long_help = "Examples:\n  mrtune report results/latest")]
-    Report(tune::ReportArgs),
+    Report(report_cmd::ReportArgs),
     /// Print a shell completion script (bash, zsh, fish, elvish, powershell) to stdout.
     #[command(
         after_long_help = "Examples:\n  mrtune completions bash > ~/.local/share/bash-completion/completions/mrtune\n  mrtune completions zsh > ~/.zfunc/_mrtune"
@@ -310,7 +311,7 @@ pub fn main() -> ExitCode {
         Command::Zn(a) => zn::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Status(a) => status::run(a),
-        Command::Report(a) => tune::report_cmd(a),
+        Command::Report(a) => report_cmd::report_cmd(a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             let mut cmd = Cli::command();

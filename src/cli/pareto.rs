@@ -13,12 +13,9 @@ use mrtune::ga::nsga2::pareto_dominates;
 use mrtune::objective::run::{GainSet, ParetoSet, PARETO_FORMAT};
 use mrtune::objective::{Evaluator, Score};
 
+use super::folder::{PARETO_CSV, PARETO_JSON};
 use super::util::{read_text, write_atomic};
 use super::{input, Failure};
-
-/// File names.
-pub const PARETO_JSON: &str = "pareto.json";
-pub const PARETO_CSV: &str = "pareto.csv";
 
 /// Constant coil currents placed on the Pareto plot: I_max · k/8, k = 0..8.
 pub fn constant_currents(ev: &Evaluator, rig: &RigConfig) -> Vec<(String, Score)> {

@@ -8,7 +8,7 @@ use std::time::SystemTime;
 use anyhow::{anyhow, Context};
 
 use super::folder::LOCK;
-use super::tune::{EVALUATIONS, HISTORY, RESOLVED, RUN};
+use super::folder::{EVALUATIONS, HISTORY, RESOLVED, RUN};
 use super::util::read_text;
 use super::{input, CliResult};
 

@@ -1,0 +1,222 @@
+//! The run's observer: progress bar and log lines, `history.csv`, `evaluations.jsonl`,
+//! `best.json` and the checkpoint, each written atomically as generations complete.
+
+use std::fs;
+use std::io::{BufRead, BufWriter, Write};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use indicatif::ProgressBar;
+
+use crate::cli::folder::*;
+use crate::cli::util::write_atomic;
+use crate::cli::{input, io, Failure};
+use mrtune::ga::{checkpoint, Control, Engine, GenerationStats, Observer, Timing};
+
+pub(crate) fn history_csv(stats: &[GenerationStats]) -> String {
+    // a multi-objective run adds the hypervolume of its front (NaN for the other algorithms)
+    let hv = stats.iter().any(|h| !h.hypervolume.is_nan());
+    let mut s = String::from(
+        "generation,evaluations,cache_hits,best_cost,gen_best,mean,median,worst,feasible,diversity,reseeded",
+    );
+    s.push_str(if hv { ",hypervolume\n" } else { "\n" });
+    for h in stats {
+        s.push_str(&format!(
+            "{},{},{},{:e},{:e},{:e},{:e},{:e},{},{:e},{}",
+            h.generation,
+            h.evaluations,
+            h.cache_hits,
+            h.best_cost,
+            h.gen_best,
+            h.mean,
+            h.median,
+            h.worst,
+            h.feasible,
+            h.diversity,
+            h.reseeded
+        ));
+        if hv {
+            s.push_str(&format!(",{:e}", h.hypervolume));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Keeps only the lines of generations ≤ `last` (after a resume).
+pub(crate) fn truncate_evaluations(path: &Path, last: Option<u64>) -> Result<(), Failure> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let f = fs::File::open(path)
+        .with_context(|| format!("cannot read {}", path.display()))
+        .map_err(input)?;
+    let mut keep = String::new();
+    for line in std::io::BufReader::new(f).lines() {
+        let line = line.map_err(io)?;
+        let g = serde_json::from_str::<serde_json::Value>(&line)
+            .ok()
+            .and_then(|v| v["generation"].as_u64());
+        if let (Some(g), Some(l)) = (g, last) {
+            if g <= l {
+                keep.push_str(&line);
+                keep.push('\n');
+            }
+        }
+    }
+    write_atomic(path, keep.as_bytes())
+}
+
+pub(crate) struct RunObserver<'a> {
+    pub(crate) dir: &'a Path,
+    pub(crate) fingerprint: String,
+    pub(crate) every: u64,
+    pub(crate) names: Vec<String>,
+    pub(crate) units: Vec<String>,
+    pub(crate) free: Vec<bool>,
+    pub(crate) bar: Option<ProgressBar>,
+    /// The bar counts evaluations (a run bounded by evaluations only), not generations.
+    pub(crate) bar_in_evaluations: bool,
+    pub(crate) last_log: Instant,
+    pub(crate) evals: BufWriter<fs::File>,
+    pub(crate) error: Option<Failure>,
+}
+
+impl RunObserver<'_> {
+    pub(crate) fn save(&mut self, engine: &Engine) -> Result<(), Failure> {
+        self.evals.flush().map_err(io)?;
+        write_atomic(
+            &self.dir.join(HISTORY),
+            history_csv(&engine.state.history).as_bytes(),
+        )?;
+        write_atomic(
+            &self.dir.join(CHECKPOINT),
+            &checkpoint::to_bytes(engine, &self.fingerprint),
+        )
+    }
+
+    pub(crate) fn line(&self, s: &GenerationStats, engine: &Engine, t: &Timing) -> String {
+        let best = engine.best();
+        let red = best
+            .map(|b| {
+                let r = &b.eval.report;
+                let g = |k: &str| r.get(&format!("mean.rms_reduction_pct.{k}")).copied();
+                match (g("bounce"), g("pitch"), g("roll")) {
+                    (Some(z), Some(p), Some(q)) => format!("RMS↓ {z:.1}/{p:.1}/{q:.1} %"),
+                    // an external objective: its own metrics, the first few by name
+                    _ => r
+                        .iter()
+                        .take(3)
+                        .map(|(k, v)| format!("{k} {v:.5}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                }
+            })
+            .unwrap_or_default();
+        // a long genome would fill the terminal: the first few genes, then a count
+        const SHOWN: usize = 6;
+        let genes = best
+            .map(|b| {
+                let all: Vec<String> = self
+                    .names
+                    .iter()
+                    .zip(&self.units)
+                    .zip(&b.genes)
+                    .zip(&self.free)
+                    .filter(|(_, free)| **free)
+                    .map(|(((n, u), v), _)| format!("{n} = {v:.5} {u}"))
+                    .collect();
+                let more = all.len().saturating_sub(SHOWN);
+                let mut text = all.into_iter().take(SHOWN).collect::<Vec<_>>().join(", ");
+                if more > 0 {
+                    text.push_str(&format!(", … {more} more in evaluations.jsonl"));
+                }
+                text
+            })
+            .unwrap_or_default();
+        format!(
+            "gen {} evals {} ({:.0}/s, cache {}) best J = {}{} {red} [{genes}]",
+            s.generation,
+            s.evaluations,
+            t.evals_per_s,
+            s.cache_hits,
+            crate::cli::util::num(s.best_cost, 5),
+            match (
+                best.is_some_and(|b| !b.eval.is_feasible()),
+                engine.state.best_island
+            ) {
+                (true, _) => " (infeasible)".to_string(),
+                (false, Some(k)) => format!(" (island {k})"),
+                (false, None) => String::new(),
+            },
+        )
+    }
+}
+
+impl Observer for RunObserver<'_> {
+    fn on_generation(&mut self, s: &GenerationStats, engine: &Engine, t: &Timing) -> Control {
+        let g = s.generation;
+        let mut write = || -> std::io::Result<()> {
+            for (i, (x, e)) in engine
+                .state
+                .genomes
+                .iter()
+                .zip(&engine.state.evals)
+                .enumerate()
+            {
+                let genes: serde_json::Map<String, serde_json::Value> = self
+                    .names
+                    .iter()
+                    .cloned()
+                    .zip(x.iter().map(|v| serde_json::json!(v)))
+                    .collect();
+                let row = serde_json::json!({
+                    "generation": g, "index": i, "genes": genes, "cost": e.cost,
+                    "violation": e.violation, "feasible": e.is_feasible(),
+                    "failure": e.failure, "metrics": e.report,
+                });
+                writeln!(self.evals, "{row}")?;
+            }
+            Ok(())
+        };
+        if let Err(e) = write() {
+            self.error = Some(io(
+                anyhow::Error::new(e).context(format!("writing {EVALUATIONS}"))
+            ));
+            return Control::Stop;
+        }
+        if (g + 1).is_multiple_of(self.every.max(1)) {
+            if let Err(e) = self.save(engine) {
+                self.error = Some(e);
+                return Control::Stop;
+            }
+        }
+        let line = self.line(s, engine, t);
+        match &self.bar {
+            Some(b) => {
+                b.set_position(if self.bar_in_evaluations {
+                    engine.state.evaluations
+                } else {
+                    g + 1
+                });
+                b.set_message(line);
+            }
+            None => {
+                if self.last_log.elapsed() >= Duration::from_secs(2) || g == 0 {
+                    say!("[{:>8.1}s] {line}", t.elapsed.as_secs_f64());
+                    self.last_log = Instant::now();
+                }
+            }
+        }
+        Control::Continue
+    }
+
+    fn on_event(&mut self, e: &mrtune::ga::Event) {
+        let msg = e.to_string();
+        match &self.bar {
+            Some(b) => b.println(msg),
+            None => say!("{msg}"),
+        }
+    }
+}
