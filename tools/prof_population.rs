@@ -13,7 +13,7 @@ fn main() {
         .and_then(|a| a.parse().ok())
         .unwrap_or(5);
     let objective =
-        ObjectiveConfig::from_toml(include_str!("../../objectives/thesis_rms_peak.toml")).unwrap();
+        ObjectiveConfig::from_toml(include_str!("../objectives/thesis_rms_peak.toml")).unwrap();
     let ev = Evaluator::new(&RigConfig::default(), &objective).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
     let ft = RigConfig::default().force_tracking;
