@@ -176,3 +176,27 @@ fn inside_ga_the_algorithms_see_only_the_core() {
         );
     }
 }
+
+/// Files a reader can hold: no source file over 800 lines but the two step loops.
+#[test]
+fn no_source_file_outgrows_a_reader() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut stack = vec![src.clone()];
+    let mut big = Vec::new();
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()) {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                let n = std::fs::read_to_string(&p).unwrap().lines().count();
+                let rel = p.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
+                // the scalar and the batched step loops, each one kernel with its helpers
+                if n > 800 && rel != "sim/mod.rs" && rel != "sim/batch.rs" {
+                    big.push(format!("src/{rel}: {n} lines"));
+                }
+            }
+        }
+    }
+    assert!(big.is_empty(), "split these along their seams: {big:?}");
+}
