@@ -331,12 +331,7 @@ fn a_tuning_run_is_the_same_batched_or_one_at_a_time() {
         t.replace("plots = true", "plots = false")
     });
     let out = dir.path().join("out");
-    let o = super::cli::run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = super::common::tune(&cfg, &out);
     assert!(o.status.success(), "{}", super::cli::stderr(&o));
     let text = std::fs::read_to_string(out.join("config.resolved.toml")).unwrap();
     let run = mrtune::objective::run::ResolvedRun::from_toml(&text).unwrap();

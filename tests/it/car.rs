@@ -420,11 +420,7 @@ fn bad_car_settings_are_exit_2_naming_the_key() {
         let cp = t.path().join(format!("c{k}.toml"));
         std::fs::write(&cp, c).unwrap();
         let out = t.path().join(format!("out{k}"));
-        refused(
-            &["tune", cp.to_str().unwrap(), "--out", out.to_str().unwrap()],
-            key,
-            &out,
-        );
+        refused(&super::common::tune_args(&cp, &out), key, &out);
     }
 }
 
@@ -569,7 +565,7 @@ fn the_c_reference_law_has_the_leak_clamp_and_washout() {
         std::fs::write(&gp, serde_json::to_string(&g).unwrap()).unwrap();
         let cfg: ControllerConfig = serde_json::from_value(g["controller_config"].clone()).unwrap();
         let o = run(&["export", gp.to_str().unwrap(), "--format", "c"]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        super::common::assert_ok(&o);
         std::fs::write(t.path().join("g.h"), &o.stdout).unwrap();
         let prog = r#"#include <stdio.h>
 #include "g.h"

@@ -17,7 +17,7 @@ fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
 #[test]
 fn simulate_json_has_the_contract_keys() {
     let o = run(&["simulate", "--format", "json", "--duration", "1.5"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let sc = v["scenarios"].as_array().unwrap();
     assert_eq!(sc.len(), 2);
@@ -58,7 +58,7 @@ fn simulate_trace_writes_csv_and_never_overwrites() {
         "--trace",
         ps,
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let text = std::fs::read_to_string(&p).unwrap();
     let mut lines = text.lines();
     let header = lines.next().unwrap();
@@ -100,7 +100,7 @@ fn simulate_trace_writes_csv_and_never_overwrites() {
         "--trace-every",
         "10",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let every: Vec<String> = text.lines().skip(1).step_by(10).map(String::from).collect();
     let thin = std::fs::read_to_string(&q).unwrap();
     let thin: Vec<&str> = thin.lines().skip(1).collect();
@@ -113,54 +113,55 @@ fn simulate_trace_writes_csv_and_never_overwrites() {
 fn bad_rig_configs_name_file_and_key() {
     let dir = tempfile::tempdir().unwrap();
     let base = rig_text();
-    let cases: Vec<(&str, String, &str)> = vec![
+    // (file, what is replaced, by what, the key the message must name)
+    let cases: [(&str, &str, &str, &str); 9] = [
         (
             "unknown.toml",
-            base.replace("engine_mass_kg =", "engine_mass_kgs ="),
+            "engine_mass_kg =",
+            "engine_mass_kgs =",
             "engine_mass_kgs",
         ),
         (
             "mass.toml",
-            base.replace("engine_mass_kg = 40.0", "engine_mass_kg = -40.0"),
+            "engine_mass_kg = 40.0",
+            "engine_mass_kg = -40.0",
             "plant.engine_mass_kg",
         ),
         (
             "inertia.toml",
-            base.replace("pitch_inertia_kg_m2 = 1.3", "pitch_inertia_kg_m2 = -1.3"),
+            "pitch_inertia_kg_m2 = 1.3",
+            "pitch_inertia_kg_m2 = -1.3",
             "plant.pitch_inertia_kg_m2",
         ),
-        (
-            "dt0.toml",
-            base.replace("dt_s = 1.0e-4", "dt_s = 0.0"),
-            "simulation.dt_s",
-        ),
+        ("dt0.toml", "dt_s = 1.0e-4", "dt_s = 0.0", "simulation.dt_s"),
         (
             "dtneg.toml",
-            base.replace("dt_s = 1.0e-4", "dt_s = -1.0e-4"),
+            "dt_s = 1.0e-4",
+            "dt_s = -1.0e-4",
             "simulation.dt_s",
         ),
         (
             "window.toml",
-            base.replace("window_s = [1.0, 3.0]", "window_s = [1.0, 4.0]"),
+            "window_s = [1.0, 3.0]",
+            "window_s = [1.0, 4.0]",
             "simulation.window_s",
         ),
         (
             "imax.toml",
-            base.replace("i_max_a = 1.5", "i_max_a = 0.0"),
+            "i_max_a = 1.5",
+            "i_max_a = 0.0",
             "damper.i_max_a",
         ),
         (
             "vlim.toml",
-            base.replace("v_lim_m_s = 0.15", "v_lim_m_s = -0.15"),
+            "v_lim_m_s = 0.15",
+            "v_lim_m_s = -0.15",
             "damper.model.v_lim_m_s",
         ),
-        (
-            "syntax.toml",
-            base.replace("[plant]", "[plant"),
-            "syntax.toml",
-        ),
+        ("syntax.toml", "[plant]", "[plant", "syntax.toml"),
     ];
-    for (name, text, key) in cases {
+    for (name, from, to, key) in cases {
+        let text = base.replace(from, to);
         assert_ne!(text, base, "{name}: replacement did not apply");
         let p = write(dir.path(), name, &text);
         let o = run(&["simulate", "--config", p.to_str().unwrap()]);
@@ -218,7 +219,7 @@ fn damper_file_replaces_the_model() {
         "--damper",
         p.to_str().unwrap(),
     ]);
-    assert!(b.status.success(), "{}", stderr(&b));
+    super::common::assert_ok(&b);
     let va: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
     let vb: serde_json::Value = serde_json::from_slice(&b.stdout).unwrap();
     assert_ne!(va["scenarios"][0]["rms"], vb["scenarios"][0]["rms"]);
@@ -256,7 +257,7 @@ fn simulate_explains_short_durations_out_of_range_currents_and_coarse_steps() {
         "--duration",
         "1.5",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert!(stderr(&o).contains("warning: --dt 0.0002 s is coarser"));
     let o = run(&[
         "simulate",
@@ -311,7 +312,7 @@ fn completions_man_page_and_help_examples() {
     let top = String::from_utf8_lossy(&run(&["man"]).stdout).into_owned();
     let dir = tempfile::tempdir().unwrap();
     let o = run(&["man", "--out", dir.path().to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     for name in [
         "mrtune.1",
         "mrtune-tune.1",
@@ -347,7 +348,7 @@ fn the_characterize_template_is_the_default() {
     let (a, b) = (t.path().join("a"), t.path().join("b"));
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let o = run(&["characterize", "--out", a.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let tpl = root.join("configs/characterize.toml");
     let o = run(&[
         "characterize",
@@ -356,7 +357,7 @@ fn the_characterize_template_is_the_default() {
         "--out",
         b.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert_eq!(
         std::fs::read(a.join("dataset.csv")).unwrap(),
         std::fs::read(b.join("dataset.csv")).unwrap()
@@ -366,6 +367,6 @@ fn the_characterize_template_is_the_default() {
         .args(["characterize"])
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert!(t.path().join("data/dataset.csv").exists());
 }

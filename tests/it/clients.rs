@@ -347,7 +347,7 @@ fn the_c_header_compiles_as_cxx() {
             h.to_str().unwrap(),
             "--force",
         ]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        super::common::assert_ok(&o);
         let o = Command::new(&cxx)
             .args([
                 "-std=c++17",
@@ -445,7 +445,7 @@ fn every_fis_loads_and_evaluates_in_octave() {
             "--out",
             fis.to_str().unwrap(),
         ]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        super::common::assert_ok(&o);
         let out = octave_eval(
             &oct,
             &format!(
@@ -491,7 +491,7 @@ fn the_matlab_script_runs_in_octave() {
             m.to_str().unwrap(),
             "--force",
         ]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        super::common::assert_ok(&o);
         let fields = g
             .parameters
             .iter()
@@ -551,7 +551,7 @@ fn the_mat_file_loads_in_octave_and_scipy() {
         "--mat",
         mat.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let rig = g.tuned_rig();
     let sc = &g.scenarios.iter().find(|s| s.frequency_hz == 10.0).unwrap();
     let want = sc.rms.to_array()[0];
@@ -666,13 +666,8 @@ fn the_report_renders_at_desktop_and_phone_widths() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let cfg = super::common::quick(dir.path(), "quick.toml", |t| t);
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &out);
+    super::common::assert_ok(&o);
     let page = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(page.contains("name=\"viewport\""), "a viewport meta");
     // figures in frequency order, each with a caption that says what it shows
@@ -689,7 +684,7 @@ fn the_report_renders_at_desktop_and_phone_widths() {
     let link = dir.path().join("latest");
     std::os::unix::fs::symlink(&out, &link).unwrap();
     let o = run(&["report", link.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let again = std::fs::read_to_string(out.join("report.html")).unwrap();
     let real = std::fs::canonicalize(&out).unwrap();
     assert!(

@@ -101,3 +101,59 @@ pub fn cc() -> Option<String> {
         })
         .map(String::from)
 }
+
+/// The arguments of `mrtune tune CONFIG --out DIR`.
+pub fn tune_args<'a>(cfg: &'a Path, out: &'a Path) -> [&'a str; 4] {
+    [
+        "tune",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]
+}
+
+/// `mrtune tune CONFIG --out DIR`, run to its end.
+pub fn tune(cfg: &Path, out: &Path) -> Output {
+    run(&tune_args(cfg, out))
+}
+
+/// `mrtune eval CONFIG` with its three streams piped.
+pub fn spawn_eval(cfg: &Path) -> std::process::Child {
+    mrtune()
+        .args(["eval", cfg.to_str().unwrap()])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// `mrtune tune CONFIG --out DIR` with more arguments after them.
+pub fn tune_with(cfg: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = tune_args(cfg, out).to_vec();
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// `mrtune tune --resume DIR` with more arguments after it.
+pub fn resume(dir: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["tune", "--resume", dir.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// `mrtune tune CONFIG --out DIR` in the background, its output thrown away.
+pub fn spawn_tune_quiet(cfg: &Path, out: &Path) -> std::process::Child {
+    mrtune()
+        .args(tune_args(cfg, out))
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// Asserts that a command succeeded, showing its stderr when it did not.
+#[track_caller]
+pub fn assert_ok(o: &Output) {
+    assert!(o.status.success(), "{}", stderr(o));
+}

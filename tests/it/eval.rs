@@ -2,9 +2,8 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 
-use super::cli::{mrtune, run, stderr};
+use super::cli::{run, stderr};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -25,13 +24,7 @@ fn quick(dir: &Path) -> PathBuf {
 }
 
 fn eval(cfg: &Path, input: &str) -> (Vec<serde_json::Value>, std::process::Output) {
-    let mut child = mrtune()
-        .args(["eval", cfg.to_str().unwrap()])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = super::common::spawn_eval(&cfg);
     child
         .stdin
         .take()
@@ -53,13 +46,8 @@ fn eval_round_trip_matches_tune_and_survives_bad_lines() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = quick(tmp.path());
     let out = tmp.path().join("run");
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &out);
+    super::common::assert_ok(&o);
     let recs: Vec<serde_json::Value> = std::fs::read_to_string(out.join("evaluations.jsonl"))
         .unwrap()
         .lines()
@@ -83,7 +71,7 @@ fn eval_round_trip_matches_tune_and_survives_bad_lines() {
     input.push_str(&serde_json::Value::Array(batch).to_string());
     input.push('\n');
     let (lines, o) = eval(&cfg, &input);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert_eq!(lines.len(), recs.len() + 4);
     for (k, r) in recs.iter().enumerate() {
         assert_eq!(lines[k]["id"], k);
@@ -175,8 +163,8 @@ fn external_command_objective_solves_rosenbrock() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = external_config(tmp.path(), "ok", 60, 10.0);
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    let o = run(&["tune", cfg.to_str().unwrap(), "--out", a.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &a);
+    super::common::assert_ok(&o);
     let best: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("best.json")).unwrap()).unwrap();
     assert!(best["cost"].as_f64().unwrap() < 1e-4, "{}", best["cost"]);
@@ -190,14 +178,7 @@ fn external_command_objective_solves_rosenbrock() {
         (x[0] - 1.0).abs() < 0.02 && (x[1] - 1.0).abs() < 0.04,
         "{x:?}"
     );
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        b.to_str().unwrap(),
-        "--threads",
-        "1",
-    ]);
+    let o = super::common::tune_with(&cfg, &b, &["--threads", "1"]);
     assert!(o.status.success());
     assert_eq!(
         std::fs::read_to_string(a.join("history.csv")).unwrap(),
@@ -215,12 +196,7 @@ fn hanging_and_crashing_workers_are_handled() {
         // on a loaded machine can take a second (a 0.5 s timeout failed under load)
         let cfg = external_config(tmp.path(), mode, 3, 2.0);
         let out = tmp.path().join(mode);
-        let o = run(&[
-            "tune",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let o = super::common::tune(&cfg, &out);
         assert!(o.status.success(), "{mode}: {}", stderr(&o));
         let ev = std::fs::read_to_string(out.join("evaluations.jsonl")).unwrap();
         let failed: Vec<serde_json::Value> = ev
@@ -294,18 +270,13 @@ fn external_gain_sets_work_with_verify_export_status_and_study() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = external_config(tmp.path(), "ok", 8, 10.0);
     let out = tmp.path().join("a");
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &out);
+    super::common::assert_ok(&o);
     let log = String::from_utf8_lossy(&o.stdout).into_owned() + &stderr(&o);
     assert!(!log.contains("NaN"), "{log}");
     let best = out.join("best.json");
     let o = run(&["verify", best.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert!(String::from_utf8_lossy(&o.stdout).starts_with("ok "));
     for (format, needle) in [
         ("csv", "x0,"),
@@ -321,7 +292,7 @@ fn external_gain_sets_work_with_verify_export_status_and_study() {
         );
     }
     let o = run(&["status", out.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let o = run(&["study", best.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("external objective"));

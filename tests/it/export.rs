@@ -21,7 +21,7 @@ fn golden(name: &str) -> (String, GainSet) {
 
 fn export(path: &str, format: &str) -> String {
     let o = run(&["export", path, "--format", format]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     String::from_utf8(o.stdout).unwrap()
 }
 
@@ -322,7 +322,7 @@ fn simulate_mat_reads_back_with_the_recorded_metrics() {
     let t = tempfile::tempdir().unwrap();
     let mat = t.path().join("s.mat");
     let o = run(&["simulate", "--gains", &path, "--mat", mat.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let m = matrw::load_matfile(mat.to_str().unwrap()).expect("a valid MAT-file");
     for (k, sc) in g.scenarios.iter().enumerate() {
         let s = &m[format!("scenario_{}", k + 1).as_str()];

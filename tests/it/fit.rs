@@ -290,7 +290,7 @@ fn characterize_fit_simulate_round_trip() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     let o = run(&["characterize", "--out", data.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let meta: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(data.join("dataset.meta.json")).unwrap())
             .unwrap();
@@ -394,7 +394,7 @@ fn polynomial_ga_fit_honours_population_and_generations() {
     let t = tempfile::tempdir().unwrap();
     let data = t.path().join("d");
     let o = run(&["characterize", "--out", data.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let csv = data.join("dataset.csv");
     let log = |extra: &[&str], out: &str| {
         let out = t.path().join(out);
@@ -408,7 +408,7 @@ fn polynomial_ga_fit_honours_population_and_generations() {
         ];
         args.extend_from_slice(extra);
         let o = run(&args);
-        assert!(o.status.success(), "{}", stderr(&o));
+        super::common::assert_ok(&o);
         stderr(&o)
     };
     let small = log(&["--population", "10", "--generations", "5"], "a");

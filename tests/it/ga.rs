@@ -506,64 +506,23 @@ fn cmaes_and_shade_reach_known_optima_including_rotated_functions() {
         bounds: cmaes::BoundHandling::Reflect,
         ..Default::default()
     });
+    let (cma, shade) = (
+        Algorithm::Cmaes(Default::default()),
+        Algorithm::Shade(Default::default()),
+    );
     let cases: [(Algorithm, usize, Function, f64); 11] = [
-        (
-            Algorithm::Cmaes(Default::default()),
-            10,
-            Function::Sphere,
-            1e-15,
-        ),
-        (
-            Algorithm::Cmaes(Default::default()),
-            10,
-            Function::Rosenbrock,
-            1e-12,
-        ),
-        (
-            Algorithm::Cmaes(Default::default()),
-            10,
-            Function::RotatedEllipsoid,
-            1e-12,
-        ),
-        (
-            Algorithm::Cmaes(Default::default()),
-            10,
-            Function::RotatedRosenbrock,
-            1e-12,
-        ),
+        (cma, 10, Function::Sphere, 1e-15),
+        (cma, 10, Function::Rosenbrock, 1e-12),
+        (cma, 10, Function::RotatedEllipsoid, 1e-12),
+        (cma, 10, Function::RotatedRosenbrock, 1e-12),
         // projected onto the box, the optimum on the bound is hit exactly
-        (
-            Algorithm::Cmaes(Default::default()),
-            10,
-            Function::BoundOptimum,
-            f64::MIN_POSITIVE,
-        ),
+        (cma, 10, Function::BoundOptimum, f64::MIN_POSITIVE),
         (old_form, 10, Function::RotatedEllipsoid, 1e-12),
         (old_form, 10, Function::BoundOptimum, 1e-6),
-        (
-            Algorithm::Shade(Default::default()),
-            40,
-            Function::Sphere,
-            1e-20,
-        ),
-        (
-            Algorithm::Shade(Default::default()),
-            40,
-            Function::RotatedEllipsoid,
-            1e-10,
-        ),
-        (
-            Algorithm::Shade(Default::default()),
-            40,
-            Function::Rosenbrock,
-            1e-8,
-        ),
-        (
-            Algorithm::Shade(Default::default()),
-            40,
-            Function::Rastrigin,
-            1e-8,
-        ),
+        (shade, 40, Function::Sphere, 1e-20),
+        (shade, 40, Function::RotatedEllipsoid, 1e-10),
+        (shade, 40, Function::Rosenbrock, 1e-8),
+        (shade, 40, Function::Rastrigin, 1e-8),
     ];
     for (a, pop, f, bound) in cases {
         for seed in 0..5 {
@@ -604,20 +563,14 @@ fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
         bounds: cmaes::BoundHandling::Reflect,
         ..Default::default()
     });
+    let (cma, shade) = (
+        Algorithm::Cmaes(Default::default()),
+        Algorithm::Shade(Default::default()),
+    );
     for (a, pop, f, budget) in [
-        (
-            Algorithm::Cmaes(Default::default()),
-            6,
-            Function::Rastrigin,
-            15_000,
-        ),
+        (cma, 6, Function::Rastrigin, 15_000),
         (ipop, 6, Function::Rastrigin, 6_000),
-        (
-            Algorithm::Shade(Default::default()),
-            20,
-            Function::Ackley,
-            6_000,
-        ),
+        (shade, 20, Function::Ackley, 6_000),
     ] {
         let cfg = algo_config(a, pop, budget);
         let runs: Vec<Engine> = [1, 2, 8]

@@ -51,13 +51,8 @@ fn endless_worker_line_is_capped_and_the_run_completes() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = worker_config(tmp.path(), "endless.toml", &["endless"], 3, 30.0);
     let out = tmp.path().join("o");
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &out);
+    super::common::assert_ok(&o);
     let failed = failures(&out);
     assert!(!failed.is_empty(), "x0 > 1.8 occurs in generation 0");
     for f in &failed {
@@ -88,12 +83,7 @@ fn worker_that_never_answers_aborts_the_run_with_its_stderr() {
         let cfg = worker_config(tmp.path(), &format!("{mode}.toml"), &[mode], 50, 0.5);
         let out = tmp.path().join(mode);
         let t0 = Instant::now();
-        let o = run(&[
-            "tune",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let o = super::common::tune(&cfg, &out);
         let e = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{mode}: {e}");
         assert!(e.contains("never gave a valid answer"), "{mode}: {e}");
@@ -165,13 +155,7 @@ fn invalid_utf8_line_gets_an_error_answer_and_eval_keeps_serving() {
     use std::io::Write;
     let tmp = tempfile::tempdir().unwrap();
     let cfg = quick(tmp.path(), "q.toml", |t| t);
-    let mut child = mrtune()
-        .args(["eval", cfg.to_str().unwrap()])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = super::common::spawn_eval(&cfg);
     let mut stdin = child.stdin.take().unwrap();
     stdin
         .write_all(b"{\"id\":1,\"genes\":[10,2000]}\n\xff\xfe\n{\"id\":3,\"genes\":[10,2000]}\n")
@@ -199,12 +183,7 @@ fn a_results_folder_is_locked_for_the_whole_run() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = worker_config(tmp.path(), "ok.toml", &["ok"], 100_000, 30.0);
     let out = tmp.path().join("o");
-    let mut first = spawn_quiet(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let mut first = spawn_quiet(&super::common::tune_args(&cfg, &out));
     wait_until("the first checkpoint", Duration::from_secs(60), || {
         out.join("checkpoint.bin").exists()
     });
@@ -240,14 +219,8 @@ fn a_results_folder_is_locked_for_the_whole_run() {
     first.kill().unwrap();
     first.wait().unwrap();
     // the kernel released the lock with the process: the folder can be resumed
-    let o = run(&[
-        "tune",
-        "--resume",
-        out.to_str().unwrap(),
-        "--max-time",
-        "1s",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::resume(&out, &["--max-time", "1s"]);
+    super::common::assert_ok(&o);
 }
 
 /// Item 7: `--force` kept the old run's files, and `verify` passed a stale `best.json`. It now
@@ -257,13 +230,8 @@ fn force_clears_the_previous_runs_files_only() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = quick(tmp.path(), "q.toml", |t| t);
     let out = tmp.path().join("o");
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &out);
+    super::common::assert_ok(&o);
     std::fs::write(out.join("notes.txt"), "mine").unwrap();
     std::fs::write(out.join("time_99Hz.png"), "stale plot").unwrap();
     // a forced run that is stopped before it writes best.json
@@ -313,14 +281,7 @@ fn resume_before_the_first_checkpoint_starts_from_generation_zero() {
         t.replace("checkpoint_every = 2", "checkpoint_every = 1000")
     });
     let full = tmp.path().join("full");
-    assert!(run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        full.to_str().unwrap()
-    ])
-    .status
-    .success());
+    assert!(super::common::tune(&cfg, &full).status.success());
     // what a kill before the first checkpoint leaves: the resolved config, a partial log
     let cut = tmp.path().join("cut");
     std::fs::create_dir(&cut).unwrap();
@@ -336,17 +297,12 @@ fn resume_before_the_first_checkpoint_starts_from_generation_zero() {
         .unwrap()
         .to_string();
     std::fs::write(cut.join("evaluations.jsonl"), first_line + "\n").unwrap();
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        cut.to_str().unwrap(),
-    ]);
+    let o = super::common::tune(&cfg, &cut);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("stopped before its first checkpoint"));
     assert!(stderr(&o).contains("--resume"));
-    let o = run(&["tune", "--resume", cut.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::resume(&cut, &[]);
+    super::common::assert_ok(&o);
     assert!(stderr(&o).contains("from generation 0"));
     for f in ["best.json", "history.csv", "evaluations.jsonl"] {
         assert_eq!(
@@ -364,12 +320,7 @@ fn sigterm_while_waiting_on_a_hung_worker_acts_at_once() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = worker_config(tmp.path(), "hang.toml", &["hang"], 5, 120.0);
     let out = tmp.path().join("o");
-    let mut child = spawn_quiet(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let mut child = spawn_quiet(&super::common::tune_args(&cfg, &out));
     // generation 0 holds candidates with x0 > 1.8, so a worker hangs within a moment
     std::thread::sleep(Duration::from_millis(1500));
     let t0 = Instant::now();
@@ -420,7 +371,7 @@ fn gain_set_whose_two_copies_disagree_is_refused_by_verify_and_export() {
         "--format",
         "c",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
 }
 
 /// Items 11 and 12: inputs that were accepted (or blamed on the wrong key) and now get exit 2
@@ -552,12 +503,7 @@ fn unchecked_inputs_are_refused_with_the_key_named() {
     // --out naming a regular file is not "not empty"
     let file = t.join("file.txt");
     std::fs::write(&file, "x").unwrap();
-    let r = run(&[
-        "tune",
-        quickp.to_str().unwrap(),
-        "--out",
-        file.to_str().unwrap(),
-    ]);
+    let r = super::common::tune(&quickp, &file);
     assert_eq!(r.status.code(), Some(2));
     assert!(
         stderr(&r).contains("is a file, not a results folder"),
@@ -597,13 +543,8 @@ for line in sys.stdin:
     );
     std::fs::write(&cfg, text).unwrap();
     let out = tmp.path().join("o");
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &out);
+    super::common::assert_ok(&o);
     let best: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("best.json")).unwrap()).unwrap();
     assert!(best["cost"].as_f64().unwrap() >= 0.0, "{best}");
@@ -621,22 +562,15 @@ fn checkpoint_refused_for_a_changed_seed_says_so() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = quick(tmp.path(), "q.toml", |s| s);
     let out = tmp.path().join("o");
-    assert!(run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap()
-    ])
-    .status
-    .success());
+    assert!(super::common::tune(&cfg, &out).status.success());
     let rp = out.join("config.resolved.toml");
     let text = std::fs::read_to_string(&rp).unwrap();
     std::fs::write(&rp, text.replacen("seed = 7", "seed = 8", 1)).unwrap();
-    let o = run(&["tune", "--resume", out.to_str().unwrap()]);
+    let o = super::common::resume(&out, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("seed 7"), "{}", stderr(&o));
     std::fs::write(&rp, text.replacen("population = 16", "population = 18", 1)).unwrap();
-    let o = run(&["tune", "--resume", out.to_str().unwrap()]);
+    let o = super::common::resume(&out, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("GA settings"), "{}", stderr(&o));
 }
@@ -648,7 +582,7 @@ fn fit_of_out_of_range_forces_is_refused_and_writes_nothing() {
     let tmp = tempfile::tempdir().unwrap();
     let data = tmp.path().join("data");
     let o = run(&["characterize", "--out", data.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let text = std::fs::read_to_string(data.join("dataset.csv")).unwrap();
     let mut lines = text.lines();
     let header = lines.next().unwrap();

@@ -283,13 +283,8 @@ fn a_tune_run_with_islands_names_the_island_of_the_best() {
             + "\n[ga.islands]\ncount = 2\nmigration_every = 3\nmigrants = 1\n"
     });
     let out = tmp.path().join("r");
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &out);
+    super::common::assert_ok(&o);
     assert!(stderr(&o).contains(" (island "), "{}", stderr(&o));
     let best: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("best.json")).unwrap()).unwrap();
@@ -301,18 +296,13 @@ fn a_tune_run_with_islands_names_the_island_of_the_best() {
         "{summary}"
     );
     let o = run(&["verify", out.join("best.json").to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     // a bad island setting names its key and writes nothing
     let bad = super::tune::quick(tmp.path(), "bad.toml", |t| {
         t + "\n[ga.islands]\ncount = 9\n"
     });
     let out = tmp.path().join("bad");
-    let o = run(&[
-        "tune",
-        bad.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = super::common::tune(&bad, &out);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("ga.islands.count"), "{}", stderr(&o));
     assert!(!out.exists());

@@ -88,7 +88,7 @@ fn transmitted_force_agrees_with_an_independent_computation_from_the_trace() {
         "json",
     ];
     let o = run(&args);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let json: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let mut with_trace = args.to_vec();
     with_trace.extend(["--trace", trace.to_str().unwrap()]);
@@ -280,7 +280,7 @@ fn sweep_reports_ratios_and_the_crossover_and_refuses_an_empty_grid() {
         "--plot",
         png.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let fc = v["crossover_hz"].as_f64().unwrap();
     assert!((fc - 10.02).abs() < 0.01, "{fc}");
@@ -320,13 +320,8 @@ fn band_run_writes_its_sweep_and_verifies() {
     let cfg = tmp.path().join("band.toml");
     std::fs::write(&cfg, text).unwrap();
     let out = tmp.path().join("o");
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::tune(&cfg, &out);
+    super::common::assert_ok(&o);
     for f in ["sweep.png", "sweep.csv", "best.json", "summary.md"] {
         assert!(out.join(f).exists(), "{f}");
     }
@@ -402,6 +397,6 @@ fn simulate_gains_reproduces_the_recorded_metrics_bit_for_bit() {
         "--plot",
         png.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
 }

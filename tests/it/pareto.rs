@@ -198,12 +198,7 @@ fn pareto_config(dir: &std::path::Path, generations: u64) -> std::path::PathBuf 
 }
 
 fn tune(cfg: &std::path::Path, out: &std::path::Path) -> std::process::Output {
-    super::cli::run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ])
+    super::common::tune(&cfg, &out)
 }
 
 /// A multi-objective run writes its front; `verify` passes on every member and fails on a
@@ -215,7 +210,7 @@ fn tune_writes_a_front_that_verifies_and_exports() {
     let cfg = pareto_config(tmp.path(), 6);
     let out = tmp.path().join("r");
     let o = tune(&cfg, &out);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let set: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("pareto.json")).unwrap()).unwrap();
     let n = set["members"].as_array().unwrap().len();
@@ -252,7 +247,7 @@ fn tune_writes_a_front_that_verifies_and_exports() {
     assert!(objs.windows(2).all(|w| w[0][0] <= w[1][0]));
     let path = out.join("pareto.json");
     let o = run(&["verify", path.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let ok = String::from_utf8_lossy(&o.stdout).matches("ok    ").count();
     assert_eq!(ok, n);
     // one recorded metric changed: that member fails, exit 1
@@ -275,7 +270,7 @@ fn tune_writes_a_front_that_verifies_and_exports() {
         "--pick",
         "knee",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let g: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     for p in set["members"][knee]["parameters"].as_array().unwrap() {
         let name = p["name"].as_str().unwrap();
@@ -289,7 +284,7 @@ fn tune_writes_a_front_that_verifies_and_exports() {
         "--index",
         "0",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     for (args, what) in [
         (vec!["--format", "csv"], "--pick knee"),
         (vec!["--format", "csv", "--index", "999"], "--index 999"),
@@ -306,31 +301,19 @@ fn tune_writes_a_front_that_verifies_and_exports() {
 /// evaluations, byte for byte.
 #[test]
 fn killed_and_resumed_pareto_run_ends_byte_identical() {
-    use super::cli::{mrtune, run, stderr};
-    use std::process::Stdio;
     let tmp = tempfile::tempdir().unwrap();
     let cfg = pareto_config(tmp.path(), 30);
     let full = tmp.path().join("full");
     let o = tune(&cfg, &full);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let cut = tmp.path().join("cut");
-    let mut child = mrtune()
-        .args([
-            "tune",
-            cfg.to_str().unwrap(),
-            "--out",
-            cut.to_str().unwrap(),
-        ])
-        .stderr(Stdio::null())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = super::common::spawn_tune_quiet(&cfg, &cut);
     super::tune::wait_for_progress(&cut, 6, &mut child);
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(!cut.join("pareto.json").exists(), "killed before the end");
-    let o = run(&["tune", "--resume", cut.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::resume(&cut, &[]);
+    super::common::assert_ok(&o);
     for f in [
         "pareto.json",
         "pareto.csv",
@@ -403,7 +386,7 @@ plots = false
     .unwrap();
     let out = tmp.path().join("r");
     let o = tune(&cfg, &out);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let path = out.join("pareto.json");
     let set: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
@@ -422,7 +405,7 @@ plots = false
         .unwrap()
         .ends_with(",hypervolume"));
     let o = run(&["verify", path.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert_eq!(
         String::from_utf8_lossy(&o.stdout).matches("ok    ").count(),
         n
@@ -435,7 +418,7 @@ plots = false
         "--pick",
         "knee",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     // without objective.pareto, NSGA-II is refused
     std::fs::write(&cfg, text("")).unwrap();
     let o = tune(&cfg, &tmp.path().join("r2"));

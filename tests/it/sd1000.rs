@@ -64,7 +64,7 @@ fn a_switching_record_scores_as_its_constant_current_split() {
             "--format",
             "json",
         ]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        super::common::assert_ok(&o);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
         out.push((
             v["rms_error_n"].as_f64().unwrap(),
@@ -343,7 +343,7 @@ fn the_shipped_sd1000_fit_validates_and_feeds_the_mount_damper() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         stdout.contains(
@@ -428,7 +428,7 @@ fn the_shipped_sd1000_fit_validates_and_feeds_the_mount_damper() {
         "--format",
         "json",
     ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     // the same samples and damper; only the derived acceleration's zero-phase filter starts
     // afresh at the part's first sample (measured: 0.016 N apart)

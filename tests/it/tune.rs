@@ -29,9 +29,9 @@ fn quick_run_writes_a_complete_results_folder_and_threads_do_not_matter() {
     let cfg = quick(tmp.path(), "quick.toml", |t| t);
     let (a, b) = (tmp.path().join("t1"), tmp.path().join("t2"));
     let o = tune(&cfg, &a, &["--threads", "1"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let o2 = tune(&cfg, &b, &["--threads", "2"]);
-    assert!(o2.status.success(), "{}", stderr(&o2));
+    super::common::assert_ok(&o2);
     for f in [
         "best.json",
         "history.csv",
@@ -184,7 +184,7 @@ fn killed_and_resumed_run_ends_bit_identical() {
     let cfg = longer(tmp.path());
     let full = tmp.path().join("full");
     let o = tune(&cfg, &full, &["--threads", "2"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
 
     let cut = tmp.path().join("cut");
     let mut child = mrtune()
@@ -204,8 +204,8 @@ fn killed_and_resumed_run_ends_bit_identical() {
     child.kill().unwrap(); // SIGKILL: no chance to save anything
     child.wait().unwrap();
     assert!(!cut.join("best.json").exists(), "killed before the end");
-    let o = run(&["tune", "--resume", cut.to_str().unwrap(), "--threads", "2"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::resume(&cut, &["--threads", "2"]);
+    super::common::assert_ok(&o);
     for f in ["best.json", "history.csv", "evaluations.jsonl"] {
         assert_eq!(
             read(&full.join(f)),
@@ -223,17 +223,7 @@ fn sigint_and_sigterm_save_and_exit_130_and_143() {
     assert!(tune(&cfg, &full, &[]).status.success());
     for (sig, code) in [("INT", 130), ("TERM", 143)] {
         let dir = tmp.path().join(format!("sig{sig}"));
-        let mut child = mrtune()
-            .args([
-                "tune",
-                cfg.to_str().unwrap(),
-                "--out",
-                dir.to_str().unwrap(),
-            ])
-            .stderr(Stdio::null())
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap();
+        let mut child = super::common::spawn_tune_quiet(&cfg, &dir);
         wait_for_progress(&dir, 4, &mut child);
         let ok = std::process::Command::new("kill")
             .args([&format!("-{sig}"), &child.id().to_string()])
@@ -243,8 +233,8 @@ fn sigint_and_sigterm_save_and_exit_130_and_143() {
         let st = child.wait().unwrap();
         assert_eq!(st.code(), Some(code), "SIG{sig}");
         assert!(dir.join("summary.md").exists() && dir.join("checkpoint.bin").exists());
-        let o = run(&["tune", "--resume", dir.to_str().unwrap()]);
-        assert!(o.status.success(), "{}", stderr(&o));
+        let o = super::common::resume(&dir, &[]);
+        super::common::assert_ok(&o);
         assert_eq!(
             read(&full.join("best.json")),
             read(&dir.join("best.json")),
@@ -264,7 +254,7 @@ fn truncated_checkpoint_is_a_clear_error_and_is_left_alone() {
     let cp = out.join("checkpoint.bin");
     let bytes = std::fs::read(&cp).unwrap();
     std::fs::write(&cp, &bytes[..bytes.len() / 2]).unwrap();
-    let o = run(&["tune", "--resume", out.to_str().unwrap()]);
+    let o = super::common::resume(&out, &[]);
     assert_eq!(o.status.code(), Some(2));
     let e = stderr(&o);
     assert!(
@@ -385,18 +375,12 @@ fn time_budget_stops_and_a_new_budget_continues() {
     });
     let out = tmp.path().join("r");
     let o = tune(&cfg, &out, &["--max-time", "1ms"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let best: serde_json::Value = serde_json::from_str(&read(&out.join("best.json"))).unwrap();
     assert_eq!(best["termination"], "wall-clock budget spent");
     assert!(best["generations"].as_u64().unwrap() < 12);
-    let o = run(&[
-        "tune",
-        "--resume",
-        out.to_str().unwrap(),
-        "--max-time",
-        "1h",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o = super::common::resume(&out, &["--max-time", "1h"]);
+    super::common::assert_ok(&o);
     let best: serde_json::Value = serde_json::from_str(&read(&out.join("best.json"))).unwrap();
     assert_eq!(best["termination"], "maximum generations reached");
     assert_eq!(best["generations"], 12);
@@ -497,7 +481,7 @@ fn status_reports_a_running_and_a_finished_run() {
     }
     let o = run(&["status", latest.to_str().unwrap()]);
     let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert!(
         out.contains(&format!("running (pid {})", child.id())),
         "{out}"
@@ -544,7 +528,7 @@ fn report_html_is_complete_self_contained_and_reproducible() {
     let cfg = quick(t.path(), "q.toml", |s| s);
     let out = t.path().join("out");
     let o = tune(&cfg, &out, &[]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     let page = read(&out.join("report.html"));
     for id in ["run", "gains", "baselines", "sensitivity", "plots"] {
         assert!(
@@ -591,7 +575,7 @@ fn report_html_is_complete_self_contained_and_reproducible() {
     assert!(summary.contains("| range | on a bound |"));
     std::fs::remove_file(out.join("report.html")).unwrap();
     let o = run(&["report", out.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert_eq!(
         read(&out.join("report.html")),
         page,

@@ -47,15 +47,7 @@ fn defect_1_a_tuned_fuzzy_rule_table_of_4_rows_is_refused_not_a_panic() {
     assert_ne!(out, base, "the test removed a row");
     let cfg = config(t.path(), "rules4.toml", &out);
     let dir = t.path().join("o");
-    refused(
-        &[
-            "tune",
-            cfg.to_str().unwrap(),
-            "--out",
-            dir.to_str().unwrap(),
-        ],
-        &["kp_rules"],
-    );
+    refused(&super::common::tune_args(&cfg, &dir), &["kp_rules"]);
     assert!(!dir.exists());
 }
 
@@ -225,15 +217,7 @@ fn defect_6_base_tables_get_the_rigs_controller_validation() {
     assert_ne!(bad, text, "the shipped base has gain = 1.0");
     let cfg = config(t.path(), "bal.toml", &bad);
     let dir = t.path().join("o");
-    refused(
-        &[
-            "tune",
-            cfg.to_str().unwrap(),
-            "--out",
-            dir.to_str().unwrap(),
-        ],
-        &["base.gain"],
-    );
+    refused(&super::common::tune_args(&cfg, &dir), &["base.gain"]);
     assert!(!dir.exists());
 }
 
@@ -334,15 +318,7 @@ fn defect_9_gene_ranges_beyond_physical_limits_are_refused() {
         assert!(text.contains(from), "{file} holds `{from}`");
         let cfg = config(t.path(), "g.toml", &text.replace(from, to));
         let dir = t.path().join("o");
-        refused(
-            &[
-                "tune",
-                cfg.to_str().unwrap(),
-                "--out",
-                dir.to_str().unwrap(),
-            ],
-            &[key],
-        );
+        refused(&super::common::tune_args(&cfg, &dir), &[key]);
         assert!(!dir.exists());
     }
 }
@@ -362,15 +338,7 @@ fn defect_10_silently_accepted_values_are_refused() {
         );
         let dir = t.path().join("o");
         let k = key.split(' ').next().unwrap();
-        refused(
-            &[
-                "tune",
-                cfg.to_str().unwrap(),
-                "--out",
-                dir.to_str().unwrap(),
-            ],
-            &[k],
-        );
+        refused(&super::common::tune_args(&cfg, &dir), &[k]);
         assert!(!dir.exists());
     }
     let obj = std::fs::read_to_string(root().join("objectives/pareto_rms_current.toml")).unwrap();
@@ -410,12 +378,7 @@ fn defect_11_a_run_with_no_feasible_point_exits_non_zero_with_the_reasons() {
     let t = tempfile::tempdir().unwrap();
     let cfg = super::hardening::worker_config(t.path(), "inf.toml", &["infeasible"], 3, 30.0);
     let dir = t.path().join("o");
-    let o = run(&[
-        "tune",
-        cfg.to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let o = super::common::tune(&cfg, &dir);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{e}");
     assert!(e.contains("no feasible point"), "{e}");
@@ -513,7 +476,7 @@ fn defect_12_sigterm_ends_a_run_promptly_and_report_finishes_it() {
     let summary = std::fs::read_to_string(dir.join("summary.md")).unwrap();
     assert!(summary.contains("mrtune report"), "{summary}");
     let o = run(&["report", dir.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    super::common::assert_ok(&o);
     assert!(dir.join("report.html").exists());
     eprintln!("SIGTERM to exit: {took:?}");
 }
