@@ -24,7 +24,7 @@ fn quick(dir: &Path) -> PathBuf {
 }
 
 fn eval(cfg: &Path, input: &str) -> (Vec<serde_json::Value>, std::process::Output) {
-    let mut child = super::common::spawn_eval(&cfg);
+    let mut child = super::common::spawn_eval(cfg);
     child
         .stdin
         .take()

@@ -198,7 +198,7 @@ fn pareto_config(dir: &std::path::Path, generations: u64) -> std::path::PathBuf 
 }
 
 fn tune(cfg: &std::path::Path, out: &std::path::Path) -> std::process::Output {
-    super::common::tune(&cfg, &out)
+    super::common::tune(cfg, out)
 }
 
 /// A multi-objective run writes its front; `verify` passes on every member and fails on a
