@@ -13,83 +13,15 @@ use super::util::{read_text, write_atomic};
 use super::{input, io, CliResult, Failure};
 use mrtune::config::{DamperConfig, DamperModelConfig};
 use mrtune::fit::data::{
-    check_levels, dwell_levels, is_levelled, parse_record, to_csv, Dataset, ReadOptions, Sample,
-    COLUMNS,
+    check_levels, dwell_levels, is_levelled, parse_record, Dataset, ReadOptions, Sample,
 };
 use mrtune::fit::models::{
-    fit_hard_point, fit_polynomial_ga, fit_polynomial_joint, fit_polynomial_ls, report,
+    fit_hard_point, fit_polynomial_ga, fit_polynomial_joint, fit_polynomial_ls, report, FitReport,
 };
 use mrtune::fit::plan::{DataSource, FitPlan, ModelFit, Validation};
 use mrtune::fit::predict::{filtered_currents, score_damper, Drive};
-use mrtune::fit::rig::{characterize, RigTestConfig};
 use mrtune::fit::spencer::{self, BoucWenFit};
 use mrtune::ga::{Control, Engine, GenerationStats, Observer, Timing};
-
-#[derive(clap::Args, Debug)]
-pub struct CharacterizeArgs {
-    /// Virtual rig config (TOML; default: spec §3.1.4 test on the scaled Bouc–Wen damper).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Output folder for dataset.csv and dataset.meta.json.
-    #[arg(long, default_value = "data")]
-    out: PathBuf,
-    /// Overwrite an existing dataset.
-    #[arg(long)]
-    force: bool,
-}
-
-pub fn characterize_cmd(a: CharacterizeArgs) -> CliResult {
-    let cfg: RigTestConfig = match &a.config {
-        Some(p) => RigTestConfig::from_toml(&read_text(p)?)
-            .with_context(|| format!("invalid test-rig config {}", p.display()))
-            .map_err(input)?,
-        None => RigTestConfig::default(),
-    };
-    cfg.validate()
-        .with_context(|| {
-            format!(
-                "invalid test-rig config {}",
-                a.config
-                    .as_deref()
-                    .unwrap_or(Path::new("(defaults)"))
-                    .display()
-            )
-        })
-        .map_err(input)?;
-    let data = a.out.join("dataset.csv");
-    if data.exists() && !a.force {
-        return Err(input(anyhow!(
-            "{} exists; refusing to overwrite it (pass --force)",
-            data.display()
-        )));
-    }
-    let samples = characterize(&cfg);
-    fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create {}", a.out.display()))
-        .map_err(io)?;
-    write_atomic(&data, to_csv(&samples).as_bytes())?;
-    let meta = serde_json::json!({
-        "mrtune_version": env!("CARGO_PKG_VERSION"),
-        "generator": "mrtune characterize (virtual crank-slider rig)",
-        "columns": COLUMNS,
-        "units": ["-", "s", "m", "m/s", "m/s^2", "A", "N"],
-        "samples": samples.len(),
-        "tests": cfg.frequencies_hz.len() * cfg.currents_a.len(),
-        "first_cycle_dropped": true,
-        "config": cfg,
-    });
-    write_atomic(
-        &a.out.join("dataset.meta.json"),
-        serde_json::to_string_pretty(&meta).map_err(io)?.as_bytes(),
-    )?;
-    println!(
-        "wrote {} ({} samples, {} tests) and dataset.meta.json",
-        data.display(),
-        samples.len(),
-        cfg.frequencies_hz.len() * cfg.currents_a.len()
-    );
-    Ok(ExitCode::SUCCESS)
-}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Model {
@@ -417,33 +349,7 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         None => held,
     };
     let levels = dwell_levels(est);
-    eprintln!(
-        "{}: {} samples ({} to fit{}), {} ({}), columns {}{}",
-        data_path.display(),
-        all.len(),
-        est.len(),
-        if val.is_empty() {
-            String::new()
-        } else {
-            format!(", {} to validate", val.len())
-        },
-        if is_levelled(est) {
-            format!("{} current levels", levels.len())
-        } else {
-            "a varying command".to_string()
-        },
-        levels
-            .iter()
-            .map(|c| format!("{c:.3} A"))
-            .collect::<Vec<_>>()
-            .join(", "),
-        ds.columns.join(", "),
-        if ds.derived {
-            "; velocity or acceleration derived"
-        } else {
-            ""
-        }
-    );
+    describe_record(&data_path, &ds, est, val, &levels);
     let i_max = plan
         .data
         .i_max_a
@@ -488,7 +394,93 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         rep.validation = Some(sc);
         Some(p)
     };
-    // the models to compare, on the same parts
+    let comparison = compare_models(
+        &plan.compare,
+        &a,
+        &rep,
+        (name, method_name),
+        (est, val),
+        i_max,
+    )?;
+    let step_change = substep_change(&damper, est, rep.fit.rms_error_n);
+    warn_non_monotonic(&damper, &levels, est);
+    fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))
+        .map_err(io)?;
+    let toml_text = damper_toml(&damper, &rep, name, &data_path)?;
+    write_atomic(&target, toml_text.as_bytes())?;
+    let extra = serde_json::json!({
+        "fit_time_s": fit_time,
+        "substep_halving_change_n": step_change,
+        "clamped_samples": ds.clamped,
+        "data": data_path.display().to_string(),
+    });
+    write_fit_report(&a.out, &rep, &plan, extra, &comparison)?;
+    let mut parts = vec![Part {
+        name: "fitted",
+        samples: est,
+        pred: &pred,
+    }];
+    if let Some(p) = &val_pred {
+        parts.push(Part {
+            name: "validation",
+            samples: val,
+            pred: p,
+        });
+    }
+    fit_plots(&a.out, &parts).map_err(|e| io(e.context("rendering fit plots")))?;
+    print_fit(&rep, name, fit_time, step_change, &comparison);
+    println!(
+        "wrote {}, fit_report.json and plots in {}",
+        target.display(),
+        a.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// One line on stderr about the record: its samples, how they are split, its current levels
+/// and its columns.
+fn describe_record(data_path: &Path, ds: &Dataset, est: &[Sample], val: &[Sample], levels: &[f64]) {
+    let all = &ds.samples;
+    eprintln!(
+        "{}: {} samples ({} to fit{}), {} ({}), columns {}{}",
+        data_path.display(),
+        all.len(),
+        est.len(),
+        if val.is_empty() {
+            String::new()
+        } else {
+            format!(", {} to validate", val.len())
+        },
+        if is_levelled(est) {
+            format!("{} current levels", levels.len())
+        } else {
+            "a varying command".to_string()
+        },
+        levels
+            .iter()
+            .map(|c| format!("{c:.3} A"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        ds.columns.join(", "),
+        if ds.derived {
+            "; velocity or acceleration derived"
+        } else {
+            ""
+        }
+    );
+}
+
+/// The fitted model first, then each model of the plan's `compare` list fitted to the same
+/// samples and scored on the same parts.
+fn compare_models(
+    models: &[ModelFit],
+    a: &FitArgs,
+    rep: &FitReport,
+    (name, method_name): (&str, &str),
+    (est, val): (&[Sample], &[Sample]),
+    i_max: f64,
+) -> Result<Vec<Compared>, Failure> {
     let mut comparison = vec![Compared {
         model: name.to_string(),
         method: method_name.to_string(),
@@ -496,8 +488,8 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         validation_rms_error_n: rep.validation.as_ref().map(|v| v.rms_error_n),
         validation_r2: rep.validation.as_ref().map(|v| v.r2),
     }];
-    for m in &plan.compare {
-        let (d, n, meth, _, _) = fit_model(m, None, &a, est, i_max)?;
+    for m in models {
+        let (d, n, meth, _, _) = fit_model(m, None, a, est, i_max)?;
         let (fit, _) = score_damper(&d, est)
             .map_err(|e| input(anyhow!("the compared {n} fit diverges at t = {} s", e.t)))?;
         let v = if val.is_empty() {
@@ -518,21 +510,30 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
             validation_r2: v.as_ref().map(|v| v.0.r2),
         });
     }
-    // the same record at half the sub-step: the figure a converged integration must not move
+    Ok(comparison)
+}
+
+/// How far the RMS error moves when the record is integrated at half the sub-step: the
+/// figure a converged integration must not move.
+fn substep_change(damper: &DamperConfig, est: &[Sample], rms: f64) -> f64 {
     let model = mrtune::model::DamperModel::from(&damper.model);
     let fine = mrtune::fit::predict::rms_error(
         &model,
         &Drive {
-            step_factor: 0.5 * Drive::of(&damper).step_factor,
-            ..Drive::of(&damper)
+            step_factor: 0.5 * Drive::of(damper).step_factor,
+            ..Drive::of(damper)
         },
         est,
     )
     .unwrap_or(f64::NAN);
-    let step_change = (fine - rep.fit.rms_error_n).abs();
+    (fine - rms).abs()
+}
+
+/// A warning for every stretch where the fitted force falls as the velocity grows.
+fn warn_non_monotonic(damper: &DamperConfig, levels: &[f64], est: &[Sample]) {
     let v_max = est.iter().map(|x| x.v.abs()).fold(0.0, f64::max);
-    let branched = model.uses_branch();
-    for (i, w, v0, v1) in mrtune::fit::models::non_monotonic(&damper.model, &levels, v_max) {
+    let branched = mrtune::model::DamperModel::from(&damper.model).uses_branch();
+    for (i, w, v0, v1) in mrtune::fit::models::non_monotonic(&damper.model, levels, v_max) {
         eprintln!(
             "warning: the fitted force falls with velocity at {i} A{} between v = {v0:.4} and {v1:.4} m/s; a damper's force should grow with velocity, so check the data there (or try --model hard-point)",
             if branched {
@@ -542,16 +543,22 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
             }
         );
     }
-    fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create {}", a.out.display()))
-        .map_err(io)?;
+}
+
+/// `damper.toml`: the fitted model, headed by where it came from and how well it fits.
+fn damper_toml(
+    damper: &DamperConfig,
+    rep: &FitReport,
+    name: &str,
+    data_path: &Path,
+) -> Result<String, Failure> {
     let vtext = rep.validation.as_ref().map_or(String::new(), |v| {
         format!(
             "\n# validation ({} samples the fit never saw): RMS error {:.4} N, R² {:.6}",
             v.samples, v.rms_error_n, v.r2
         )
     });
-    let toml_text = format!(
+    Ok(format!(
         "# damper model fitted by mrtune {} from {} ({name}, {})\n# RMS error {:.4} N, max {:.4} N, R² {:.6} on the {} samples fitted{vtext}\n{}",
         env!("CARGO_PKG_VERSION"),
         data_path.display(),
@@ -560,35 +567,19 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         rep.fit.max_error_n,
         rep.fit.r2,
         rep.fit.samples,
-        toml::to_string(&damper).map_err(io)?
-    );
-    write_atomic(&target, toml_text.as_bytes())?;
-    let mut json = serde_json::to_value(&rep).map_err(io)?;
-    json["fit_time_s"] = serde_json::json!(fit_time);
-    json["substep_halving_change_n"] = serde_json::json!(step_change);
-    json["clamped_samples"] = serde_json::json!(ds.clamped);
-    json["data"] = serde_json::json!(data_path.display().to_string());
-    json["plan"] = serde_json::to_value(&plan).map_err(io)?;
-    if comparison.len() > 1 {
-        json["comparison"] = serde_json::to_value(&comparison).map_err(io)?;
-    }
-    write_atomic(
-        &a.out.join("fit_report.json"),
-        format!("{}\n", serde_json::to_string_pretty(&json).map_err(io)?).as_bytes(),
-    )?;
-    let mut parts = vec![Part {
-        name: "fitted",
-        samples: est,
-        pred: &pred,
-    }];
-    if let Some(p) = &val_pred {
-        parts.push(Part {
-            name: "validation",
-            samples: val,
-            pred: p,
-        });
-    }
-    fit_plots(&a.out, &parts).map_err(|e| io(e.context("rendering fit plots")))?;
+        toml::to_string(damper).map_err(io)?
+    ))
+}
+
+/// The fit's figures on stdout: the fitted part, the validation part, the sub-step check
+/// and the comparison.
+fn print_fit(
+    rep: &FitReport,
+    name: &str,
+    fit_time: f64,
+    step_change: f64,
+    comparison: &[Compared],
+) {
     println!(
         "{name} fit ({}, {fit_time:.1} s): RMS error {:.3} N, max {:.3} N, R² {:.5} on the {} samples fitted",
         rep.method, rep.fit.rms_error_n, rep.fit.max_error_n, rep.fit.r2, rep.fit.samples
@@ -603,14 +594,30 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
     }
     println!("integration: halving the sub-step moves the RMS error by {step_change:.2e} N");
     if comparison.len() > 1 {
-        print_comparison(&comparison);
+        print_comparison(comparison);
     }
-    println!(
-        "wrote {}, fit_report.json and plots in {}",
-        target.display(),
-        a.out.display()
-    );
-    Ok(ExitCode::SUCCESS)
+}
+
+/// `fit_report.json`: the report, the run's facts in `extra`, the plan and the comparison.
+fn write_fit_report(
+    out: &Path,
+    rep: &FitReport,
+    plan: &FitPlan,
+    extra: serde_json::Value,
+    comparison: &[Compared],
+) -> Result<(), Failure> {
+    let mut json = serde_json::to_value(rep).map_err(io)?;
+    if let (Some(o), serde_json::Value::Object(e)) = (json.as_object_mut(), extra) {
+        o.extend(e);
+    }
+    json["plan"] = serde_json::to_value(plan).map_err(io)?;
+    if comparison.len() > 1 {
+        json["comparison"] = serde_json::to_value(comparison).map_err(io)?;
+    }
+    write_atomic(
+        &out.join("fit_report.json"),
+        format!("{}\n", serde_json::to_string_pretty(&json).map_err(io)?).as_bytes(),
+    )
 }
 
 /// One row of the model comparison.

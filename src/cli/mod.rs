@@ -9,6 +9,7 @@
 
 mod c_export;
 mod car;
+mod characterize;
 mod cluster;
 mod controller_export;
 mod eval;
@@ -120,7 +121,7 @@ enum Command {
         allow_negative_numbers = true,
         after_long_help = "Examples:\n  mrtune characterize --out data"
     )]
-    Characterize(fit::CharacterizeArgs),
+    Characterize(characterize::CharacterizeArgs),
     /// Fit a damper model (polynomial, hard-point, Bouc–Wen) to test data.
     #[command(
         allow_negative_numbers = true,
@@ -304,7 +305,7 @@ pub fn main() -> ExitCode {
         Command::Verify(a) => verify::run(a),
         Command::Export(a) => export::run(a),
         Command::Study(a) => study::run(a),
-        Command::Characterize(a) => fit::characterize_cmd(a),
+        Command::Characterize(a) => characterize::characterize_cmd(a),
         Command::Fit(a) => fit::fit_cmd(a),
         Command::Score(a) => score::run(a),
         Command::Eval(a) => eval::run(a),

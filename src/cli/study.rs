@@ -10,11 +10,12 @@ use std::process::ExitCode;
 use anyhow::Context;
 
 use super::util::{load_rig, read_text, result_kind, ResultKind};
-use super::{input, CliResult};
+use super::{input, CliResult, Failure};
 use mrtune::config::{
     BalanceConfig, ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, ScheduledConfig,
     SkyhookConfig,
 };
+use mrtune::objective::run::GainSet;
 use mrtune::objective::{
     best_constant_current, oracle_schedule, Evaluator, ObjectiveConfig, Score,
 };
@@ -50,50 +51,7 @@ fn cell(x: f64) -> String {
 }
 
 pub fn run(a: Args) -> CliResult {
-    let sets = a
-        .gainsets
-        .iter()
-        .map(|p| {
-            let kind = result_kind(p);
-            if matches!(kind, ResultKind::External | ResultKind::ExternalPareto) {
-                return Err(input(anyhow::anyhow!(
-                    "{}: a gain set of an external objective has no controller to simulate; `study` compares mrtune's controllers (use `mrtune verify` to re-run its command)",
-                    p.display()
-                )));
-            }
-            if kind == ResultKind::Pareto {
-                // a front: its knee and the member at each term's minimum
-                let set = super::pareto::load(p)?;
-                let mut picks = vec![(set.knee, "Pareto knee".to_string())];
-                for (j, t) in set.terms.iter().enumerate() {
-                    let k = (0..set.members.len())
-                        .min_by(|&a, &b| {
-                            let (x, y) = (
-                                set.members[a].objective.objectives[j],
-                                set.members[b].objective.objectives[j],
-                            );
-                            x.total_cmp(&y).then(a.cmp(&b))
-                        })
-                        .unwrap_or(0);
-                    picks.push((k, format!("Pareto min {t}")));
-                }
-                return Ok(picks
-                    .into_iter()
-                    .map(|(k, tag)| {
-                        (
-                            p.clone(),
-                            set.members[k].clone(),
-                            Some(format!("{tag}, member {k}")),
-                        )
-                    })
-                    .collect());
-            }
-            super::verify::load(p).map(|g| vec![(p.clone(), g, None)])
-        })
-        .collect::<Result<Vec<_>, _>>()?
-        .into_iter()
-        .flatten()
-        .collect::<Vec<_>>();
+    let sets = load_sets(&a.gainsets)?;
     let rig = match (&a.config, sets.first()) {
         (Some(p), _) => load_rig(p)?,
         (None, Some((_, g, _))) => g.rig.clone(),
@@ -152,6 +110,79 @@ pub fn run(a: Args) -> CliResult {
             genes.join(", ")
         ));
     }
+    print_tables(&ev, &rows);
+    println!(
+        "\nOn `{}`: the best constant current is {best_i:.4} A with J = {:.4}; the oracle schedule (per scenario the better of 0 A and I_max, chosen with hindsight; spec §4.6) gives J = {oracle:.4}.",
+        objective.name, best_c.cost
+    );
+    for (kind, seed, j, same, on) in &tuned {
+        let vs = 100.0 * (best_c.cost - j) / best_c.cost;
+        println!(
+            "- {kind} (seed {seed}, tuned on `{on}`{}): J = {j:.4}, {} than the best constant current by {:.1} %",
+            if *same { "" } else { ", another objective" },
+            if vs >= 0.0 { "better" } else { "worse" },
+            vs.abs()
+        );
+    }
+    if a.robustness && !sets.is_empty() {
+        print_robustness(&rig, &objective, &sets)?;
+    }
+    if !notes.is_empty() {
+        println!("\n{}", notes.join("\n"));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The gain sets to compare, each with its file and, for a member of a Pareto front, its
+/// tag: a front gives its knee and the member at each term's minimum.
+fn load_sets(paths: &[PathBuf]) -> Result<Vec<(PathBuf, GainSet, Option<String>)>, Failure> {
+    Ok(paths
+        .iter()
+        .map(|p| {
+            let kind = result_kind(p);
+            if matches!(kind, ResultKind::External | ResultKind::ExternalPareto) {
+                return Err(input(anyhow::anyhow!(
+                    "{}: a gain set of an external objective has no controller to simulate; `study` compares mrtune's controllers (use `mrtune verify` to re-run its command)",
+                    p.display()
+                )));
+            }
+            if kind == ResultKind::Pareto {
+                // a front: its knee and the member at each term's minimum
+                let set = super::pareto::load(p)?;
+                let mut picks = vec![(set.knee, "Pareto knee".to_string())];
+                for (j, t) in set.terms.iter().enumerate() {
+                    let k = (0..set.members.len())
+                        .min_by(|&a, &b| {
+                            let (x, y) = (
+                                set.members[a].objective.objectives[j],
+                                set.members[b].objective.objectives[j],
+                            );
+                            x.total_cmp(&y).then(a.cmp(&b))
+                        })
+                        .unwrap_or(0);
+                    picks.push((k, format!("Pareto min {t}")));
+                }
+                return Ok(picks
+                    .into_iter()
+                    .map(|(k, tag)| {
+                        (
+                            p.clone(),
+                            set.members[k].clone(),
+                            Some(format!("{tag}, member {k}")),
+                        )
+                    })
+                    .collect());
+            }
+            super::verify::load(p).map(|g| vec![(p.clone(), g, None)])
+        })
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .flatten()
+        .collect::<Vec<_>>())
+}
+
+/// The passive table, then every controller's reductions against it, scenario by scenario.
+fn print_tables(ev: &Evaluator, rows: &[(String, Score)]) {
     println!("Passive mount (the baseline, RMS / peak in m/s² and rad/s²):\n");
     println!("| scenario | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ |");
     println!("|---|---:|---:|---:|---:|---:|---:|");
@@ -170,7 +201,7 @@ pub fn run(a: Args) -> CliResult {
     println!("\nReduction against passive, % (RMS z̈/θ̈/φ̈ | peak z̈/θ̈/φ̈), mean coil current:\n");
     println!("| controller | scenario | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ | RMS F_T | mean I [A] | J |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for (name, s) in &rows {
+    for (name, s) in rows {
         for (k, r) in s.reports.iter().enumerate() {
             let a = r.rms_reduction_pct.to_array();
             let p = r.peak_reduction_pct.to_array();
@@ -193,68 +224,59 @@ pub fn run(a: Args) -> CliResult {
             );
         }
     }
-    println!(
-        "\nOn `{}`: the best constant current is {best_i:.4} A with J = {:.4}; the oracle schedule (per scenario the better of 0 A and I_max, chosen with hindsight; spec §4.6) gives J = {oracle:.4}.",
-        objective.name, best_c.cost
-    );
-    for (kind, seed, j, same, on) in &tuned {
-        let vs = 100.0 * (best_c.cost - j) / best_c.cost;
+}
+
+/// The robustness table: each gain set's worst case of the sweep, the run-down, the plant
+/// variants and the sensor offsets, against the best constant current of that case.
+fn print_robustness(
+    rig: &RigConfig,
+    objective: &ObjectiveConfig,
+    sets: &[(PathBuf, GainSet, Option<String>)],
+) -> Result<(), Failure> {
+    let cfg = objective.robustness.unwrap_or_default();
+    println!("\nRobustness: each case against the best constant current of that case (per speed for the sweep and the run-down); a positive change is a loss.\n");
+    println!("| controller | sweep (worst speed) | run-down (worst speed) | worst plant variant | worst sensor offset |");
+    println!("|---|---|---|---|---|");
+    for (p, g, _) in sets {
+        let r = mrtune::objective::robustness::robustness(
+            rig,
+            objective,
+            &g.controller_config,
+            &g.force_tracking,
+            &cfg,
+        )
+        .map_err(input)?;
+        let worst = |pred: &dyn Fn(&str) -> bool| {
+            r.rows
+                .iter()
+                .filter(|row| pred(&row.case))
+                .max_by(|a, b| a.rel.total_cmp(&b.rel))
+                .map_or("–".to_string(), |row| {
+                    let at = if row.worst_at == "J" {
+                        &row.case
+                    } else {
+                        &row.worst_at
+                    };
+                    format!(
+                        "{:+.1} % ({at}, vs {:.3} A)",
+                        100.0 * row.rel,
+                        row.best_constant_a
+                    )
+                })
+        };
         println!(
-            "- {kind} (seed {seed}, tuned on `{on}`{}): J = {j:.4}, {} than the best constant current by {:.1} %",
-            if *same { "" } else { ", another objective" },
-            if vs >= 0.0 { "better" } else { "worse" },
-            vs.abs()
+            "| {} (`{}`) | {} | {} | {} | {} |",
+            g.controller.label(),
+            p.display(),
+            worst(&|c| c == "sweep"),
+            worst(&|c| c == "run-down"),
+            worst(&|c| ["mass", "damper", "unbalance"]
+                .iter()
+                .any(|k| c.starts_with(k))),
+            worst(&|c| c.contains("offset")),
         );
     }
-    if a.robustness && !sets.is_empty() {
-        let cfg = objective.robustness.unwrap_or_default();
-        println!("\nRobustness: each case against the best constant current of that case (per speed for the sweep and the run-down); a positive change is a loss.\n");
-        println!("| controller | sweep (worst speed) | run-down (worst speed) | worst plant variant | worst sensor offset |");
-        println!("|---|---|---|---|---|");
-        for (p, g, _) in &sets {
-            let r = mrtune::objective::robustness::robustness(
-                &rig,
-                &objective,
-                &g.controller_config,
-                &g.force_tracking,
-                &cfg,
-            )
-            .map_err(input)?;
-            let worst = |pred: &dyn Fn(&str) -> bool| {
-                r.rows
-                    .iter()
-                    .filter(|row| pred(&row.case))
-                    .max_by(|a, b| a.rel.total_cmp(&b.rel))
-                    .map_or("–".to_string(), |row| {
-                        let at = if row.worst_at == "J" {
-                            &row.case
-                        } else {
-                            &row.worst_at
-                        };
-                        format!(
-                            "{:+.1} % ({at}, vs {:.3} A)",
-                            100.0 * row.rel,
-                            row.best_constant_a
-                        )
-                    })
-            };
-            println!(
-                "| {} (`{}`) | {} | {} | {} | {} |",
-                g.controller.label(),
-                p.display(),
-                worst(&|c| c == "sweep"),
-                worst(&|c| c == "run-down"),
-                worst(&|c| ["mass", "damper", "unbalance"]
-                    .iter()
-                    .any(|k| c.starts_with(k))),
-                worst(&|c| c.contains("offset")),
-            );
-        }
-    }
-    if !notes.is_empty() {
-        println!("\n{}", notes.join("\n"));
-    }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
 /// Every baseline on one rig and objective, scored in parallel: the best constant current

@@ -204,15 +204,26 @@ pub enum GaError {
     Seed { index: usize, what: String },
 }
 
+/// The error of one key.
+fn bad(key: &str, what: String) -> Result<(), GaError> {
+    Err(GaError::Config {
+        key: key.into(),
+        what,
+    })
+}
+
 impl GaConfig {
     /// Checks every setting; the error names the key.
     pub fn validate(&self) -> Result<(), GaError> {
-        let bad = |key: &str, what: String| {
-            Err(GaError::Config {
-                key: key.into(),
-                what,
-            })
-        };
+        self.check_population()?;
+        self.check_algorithm()?;
+        self.check_constraints_stall_polish()?;
+        self.check_islands_restarts()?;
+        self.check_termination()
+    }
+
+    /// Checks the population, elitism and the GA's operators.
+    fn check_population(&self) -> Result<(), GaError> {
         if self.population < 2 {
             return bad("population", format!("{} must be >= 2", self.population));
         }
@@ -241,6 +252,11 @@ impl GaConfig {
         if let Some(w) = self.mutation.check() {
             return bad("mutation", w);
         }
+        Ok(())
+    }
+
+    /// Checks the algorithm's own settings, and what it cannot be combined with.
+    fn check_algorithm(&self) -> Result<(), GaError> {
         match &self.algorithm {
             Algorithm::Ga => {}
             Algorithm::Cmaes(c) => {
@@ -275,6 +291,11 @@ impl GaConfig {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Checks the constraint rule, stall re-seeding and the local phase.
+    fn check_constraints_stall_polish(&self) -> Result<(), GaError> {
         if let Constraints::Penalty { weight } = self.constraints {
             if !(weight.is_finite() && weight >= 0.0) {
                 return bad("constraints.weight", format!("{weight} must be >= 0"));
@@ -321,6 +342,11 @@ impl GaConfig {
                 );
             }
         }
+        Ok(())
+    }
+
+    /// Checks islands and restarts against the population and the budget.
+    fn check_islands_restarts(&self) -> Result<(), GaError> {
         if let Some(isl) = &self.islands {
             if !matches!(self.algorithm, Algorithm::Ga) {
                 return bad(
@@ -355,6 +381,11 @@ impl GaConfig {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Checks the termination limits (at least one of them).
+    fn check_termination(&self) -> Result<(), GaError> {
         let t = &self.termination;
         if t.max_evaluations == Some(0) {
             return bad("termination.max_evaluations", "0 must be >= 1".into());

@@ -148,241 +148,89 @@ const KI_RULES: [&str; 25] = [
 const BP: [&str; SCHEDULE_GENES] = ["bp1", "bp2", "bp3", "bp4"];
 const VALUE: [&str; SCHEDULE_GENES] = ["value1", "value2", "value3", "value4"];
 
+#[rustfmt::skip]
+const PID: [ParamDef; 3] = [
+    p("kp", "kg", 0.0, 30.0, Scale::Linear, "proportional gain on −z̈ (virtual mass)"),
+    p("ki", "N·s/m", 0.0, 5000.0, Scale::Linear, "integral gain (skyhook damping)"),
+    p("kd", "kg·s", 0.0, 0.05, Scale::Linear, "filtered derivative gain"),
+];
+
+#[rustfmt::skip]
+const FUZZY_PID: [ParamDef; 15] = [
+    p("kp_s", "kg", 0.0, 30.0, Scale::Linear, "Kp output constant S"),
+    p("kp_m", "kg", 0.0, 30.0, Scale::Linear, "Kp output constant M"),
+    p("kp_b", "kg", 0.0, 30.0, Scale::Linear, "Kp output constant B"),
+    p("ki_s", "N·s/m", 0.0, 5000.0, Scale::Linear, "Ki output constant S"),
+    p("ki_m", "N·s/m", 0.0, 5000.0, Scale::Linear, "Ki output constant M"),
+    p("ki_b", "N·s/m", 0.0, 5000.0, Scale::Linear, "Ki output constant B"),
+    p("accel_norm", "m/s²", 0.5, 20.0, Scale::Log, "input normalisation A_n"),
+    p("vel_norm", "m/s", 0.005, 0.15, Scale::Log, "input normalisation V_n"),
+    p("accel_bp1", "-", -0.95, 0.95, Scale::Linear, "acceleration breakpoint NS"),
+    p("accel_bp2", "-", -0.95, 0.95, Scale::Linear, "acceleration breakpoint Z"),
+    p("accel_bp3", "-", -0.95, 0.95, Scale::Linear, "acceleration breakpoint PS"),
+    p("vel_bp1", "-", -0.95, 0.95, Scale::Linear, "velocity breakpoint NS"),
+    p("vel_bp2", "-", -0.95, 0.95, Scale::Linear, "velocity breakpoint Z"),
+    p("vel_bp3", "-", -0.95, 0.95, Scale::Linear, "velocity breakpoint PS"),
+    p("kd", "kg·s", 0.0, 0.05, Scale::Linear, "fixed derivative gain"),
+];
+
+#[rustfmt::skip]
+const BALANCE: [ParamDef; 1] = [
+    p("gain", "-", 0.0, 1.0, Scale::Linear, "fraction of the spring force cancelled (continuous form)"),
+];
+
+/// The scheduled families' genes: the envelope's time constant, the breakpoints in the
+/// input's unit and the values in the output's, and the speed schedule's hysteresis.
+fn schedule_params(f: Family, base: &ControllerConfig) -> Vec<ParamDef> {
+    let (input, output) = match base {
+        ControllerConfig::Scheduled(c) => (c.input, c.output),
+        _ if f == Family::SpeedScheduled => (EnvelopeSignal::Speed, ScheduleKind::Current),
+        _ => (EnvelopeSignal::Accel, ScheduleKind::Current),
+    };
+    let (bu, bhi) = match input {
+        EnvelopeSignal::Accel => ("m/s²", 20.0),
+        EnvelopeSignal::Velocity => ("m/s", 0.2),
+        EnvelopeSignal::Displacement => ("m", 0.005),
+        EnvelopeSignal::Speed => ("Hz", 40.0),
+    };
+    let (vu, vhi) = match output {
+        ScheduleKind::Current => ("A", 1.5),
+        ScheduleKind::Skyhook => ("N·s/m", 5000.0),
+    };
+    let tau = "time constant of the envelope";
+    let mut v = vec![p("envelope_tau", "s", 0.005, 0.5, Scale::Log, tau)];
+    for name in BP {
+        v.push(p(name, bu, 0.0, bhi, Scale::Linear, "envelope breakpoint"));
+    }
+    let at = "schedule value at the breakpoint";
+    for name in VALUE {
+        v.push(p(name, vu, 0.0, vhi, Scale::Linear, at));
+    }
+    if f == Family::SpeedScheduled {
+        let band = "width of the hysteresis band on the speed";
+        v.push(p("hysteresis", bu, 0.0, 0.1 * bhi, Scale::Linear, band));
+    }
+    v
+}
+
 /// The parameters of a family, in genome order, with spec §4.5 default ranges. The
 /// scheduled controller's units and ranges follow its base's input and output.
 pub fn params(f: Family, base: &ControllerConfig) -> Vec<ParamDef> {
-    if f == Family::FuzzyPidRules {
-        let mut v = params(Family::FuzzyPid, base);
-        let common = v.split_off(v.len() - COMMON.len());
-        for n in KP_RULES {
-            v.push(p(
-                n,
-                "-",
-                0.0,
-                1.0,
-                Scale::Linear,
-                "Kp rule consequent λ (0 = S, 1 = B)",
-            ));
-        }
-        for n in KI_RULES {
-            v.push(p(
-                n,
-                "-",
-                0.0,
-                1.0,
-                Scale::Linear,
-                "Ki rule consequent λ (0 = S, 1 = B)",
-            ));
-        }
-        v.extend(common);
-        return v;
-    }
     let mut v = match f {
-        Family::Scheduled | Family::SpeedScheduled => {
-            let (input, output) = match base {
-                ControllerConfig::Scheduled(c) => (c.input, c.output),
-                _ if f == Family::SpeedScheduled => (EnvelopeSignal::Speed, ScheduleKind::Current),
-                _ => (EnvelopeSignal::Accel, ScheduleKind::Current),
-            };
-            let (bu, bhi) = match input {
-                EnvelopeSignal::Accel => ("m/s²", 20.0),
-                EnvelopeSignal::Velocity => ("m/s", 0.2),
-                EnvelopeSignal::Displacement => ("m", 0.005),
-                EnvelopeSignal::Speed => ("Hz", 40.0),
-            };
-            let (vu, vhi) = match output {
-                ScheduleKind::Current => ("A", 1.5),
-                ScheduleKind::Skyhook => ("N·s/m", 5000.0),
-            };
-            let mut v = vec![p(
-                "envelope_tau",
-                "s",
-                0.005,
-                0.5,
-                Scale::Log,
-                "time constant of the envelope",
-            )];
-            for name in BP {
-                v.push(p(name, bu, 0.0, bhi, Scale::Linear, "envelope breakpoint"));
-            }
-            for name in VALUE {
-                v.push(p(
-                    name,
-                    vu,
-                    0.0,
-                    vhi,
-                    Scale::Linear,
-                    "schedule value at the breakpoint",
-                ));
-            }
-            if f == Family::SpeedScheduled {
-                v.push(p(
-                    "hysteresis",
-                    bu,
-                    0.0,
-                    0.1 * bhi,
-                    Scale::Linear,
-                    "width of the hysteresis band on the speed",
-                ));
-            }
+        Family::Scheduled | Family::SpeedScheduled => schedule_params(f, base),
+        Family::Balance => BALANCE.to_vec(),
+        Family::Pid => PID.to_vec(),
+        Family::FuzzyPid => FUZZY_PID.to_vec(),
+        Family::FuzzyPidRules => {
+            let (kp, ki) = (
+                "Kp rule consequent λ (0 = S, 1 = B)",
+                "Ki rule consequent λ (0 = S, 1 = B)",
+            );
+            let mut v = FUZZY_PID.to_vec();
+            v.extend(KP_RULES.map(|n| p(n, "-", 0.0, 1.0, Scale::Linear, kp)));
+            v.extend(KI_RULES.map(|n| p(n, "-", 0.0, 1.0, Scale::Linear, ki)));
             v
         }
-        Family::Balance => vec![p(
-            "gain",
-            "-",
-            0.0,
-            1.0,
-            Scale::Linear,
-            "fraction of the spring force cancelled (continuous form)",
-        )],
-        Family::Pid => vec![
-            p(
-                "kp",
-                "kg",
-                0.0,
-                30.0,
-                Scale::Linear,
-                "proportional gain on −z̈ (virtual mass)",
-            ),
-            p(
-                "ki",
-                "N·s/m",
-                0.0,
-                5000.0,
-                Scale::Linear,
-                "integral gain (skyhook damping)",
-            ),
-            p(
-                "kd",
-                "kg·s",
-                0.0,
-                0.05,
-                Scale::Linear,
-                "filtered derivative gain",
-            ),
-        ],
-        Family::FuzzyPid | Family::FuzzyPidRules => vec![
-            p(
-                "kp_s",
-                "kg",
-                0.0,
-                30.0,
-                Scale::Linear,
-                "Kp output constant S",
-            ),
-            p(
-                "kp_m",
-                "kg",
-                0.0,
-                30.0,
-                Scale::Linear,
-                "Kp output constant M",
-            ),
-            p(
-                "kp_b",
-                "kg",
-                0.0,
-                30.0,
-                Scale::Linear,
-                "Kp output constant B",
-            ),
-            p(
-                "ki_s",
-                "N·s/m",
-                0.0,
-                5000.0,
-                Scale::Linear,
-                "Ki output constant S",
-            ),
-            p(
-                "ki_m",
-                "N·s/m",
-                0.0,
-                5000.0,
-                Scale::Linear,
-                "Ki output constant M",
-            ),
-            p(
-                "ki_b",
-                "N·s/m",
-                0.0,
-                5000.0,
-                Scale::Linear,
-                "Ki output constant B",
-            ),
-            p(
-                "accel_norm",
-                "m/s²",
-                0.5,
-                20.0,
-                Scale::Log,
-                "input normalisation A_n",
-            ),
-            p(
-                "vel_norm",
-                "m/s",
-                0.005,
-                0.15,
-                Scale::Log,
-                "input normalisation V_n",
-            ),
-            p(
-                "accel_bp1",
-                "-",
-                -0.95,
-                0.95,
-                Scale::Linear,
-                "acceleration breakpoint NS",
-            ),
-            p(
-                "accel_bp2",
-                "-",
-                -0.95,
-                0.95,
-                Scale::Linear,
-                "acceleration breakpoint Z",
-            ),
-            p(
-                "accel_bp3",
-                "-",
-                -0.95,
-                0.95,
-                Scale::Linear,
-                "acceleration breakpoint PS",
-            ),
-            p(
-                "vel_bp1",
-                "-",
-                -0.95,
-                0.95,
-                Scale::Linear,
-                "velocity breakpoint NS",
-            ),
-            p(
-                "vel_bp2",
-                "-",
-                -0.95,
-                0.95,
-                Scale::Linear,
-                "velocity breakpoint Z",
-            ),
-            p(
-                "vel_bp3",
-                "-",
-                -0.95,
-                0.95,
-                Scale::Linear,
-                "velocity breakpoint PS",
-            ),
-            p(
-                "kd",
-                "kg·s",
-                0.0,
-                0.05,
-                Scale::Linear,
-                "fixed derivative gain",
-            ),
-        ],
     };
     v.extend(COMMON);
     v
