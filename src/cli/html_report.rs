@@ -179,10 +179,24 @@ pub fn render(r: &ReportInput) -> Result<String> {
         esc(&b.config_hash),
         esc(&dir.join("best.json").display().to_string())
     )?;
-    // genes
+    gains_section(&mut h, r)?;
+    baselines_section(&mut h, r)?;
+    if let Some(c) = r.car {
+        h.push_str(&super::car::html(c));
+    }
+    if let Some(sens) = r.sensitivity {
+        sensitivity_section(&mut h, sens)?;
+    }
+    plots_section(&mut h, r.dir)?;
+    h.push_str("</section>\n</body>\n</html>\n");
+    Ok(h)
+}
+
+/// The tuned gains, with a flag on every gene that ended on a bound.
+fn gains_section(h: &mut String, r: &ReportInput) -> Result<()> {
     h.push_str("<section id=\"gains\">\n<h2>Tuned gains</h2>\n<table>\n<tr><th>parameter</th><th>value</th><th>unit</th><th>tuned</th><th>range</th><th>on a bound</th></tr>\n");
     let mut flagged = Vec::new();
-    for p in &b.parameters {
+    for p in &r.best.parameters {
         let (range, flag) = gene_range(r.genes, p);
         if !flag.is_empty() {
             flagged.push(p.name.clone());
@@ -208,14 +222,22 @@ pub fn render(r: &ReportInput) -> Result<String> {
         )?;
     }
     h.push_str("</section>\n");
-    // baselines
+    Ok(())
+}
+
+/// Every baseline against the tuned controller, best J first, and which of them beat it.
+fn baselines_section(h: &mut String, r: &ReportInput) -> Result<()> {
     h.push_str("<section id=\"baselines\">\n<h2>Against every baseline on the same objective</h2>\n<p>Lower J is better. Reductions are against the passive mount, averaged over the scenarios.</p>\n<table>\n<tr><th>controller</th><th>J</th><th>RMS z̈ ↓%</th><th>RMS θ̈ ↓%</th><th>RMS φ̈ ↓%</th><th>RMS F_T ↓%</th><th>mean I [A]</th></tr>\n");
     let mut rows: Vec<(String, &Score, bool)> = r
         .baselines
         .iter()
         .map(|(n, s)| (n.clone(), s, false))
         .collect();
-    rows.push((format!("tuned {}", b.controller.label()), r.tuned, true));
+    rows.push((
+        format!("tuned {}", r.best.controller.label()),
+        r.tuned,
+        true,
+    ));
     rows.sort_by(|a, b| a.1.cost.total_cmp(&b.1.cost));
     for (name, s, tuned) in &rows {
         let m = MetricMeans::of(s);
@@ -251,18 +273,18 @@ pub fn render(r: &ReportInput) -> Result<String> {
         )?;
     }
     h.push_str("</section>\n");
-    if let Some(c) = r.car {
-        h.push_str(&super::car::html(c));
-    }
-    // sensitivity
-    if let Some(s) = r.sensitivity {
-        h.push_str("<section id=\"sensitivity\">\n<h2>Sensitivity</h2>\n<p>Each tuned gene moved by ±1 % and ±10 % of its range (clamped to the bounds), the others held: the change in J and in the scenario-mean metrics (percentage points).</p>\n<figure>\n");
-        h.push_str(&tornado_svg(s)?);
-        h.push_str("\n<figcaption>The change in J when one tuned gene moves, the others held:<span class=\"key\" style=\"background:#466ec8\"></span>−10 % of its range<span class=\"key\" style=\"background:#dc6e32\"></span>+10 %<span class=\"key\" style=\"background:#000;border-radius:50%;width:.6em;height:.6em\"></span>±1 %. Right of 0 is worse.</figcaption>\n</figure>\n<table>\n<tr><th>gene</th><th>step</th><th>value</th><th>ΔJ</th><th>Δ RMS z̈ ↓%</th><th>Δ RMS θ̈ ↓%</th><th>Δ RMS φ̈ ↓%</th><th>Δ RMS F_T ↓%</th><th>Δ mean I [A]</th></tr>\n");
-        let n = &s.nominal;
-        for row in &s.rows {
-            let m = &row.metrics;
-            writeln!(
+    Ok(())
+}
+
+/// The tornado plot and the table of one-gene moves.
+fn sensitivity_section(h: &mut String, s: &Sensitivity) -> Result<()> {
+    h.push_str("<section id=\"sensitivity\">\n<h2>Sensitivity</h2>\n<p>Each tuned gene moved by ±1 % and ±10 % of its range (clamped to the bounds), the others held: the change in J and in the scenario-mean metrics (percentage points).</p>\n<figure>\n");
+    h.push_str(&tornado_svg(s)?);
+    h.push_str("\n<figcaption>The change in J when one tuned gene moves, the others held:<span class=\"key\" style=\"background:#466ec8\"></span>−10 % of its range<span class=\"key\" style=\"background:#dc6e32\"></span>+10 %<span class=\"key\" style=\"background:#000;border-radius:50%;width:.6em;height:.6em\"></span>±1 %. Right of 0 is worse.</figcaption>\n</figure>\n<table>\n<tr><th>gene</th><th>step</th><th>value</th><th>ΔJ</th><th>Δ RMS z̈ ↓%</th><th>Δ RMS θ̈ ↓%</th><th>Δ RMS φ̈ ↓%</th><th>Δ RMS F_T ↓%</th><th>Δ mean I [A]</th></tr>\n");
+    let n = &s.nominal;
+    for row in &s.rows {
+        let m = &row.metrics;
+        writeln!(
                 h,
                 "<tr><td>{}</td><td>{:+.0} %</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                 esc(&row.gene),
@@ -275,12 +297,15 @@ pub fn render(r: &ReportInput) -> Result<String> {
                 f(m.transmitted_force_rms_reduction_pct - n.transmitted_force_rms_reduction_pct, 2),
                 f(m.mean_current_a - n.mean_current_a, 4)
             )?;
-        }
-        h.push_str("</table>\n</section>\n");
     }
-    // plots
+    h.push_str("</table>\n</section>\n");
+    Ok(())
+}
+
+/// Every SVG plot of the folder, inlined, in order, with its caption.
+fn plots_section(h: &mut String, dir: &Path) -> Result<()> {
     let mut svgs: Vec<(String, String)> = Vec::new();
-    if let Ok(rd) = std::fs::read_dir(r.dir) {
+    if let Ok(rd) = std::fs::read_dir(dir) {
         let mut names: Vec<String> = rd
             .filter_map(|e| e.ok())
             .map(|e| e.file_name().to_string_lossy().into_owned())
@@ -293,7 +318,7 @@ pub fn render(r: &ReportInput) -> Result<String> {
                 .then_with(|| a.cmp(b))
         });
         for n in names {
-            if let Ok(t) = std::fs::read_to_string(r.dir.join(&n)) {
+            if let Ok(t) = std::fs::read_to_string(dir.join(&n)) {
                 svgs.push((n, strip_xml_header(&t)));
             }
         }
@@ -312,8 +337,7 @@ pub fn render(r: &ReportInput) -> Result<String> {
             esc(n)
         )?;
     }
-    h.push_str("</section>\n</body>\n</html>\n");
-    Ok(h)
+    Ok(())
 }
 
 /// What a figure of the results folder shows, from its file name.

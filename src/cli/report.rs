@@ -24,6 +24,17 @@ pub fn summary_markdown(
     comparison: Option<(&[(String, Score)], &Score)>,
 ) -> String {
     let mut s = String::new();
+    run_lines(&mut s, best, base, r, dir);
+    gains_table(&mut s, best, genes);
+    reduction_tables(&mut s, best, base);
+    if let Some((baselines, tuned)) = comparison {
+        comparison_table(&mut s, best, baselines, tuned);
+    }
+    s
+}
+
+/// The run: algorithm, budget, J, the untuned base and how to reproduce it.
+fn run_lines(s: &mut String, best: &GainSet, base: &GainSet, r: &GaResult, dir: &Path) {
     s.push_str(&format!(
         "# mrtune tuning summary: {} on `{}`\n\n",
         best.controller.label(),
@@ -33,7 +44,11 @@ pub fn summary_markdown(
         "- {} (algorithm `{}`), seed {}, {} generations, {} evaluations ({} cache hits), stopped: {}\n",
         match best.optimizer {
             mrtune::ga::Algorithm::Ga => "genetic algorithm",
-            mrtune::ga::Algorithm::Cmaes(_) => "CMA-ES with IPOP restarts",
+            mrtune::ga::Algorithm::Cmaes(c) => match c.restarts {
+                mrtune::ga::cmaes::RestartPolicy::Bipop => "CMA-ES with BIPOP restarts",
+                mrtune::ga::cmaes::RestartPolicy::Ipop => "CMA-ES with IPOP restarts",
+                mrtune::ga::cmaes::RestartPolicy::None => "CMA-ES without restarts",
+            },
             mrtune::ga::Algorithm::Shade(_) => "SHADE adaptive differential evolution",
             mrtune::ga::Algorithm::Nsga2(_) => "NSGA-II multi-objective evolutionary algorithm",
         },
@@ -65,6 +80,10 @@ pub fn summary_markdown(
         best.mrtune_version,
         dir.join("best.json").display()
     ));
+}
+
+/// The tuned gains, with every gene that ended on a bound named.
+fn gains_table(s: &mut String, best: &GainSet, genes: &GeneSet) {
     s.push_str(
         "## Tuned gains\n\n| parameter | value | unit | tuned | range | on a bound |\n|---|---:|---|---|---|---|\n",
     );
@@ -92,6 +111,10 @@ pub fn summary_markdown(
             on_bound.join(", ")
         ));
     }
+}
+
+/// Reductions against the passive mount, tuned against untuned, and the passive reference.
+fn reduction_tables(s: &mut String, best: &GainSet, base: &GainSet) {
     s.push_str("\n## Reductions against the passive mount (%)\n\n");
     s.push_str(
         "| scenario | gains | RMS z̈ | RMS θ̈ | RMS φ̈ | peak z̈ | peak θ̈ | peak φ̈ | RMS F_T | mean I [A] |\n",
@@ -143,36 +166,36 @@ pub fn summary_markdown(
     s.push_str(
         "\nRMS F_T is the force the mounts pass to the base (spec §4.6), as % reduction against the passive mount; negative means more force reaches the chassis.\n",
     );
-    if let Some((baselines, tuned)) = comparison {
-        s.push_str(
-            "\n## Against every baseline on the same objective\n\n| controller | J |\n|---|---:|\n",
-        );
-        let mut rows: Vec<(String, f64)> =
-            baselines.iter().map(|(n, x)| (n.clone(), x.cost)).collect();
-        rows.push((format!("**tuned {}**", best.controller.label()), tuned.cost));
-        rows.sort_by(|a, b| a.1.total_cmp(&b.1));
-        for (n, j) in &rows {
-            s.push_str(&format!("| {n} | {j:.4} |\n"));
-        }
-        let beaten = super::html_report::beaten_by(tuned.cost, baselines);
-        if beaten.is_empty() {
-            s.push_str("\nThe tuned controller beats every baseline on this objective.\n");
-        } else {
-            s.push_str(&format!(
-                "\n**{} baseline(s) beat the tuned controller on this objective:** {}. The objective may reward something other than what the controller is meant to do (docs/guide.md, \"The study\").\n",
-                beaten.len(),
-                beaten
-                    .iter()
-                    .map(|(n, x)| format!("{n} (J {:.4})", x.cost))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ));
-        }
-        s.push_str(
-            "\nSee `report.html` for the metrics, the sensitivity of each gene and every plot.\n",
-        );
+}
+
+/// Every baseline's J beside the tuned controller's, and which of them beat it.
+fn comparison_table(s: &mut String, best: &GainSet, baselines: &[(String, Score)], tuned: &Score) {
+    s.push_str(
+        "\n## Against every baseline on the same objective\n\n| controller | J |\n|---|---:|\n",
+    );
+    let mut rows: Vec<(String, f64)> = baselines.iter().map(|(n, x)| (n.clone(), x.cost)).collect();
+    rows.push((format!("**tuned {}**", best.controller.label()), tuned.cost));
+    rows.sort_by(|a, b| a.1.total_cmp(&b.1));
+    for (n, j) in &rows {
+        s.push_str(&format!("| {n} | {j:.4} |\n"));
     }
-    s
+    let beaten = super::html_report::beaten_by(tuned.cost, baselines);
+    if beaten.is_empty() {
+        s.push_str("\nThe tuned controller beats every baseline on this objective.\n");
+    } else {
+        s.push_str(&format!(
+            "\n**{} baseline(s) beat the tuned controller on this objective:** {}. The objective may reward something other than what the controller is meant to do (docs/guide.md, \"The study\").\n",
+            beaten.len(),
+            beaten
+                .iter()
+                .map(|(n, x)| format!("{n} (J {:.4})", x.cost))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    s.push_str(
+        "\nSee `report.html` for the metrics, the sensitivity of each gene and every plot.\n",
+    );
 }
 
 /// The island-model line of the summary, when the run had islands.

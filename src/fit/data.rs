@@ -385,13 +385,28 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
     if samples.is_empty() {
         return Err(DataError::Empty);
     }
+    snap_to_grid(&mut samples, &tres, fs);
+    check_time_order(&samples, &lines, &names[ct.0])?;
+    let mut ds = Dataset {
+        samples,
+        derived: false,
+        clamped,
+        columns,
+        lines,
+    };
+    derive_missing(&mut ds, opt.cutoff_hz, cv.is_none(), ca.is_none());
+    Ok(ds)
+}
+
+/// Puts each test's times on their uniform grid where they are within rounding of one.
+fn snap_to_grid(samples: &mut [Sample], tres: &[f64], fs: Option<f64>) {
     // A stated sampling rate is exact and the time column may be rounded: t = t₀ + j/fs per
     // test. Without one, a time column within a quarter step (plus half its last printed
     // digit) of a uniform grid is taken as that grid, fitted by least squares: rounding the
     // time to 4–5 digits must neither jitter the step nor repeat a time. Rows out of order
     // stay off any grid, and the check below names them.
     let mut at = 0;
-    for seg in split_tests_mut(&mut samples) {
+    for seg in split_tests_mut(samples) {
         let res = &tres[at..at + seg.len()];
         at += seg.len();
         match fs {
@@ -412,14 +427,17 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
             }
         }
     }
-    // strictly increasing time within each test
+}
+
+/// Refuses a test whose time does not strictly increase, naming the line.
+fn check_time_order(samples: &[Sample], lines: &[usize], column: &str) -> Result<(), DataError> {
     let mut last: std::collections::HashMap<u32, f64> = Default::default();
-    for (s, &line) in samples.iter().zip(&lines) {
+    for (s, &line) in samples.iter().zip(lines) {
         if let Some(&prev) = last.get(&s.test) {
             if s.t <= prev {
                 return Err(DataError::TimeBackwards {
                     line,
-                    column: names[ct.0].to_string(),
+                    column: column.to_string(),
                     test: s.test,
                     t: s.t,
                     prev,
@@ -428,15 +446,7 @@ pub fn parse_record(text: &str, opt: &ReadOptions) -> Result<Dataset, DataError>
         }
         last.insert(s.test, s.t);
     }
-    let mut ds = Dataset {
-        samples,
-        derived: false,
-        clamped,
-        columns,
-        lines,
-    };
-    derive_missing(&mut ds, opt.cutoff_hz, cv.is_none(), ca.is_none());
-    Ok(ds)
+    Ok(())
 }
 
 /// Whether a test's times lie within Δ/4 plus half their last printed digit (`res`, per

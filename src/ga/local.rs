@@ -32,6 +32,33 @@ pub struct LocalPhase {
     pub cma: CmaState,
 }
 
+/// A vertex of the Nelder–Mead simplex: unit coordinates and their evaluation.
+type Vertex = (Vec<f64>, Evaluation);
+
+/// The executor's order on vertices (ties equal, so a stable sort keeps their order).
+fn vertex_order(c: &super::core::Constraints, a: &Vertex, b: &Vertex) -> std::cmp::Ordering {
+    if better(c, &a.1, &b.1) {
+        std::cmp::Ordering::Less
+    } else if better(c, &b.1, &a.1) {
+        std::cmp::Ordering::Greater
+    } else {
+        std::cmp::Ordering::Equal
+    }
+}
+
+/// The simplex's largest coordinate distance from its first vertex.
+fn spread(simplex: &[Vertex]) -> f64 {
+    simplex
+        .iter()
+        .map(|(u, _)| {
+            u.iter()
+                .zip(&simplex[0].0)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max)
+}
+
 impl Engine {
     /// The local CMA-ES phase's budget in evaluations (0 without one).
     pub fn local_budget(&self) -> u64 {
@@ -287,7 +314,7 @@ impl Engine {
         let start = self.state.evaluations;
         let to_genome = |e: &Engine, u: &[f64]| e.child(&best.genes, u, &vec![true; nf]);
         let u0 = self.units(&best.genes);
-        let mut simplex: Vec<(Vec<f64>, Evaluation)> = vec![(u0.clone(), best.eval.clone())];
+        let mut simplex: Vec<Vertex> = vec![(u0.clone(), best.eval.clone())];
         for j in 0..nf {
             let mut u = u0.clone();
             u[j] = if u[j] + step <= 1.0 {
@@ -302,15 +329,7 @@ impl Engine {
             let e = self.eval_one(problem, &g);
             simplex.push((u, e));
         }
-        let cmp = |a: &(Vec<f64>, Evaluation), b: &(Vec<f64>, Evaluation)| {
-            if better(&c, &a.1, &b.1) {
-                std::cmp::Ordering::Less
-            } else if better(&c, &b.1, &a.1) {
-                std::cmp::Ordering::Greater
-            } else {
-                std::cmp::Ordering::Equal
-            }
-        };
+        let cmp = |a: &Vertex, b: &Vertex| vertex_order(&c, a, b);
         while simplex.len() == nf + 1 && self.state.evaluations - start < budget && !cancelled() {
             simplex.sort_by(cmp);
             let worst = simplex[nf].clone();
@@ -365,16 +384,7 @@ impl Engine {
                 }
             }
             // a collapsed simplex cannot improve further
-            let spread = simplex
-                .iter()
-                .map(|(u, _)| {
-                    u.iter()
-                        .zip(&simplex[0].0)
-                        .map(|(a, b)| (a - b).abs())
-                        .fold(0.0, f64::max)
-                })
-                .fold(0.0, f64::max);
-            if spread < 1e-12 {
+            if spread(&simplex) < 1e-12 {
                 break;
             }
         }
@@ -390,18 +400,22 @@ impl Engine {
         simplex.sort_by(cmp);
         if let Some((u, e)) = simplex.into_iter().next() {
             if better(&c, &e, &best.eval) {
-                observer.on_event(&Event::PolishImproved {
-                    from: best.eval.cost,
-                    to: e.cost,
-                });
                 let g = to_genome(self, &u);
-                let ind = Individual { genes: g, eval: e };
-                observer.on_new_best(&ind, self.state.generation);
-                self.state.best = Some(ind);
-                self.state.best_island = None;
+                self.adopt_polished(observer, best.eval.cost, Individual { genes: g, eval: e });
             }
         }
         self.state.polished = true;
         true
+    }
+
+    /// The polish's better point becomes the run's best.
+    fn adopt_polished(&mut self, observer: &mut dyn Observer, from: f64, ind: Individual) {
+        observer.on_event(&Event::PolishImproved {
+            from,
+            to: ind.eval.cost,
+        });
+        observer.on_new_best(&ind, self.state.generation);
+        self.state.best = Some(ind);
+        self.state.best_island = None;
     }
 }

@@ -145,7 +145,7 @@ pub enum Algorithm {
     /// The generational GA configured by the `[ga]` operators.
     #[default]
     Ga,
-    /// CMA-ES with IPOP restarts ([`super::cmaes`]); `population` is its first λ.
+    /// CMA-ES with active updates and BIPOP or IPOP restarts ([`super::cmaes`]); `population` is its first λ.
     Cmaes(super::cmaes::CmaesConfig),
     /// SHADE adaptive differential evolution ([`super::shade`]); `population` is NP.
     Shade(super::shade::ShadeConfig),
