@@ -1,7 +1,7 @@
 //! `mrtune simulate`: one controller against the passive rig at each excitation frequency.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -9,10 +9,10 @@ use clap::ValueEnum;
 use plotters::style::RGBColor;
 
 use super::util::{ensure_new, load_damper, load_rig};
-use super::{input, io, CliResult};
+use super::{input, io, CliResult, Failure};
 use mrtune::config::{ControllerConfig, FuzzyPidConfig, PidConfig, RigConfig, SkyhookConfig};
 use mrtune::sim::report::{compare, ScenarioReport};
-use mrtune::sim::{MemoryTrace, Simulator, TraceSink, TraceStep};
+use mrtune::sim::{MemoryTrace, Scenario, Simulator, TraceSink, TraceStep};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ControllerKind {
@@ -379,136 +379,13 @@ pub fn run(a: Args) -> CliResult {
     let reports: Vec<ScenarioReport> = scenarios.iter().map(|sc| compare(&sim, name, sc)).collect();
 
     if let Some(path) = &a.trace {
-        ensure_new(path, a.force)?;
-        let meta_path = trace_meta_path(path);
-        ensure_new(&meta_path, a.force)?;
-        let file = std::fs::File::create(path)
-            .with_context(|| format!("cannot create {}", path.display()))
-            .map_err(io)?;
-        let header = trace_header(&sim);
-        let steps = cfg.simulation.steps() as u64 * scenarios.len() as u64;
-        let mut sink = CsvTrace {
-            w: csv::Writer::from_writer(std::io::BufWriter::new(file)),
-            freq: 0.0,
-            excitation: None,
-            row: Vec::new(),
-            err: None,
-            bar: super::util::progress(steps, "steps traced"),
-            every: a.trace_every,
-            step: 0,
-        };
-        sink.w.write_record(&header).map_err(io)?;
-        for sc in &scenarios {
-            sink.freq = sc.frequency_hz;
-            sink.excitation = Some(sc.excitation);
-            sink.step = 0;
-            // a diverged run still leaves its trace up to the divergence
-            let _ = sim.run_traced(sc, &mut sim.workspace(), &mut sink);
-        }
-        if let Some(e) = sink.err.take() {
-            return Err(io(
-                anyhow::Error::new(e).context(format!("writing {}", path.display()))
-            ));
-        }
-        sink.w
-            .flush()
-            .with_context(|| format!("writing {}", path.display()))
-            .map_err(io)?;
-        if let Some(b) = sink.bar.take() {
-            b.finish_and_clear();
-        }
-        let mut meta = trace_meta(&sim, &cfg);
-        meta["trace_every_steps"] = serde_json::json!(a.trace_every);
-        meta["columns"] = serde_json::json!(trace_header(&sim));
-        let text = serde_json::to_string_pretty(&meta).map_err(io)?;
-        super::util::write_atomic(&meta_path, text.as_bytes())?;
-        eprintln!("wrote {} and {}", path.display(), meta_path.display());
+        write_trace(path, &a, &cfg, &sim, &scenarios)?;
     }
-
     if let Some(path) = &a.mat {
-        ensure_new(path, a.force)?;
-        let mut traces = Vec::new();
-        for sc in &scenarios {
-            let pas = sim.passive();
-            let mut tp = MemoryTrace::default();
-            let _ = pas.run_traced(sc, &mut pas.workspace(), &mut tp);
-            let mut tc = MemoryTrace::default();
-            let _ = sim.run_traced(sc, &mut sim.workspace(), &mut tc);
-            traces.push((tc, tp));
-        }
-        let meta = super::mat::Meta {
-            dampers: damper_names(&sim)
-                .into_iter()
-                .zip(&sim.sites)
-                .map(|(n, s)| (n, s.x, s.y, s.stiffness))
-                .collect(),
-            mounts: cfg
-                .plant
-                .mounts
-                .iter()
-                .map(|m| {
-                    (
-                        m.name.clone(),
-                        m.position_m[0],
-                        m.position_m[1],
-                        m.stiffness_n_per_m,
-                        m.damping_n_s_per_m,
-                    )
-                })
-                .collect(),
-            integration_step_s: cfg.simulation.dt_s,
-            control_period_s: mrtune::sim::sensing::ControlClock::new(&cfg.simulation).period(),
-        };
-        super::mat::write(path, name, &meta, &reports, &traces)
-            .map_err(|e| io(e.context(format!("writing {}", path.display()))))?;
-        eprintln!("wrote {}", path.display());
+        write_mat(path, a.force, &cfg, &sim, &scenarios, &reports)?;
     }
-
     if let Some(p) = &a.plot {
-        let many = scenarios.len() > 1;
-        for sc in &scenarios {
-            let path = if many {
-                let stem = p
-                    .file_stem()
-                    .map_or("plot".into(), |s| s.to_string_lossy().into_owned());
-                p.with_file_name(format!("{stem}_{}Hz.png", sc.frequency_hz))
-            } else {
-                p.clone()
-            };
-            ensure_new(&path, a.force)?;
-            let base = |c: &ControllerConfig| {
-                let b = sim.with_outer(c.outer(sim.i_max));
-                let mut t = MemoryTrace::default();
-                let _ = b.run_traced(sc, &mut b.workspace(), &mut t);
-                t
-            };
-            let tp = base(&ControllerConfig::Passive);
-            let t_off = base(&ControllerConfig::PassiveOff);
-            let t_on = base(&ControllerConfig::PassiveOn);
-            let mut tc = MemoryTrace::default();
-            let _ = sim.run_traced(sc, &mut sim.workspace(), &mut tc);
-            let full = format!("dampers at {} A", cfg.damper.i_max_a);
-            super::plots::signals(
-                &path,
-                &format!(
-                    "{} at {} Hz{}",
-                    name,
-                    sc.frequency_hz,
-                    cfg.excitation.run_up.map_or(String::new(), |r| format!(
-                        ", run-up from {} Hz over {} s",
-                        r.from_hz, r.ramp_s
-                    ))
-                ),
-                &[
-                    ("passive mount", RGBColor(150, 150, 150), &tp),
-                    ("dampers at 0 A", RGBColor(230, 140, 0), &t_off),
-                    (&full, RGBColor(200, 30, 30), &t_on),
-                ],
-                &tc,
-            )
-            .map_err(|e| io(e.context(format!("writing {}", path.display()))))?;
-            eprintln!("wrote {}", path.display());
-        }
+        write_plots(p, a.force, &cfg, &sim, &scenarios)?;
     }
     match a.format {
         Format::Json => {
@@ -518,6 +395,167 @@ pub fn run(a: Args) -> CliResult {
         Format::Table => print_table(&reports),
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `--trace FILE`: every step of every scenario as CSV, with its metadata beside it.
+fn write_trace(
+    path: &Path,
+    a: &Args,
+    cfg: &RigConfig,
+    sim: &Simulator,
+    scenarios: &[Scenario],
+) -> Result<(), Failure> {
+    ensure_new(path, a.force)?;
+    let meta_path = trace_meta_path(path);
+    ensure_new(&meta_path, a.force)?;
+    let file = std::fs::File::create(path)
+        .with_context(|| format!("cannot create {}", path.display()))
+        .map_err(io)?;
+    let header = trace_header(sim);
+    let steps = cfg.simulation.steps() as u64 * scenarios.len() as u64;
+    let mut sink = CsvTrace {
+        w: csv::Writer::from_writer(std::io::BufWriter::new(file)),
+        freq: 0.0,
+        excitation: None,
+        row: Vec::new(),
+        err: None,
+        bar: super::util::progress(steps, "steps traced"),
+        every: a.trace_every,
+        step: 0,
+    };
+    sink.w.write_record(&header).map_err(io)?;
+    for sc in scenarios {
+        sink.freq = sc.frequency_hz;
+        sink.excitation = Some(sc.excitation);
+        sink.step = 0;
+        // a diverged run still leaves its trace up to the divergence
+        let _ = sim.run_traced(sc, &mut sim.workspace(), &mut sink);
+    }
+    if let Some(e) = sink.err.take() {
+        return Err(io(
+            anyhow::Error::new(e).context(format!("writing {}", path.display()))
+        ));
+    }
+    sink.w
+        .flush()
+        .with_context(|| format!("writing {}", path.display()))
+        .map_err(io)?;
+    if let Some(b) = sink.bar.take() {
+        b.finish_and_clear();
+    }
+    let mut meta = trace_meta(sim, cfg);
+    meta["trace_every_steps"] = serde_json::json!(a.trace_every);
+    meta["columns"] = serde_json::json!(trace_header(sim));
+    let text = serde_json::to_string_pretty(&meta).map_err(io)?;
+    super::util::write_atomic(&meta_path, text.as_bytes())?;
+    eprintln!("wrote {} and {}", path.display(), meta_path.display());
+    Ok(())
+}
+
+/// `--mat FILE`: the traces of the controller and the passive mount as a MATLAB file.
+fn write_mat(
+    path: &Path,
+    force: bool,
+    cfg: &RigConfig,
+    sim: &Simulator,
+    scenarios: &[Scenario],
+    reports: &[ScenarioReport],
+) -> Result<(), Failure> {
+    let name = cfg.controller.name();
+    ensure_new(path, force)?;
+    let mut traces = Vec::new();
+    for sc in scenarios {
+        let pas = sim.passive();
+        let mut tp = MemoryTrace::default();
+        let _ = pas.run_traced(sc, &mut pas.workspace(), &mut tp);
+        let mut tc = MemoryTrace::default();
+        let _ = sim.run_traced(sc, &mut sim.workspace(), &mut tc);
+        traces.push((tc, tp));
+    }
+    let meta = super::mat::Meta {
+        dampers: damper_names(sim)
+            .into_iter()
+            .zip(&sim.sites)
+            .map(|(n, s)| (n, s.x, s.y, s.stiffness))
+            .collect(),
+        mounts: cfg
+            .plant
+            .mounts
+            .iter()
+            .map(|m| {
+                (
+                    m.name.clone(),
+                    m.position_m[0],
+                    m.position_m[1],
+                    m.stiffness_n_per_m,
+                    m.damping_n_s_per_m,
+                )
+            })
+            .collect(),
+        integration_step_s: cfg.simulation.dt_s,
+        control_period_s: mrtune::sim::sensing::ControlClock::new(&cfg.simulation).period(),
+    };
+    super::mat::write(path, name, &meta, reports, &traces)
+        .map_err(|e| io(e.context(format!("writing {}", path.display()))))?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+/// `--plot FILE`: the signals of each scenario against the passive mount and both constant
+/// currents, one PNG per scenario.
+fn write_plots(
+    p: &Path,
+    force: bool,
+    cfg: &RigConfig,
+    sim: &Simulator,
+    scenarios: &[Scenario],
+) -> Result<(), Failure> {
+    let name = cfg.controller.name();
+    let many = scenarios.len() > 1;
+    for sc in scenarios {
+        let path = if many {
+            let stem = p
+                .file_stem()
+                .map_or("plot".into(), |s| s.to_string_lossy().into_owned());
+            p.with_file_name(format!("{stem}_{}Hz.png", sc.frequency_hz))
+        } else {
+            p.to_path_buf()
+        };
+        ensure_new(&path, force)?;
+        let base = |c: &ControllerConfig| {
+            let b = sim.with_outer(c.outer(sim.i_max));
+            let mut t = MemoryTrace::default();
+            let _ = b.run_traced(sc, &mut b.workspace(), &mut t);
+            t
+        };
+        let tp = base(&ControllerConfig::Passive);
+        let t_off = base(&ControllerConfig::PassiveOff);
+        let t_on = base(&ControllerConfig::PassiveOn);
+        let mut tc = MemoryTrace::default();
+        let _ = sim.run_traced(sc, &mut sim.workspace(), &mut tc);
+        let full = format!("dampers at {} A", cfg.damper.i_max_a);
+        super::plots::signals(
+            &path,
+            &format!(
+                "{} at {} Hz{}",
+                name,
+                sc.frequency_hz,
+                cfg.excitation.run_up.map_or(String::new(), |r| format!(
+                    ", run-up from {} Hz over {} s",
+                    r.from_hz, r.ramp_s
+                ))
+            ),
+            &[
+                ("passive mount", RGBColor(150, 150, 150), &tp),
+                ("dampers at 0 A", RGBColor(230, 140, 0), &t_off),
+                (&full, RGBColor(200, 30, 30), &t_on),
+            ],
+            &tc,
+        )
+        .map_err(|e| io(e.context(format!("writing {}", path.display()))))?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
 }
 
 fn print_table(reports: &[ScenarioReport]) {

@@ -54,16 +54,15 @@ pub fn run(a: Args) -> CliResult {
     let resolved: toml::Value = toml::from_str(&read_text(&dir.join(RESOLVED))?)
         .with_context(|| format!("invalid {}", dir.join(RESOLVED).display()))
         .map_err(input)?;
-    let max_gen = resolved
-        .get("ga")
-        .and_then(|g| g.get("termination"))
-        .and_then(|t| t.get("max_generations"))
-        .and_then(|v| v.as_integer());
-    let max_evals = resolved
-        .get("ga")
-        .and_then(|g| g.get("termination"))
-        .and_then(|t| t.get("max_evaluations"))
-        .and_then(|v| v.as_integer());
+    let limit = |key: &str| {
+        resolved
+            .get("ga")
+            .and_then(|g| g.get("termination"))
+            .and_then(|t| t.get(key))
+            .cloned()
+    };
+    let max_gen = limit("max_generations").and_then(|v| v.as_integer());
+    let max_evals = limit("max_evaluations").and_then(|v| v.as_integer());
     let history = std::fs::read_to_string(dir.join(HISTORY)).unwrap_or_default();
     let last: Option<Vec<String>> = history
         .lines()
@@ -100,7 +99,33 @@ pub fn run(a: Args) -> CliResult {
         max_gen.map_or(String::new(), |m| format!(" of {m}")),
         max_evals.map_or(String::new(), |m| format!(" of {m}")),
     );
-    // the best individual logged so far (the polish's are not logged)
+    print_best_genes(dir, gen);
+    // ETA from the files' times: the rate so far against whichever budget ends first
+    let max_time =
+        limit("max_time_s").and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)));
+    if live.is_some() {
+        if let (Some(t0), Some(t1)) = (modified(&dir.join(RESOLVED)), modified(&dir.join(HISTORY)))
+        {
+            if let Ok(spent) = t1.duration_since(t0) {
+                let spent = spent.as_secs_f64();
+                if let Some((left, basis)) =
+                    eta(spent, gen + 1, evals, max_gen, max_evals, max_time)
+                {
+                    println!(
+                        "ETA about {} ({basis}; history.csv lags by up to `checkpoint_every` generations)",
+                        humantime::format_duration(std::time::Duration::from_secs(left.round() as u64)),
+                    );
+                }
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The best feasible individual logged up to generation `gen` (one consistent snapshot:
+/// the log runs ahead of history.csv, which is written with the checkpoints).
+fn print_best_genes(dir: &Path, gen: u64) {
+    // the polish's individuals are not logged
     let mut best_line: Option<serde_json::Value> = None;
     if let Ok(text) = std::fs::read_to_string(dir.join(EVALUATIONS)) {
         for l in text.lines() {
@@ -141,29 +166,6 @@ pub fn run(a: Args) -> CliResult {
             );
         }
     }
-    // ETA from the files' times: the rate so far against whichever budget ends first
-    let max_time = resolved
-        .get("ga")
-        .and_then(|g| g.get("termination"))
-        .and_then(|t| t.get("max_time_s"))
-        .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)));
-    if live.is_some() {
-        if let (Some(t0), Some(t1)) = (modified(&dir.join(RESOLVED)), modified(&dir.join(HISTORY)))
-        {
-            if let Ok(spent) = t1.duration_since(t0) {
-                let spent = spent.as_secs_f64();
-                if let Some((left, basis)) =
-                    eta(spent, gen + 1, evals, max_gen, max_evals, max_time)
-                {
-                    println!(
-                        "ETA about {} ({basis}; history.csv lags by up to `checkpoint_every` generations)",
-                        humantime::format_duration(std::time::Duration::from_secs(left.round() as u64)),
-                    );
-                }
-            }
-        }
-    }
-    Ok(ExitCode::SUCCESS)
 }
 
 /// Seconds left and how they were found, from the time `spent` on `gens` generations and
