@@ -15,7 +15,6 @@ mod ranks {
     use std::process::{Command, Stdio};
 
     use super::stderr;
-    use crate::common::run;
 
     fn mpirun(ranks: usize, args: &[&str]) -> Command {
         let mut c = Command::new("mpirun");
@@ -51,7 +50,7 @@ mod ranks {
     }
 
     fn tune_one(cfg: &Path, out: &Path) -> std::process::Output {
-        super::common::tune_with(&cfg, &out, &["--threads", "2"])
+        crate::common::tune_with(cfg, out, &["--threads", "2"])
     }
 
     fn same_results(a: &Path, b: &Path, what: &str) {
@@ -79,7 +78,7 @@ mod ranks {
             let cfg = quick(tmp.path(), &format!("{name}.toml"), extra);
             let one = tmp.path().join(format!("{name}-single"));
             let o = tune_one(&cfg, &one);
-            super::common::assert_ok(&o);
+            crate::common::assert_ok(&o);
             for ranks in [1, 2, 3] {
                 let out = tmp.path().join(format!("{name}-{ranks}"));
                 let o = tune_mpi(ranks, &cfg, &out);
@@ -121,10 +120,10 @@ mod ranks {
         let one = tmp.path().join("single");
         assert!(tune_one(&cfg, &one).status.success());
         let out = tmp.path().join("two");
-        let o = mpirun(2, &super::common::tune_args(&cfg, &out))
+        let o = mpirun(2, &crate::common::tune_args(&cfg, &out))
             .output()
             .unwrap();
-        super::common::assert_ok(&o);
+        crate::common::assert_ok(&o);
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         let share = (cores / 2).max(1);
         let said = stderr(&o);
@@ -146,10 +145,10 @@ mod ranks {
         let cfg = crate::common::worker_config(tmp.path(), "ext.toml", &[], 6, 30.0);
         let one = tmp.path().join("single");
         let o = tune_one(&cfg, &one);
-        super::common::assert_ok(&o);
+        crate::common::assert_ok(&o);
         let out = tmp.path().join("three");
         let o = tune_mpi(3, &cfg, &out);
-        super::common::assert_ok(&o);
+        crate::common::assert_ok(&o);
         same_results(&one, &out, "external objective, 3 ranks");
     }
 
@@ -219,7 +218,7 @@ mod ranks {
         let cfg = long(tmp.path());
         let full = tmp.path().join("full");
         let o = tune_one(&cfg, &full);
-        super::common::assert_ok(&o);
+        crate::common::assert_ok(&o);
 
         let cut = tmp.path().join("cut");
         let mut job = started(3, &cfg, &cut);
@@ -239,7 +238,7 @@ mod ranks {
         )
         .output()
         .unwrap();
-        super::common::assert_ok(&o);
+        crate::common::assert_ok(&o);
         same_results(&full, &cut, "killed under 3 ranks, resumed under 2");
     }
 
@@ -257,8 +256,8 @@ mod ranks {
         assert!(dir.join("checkpoint.bin").exists() && dir.join("summary.md").exists());
         let run_info = std::fs::read_to_string(dir.join("run.json")).unwrap();
         assert!(run_info.contains("interrupted"), "{run_info}");
-        let o = super::common::resume(&dir, &[]);
-        super::common::assert_ok(&o);
+        let o = crate::common::resume(&dir, &[]);
+        crate::common::assert_ok(&o);
         same_results(&full, &dir, "SIGTERM under 2 ranks, resumed in one process");
     }
 }
