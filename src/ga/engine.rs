@@ -1,6 +1,6 @@
 //! The executor: one run's state, the evaluation cache, ask/tell, the generation's statistics,
 //! termination and the driving loop with its observers. It knows the algorithms only through
-//! the one dispatch in [`breed`](super::breed) (each algorithm breeds from a read-only
+//! the one dispatch in `breed.rs` (each algorithm breeds from a read-only
 //! [`Generation`]); the local phase, restarts and islands are compositions on top of it.
 //!
 //! Determinism: every random draw comes from a ChaCha8 stream keyed by

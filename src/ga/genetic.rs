@@ -6,7 +6,7 @@
 //! strategies – A comprehensive introduction", Natural Computing 1 (2002) 3–52): every
 //! individual carries its own step size; a child inherits the geometric mean of its parents'
 //! steps times exp(τ·N(0, 1)), τ = 1/√n, and selection keeps the steps that produced good
-//! children. The steps live in [`AlgoState::Ga`], so a checkpoint resumes them exactly.
+//! children. The steps live in [`AlgoState::Ga`](super::state::AlgoState::Ga), so a checkpoint resumes them exactly.
 
 use rand::Rng;
 use rand_distr::StandardNormal;

@@ -55,7 +55,7 @@ pub struct GenerationStats {
     /// Whether this generation's offspring were partly re-seeded after a stall.
     pub reseeded: bool,
     /// NSGA-II: hypervolume of the feasible non-dominated set so far (parents and this
-    /// generation) against [`Problem::reference_point`]; NaN for other algorithms.
+    /// generation) against [`Problem::reference_point`](super::core::Problem::reference_point); NaN for other algorithms.
     #[serde(default = "nan")]
     pub hypervolume: f64,
 }
