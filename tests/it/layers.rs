@@ -148,7 +148,12 @@ fn ga_imports(file: &str) -> (BTreeSet<String>, bool) {
 #[test]
 fn inside_ga_the_algorithms_see_only_the_core() {
     let core: BTreeSet<&str> = ["core", "genes", "operators", "bound_penalty"].into();
-    for f in &core {
+    let algorithms = ["cmaes", "shade", "nsga2", "genetic"];
+    let rooms = core
+        .iter()
+        .map(|f| (*f, "core"))
+        .chain(algorithms.map(|f| (f, "an algorithm")));
+    for (f, layer) in rooms {
         let (names, engine) = ga_imports(f);
         let outside: Vec<_> = names
             .iter()
@@ -156,23 +161,11 @@ fn inside_ga_the_algorithms_see_only_the_core() {
             .collect();
         assert!(
             outside.is_empty(),
-            "src/ga/{f}.rs (core) imports {outside:?}"
-        );
-        assert!(!engine, "src/ga/{f}.rs (core) names Engine");
-    }
-    for f in ["cmaes", "shade", "nsga2", "genetic"] {
-        let (names, engine) = ga_imports(f);
-        let outside: Vec<_> = names
-            .iter()
-            .filter(|n| !core.contains(n.as_str()))
-            .collect();
-        assert!(
-            outside.is_empty(),
-            "src/ga/{f}.rs (an algorithm) imports {outside:?}: algorithms see only the core"
+            "src/ga/{f}.rs ({layer}) imports {outside:?}: it may see only the core"
         );
         assert!(
             !engine,
-            "src/ga/{f}.rs (an algorithm) names the executor's Engine"
+            "src/ga/{f}.rs ({layer}) names the executor's Engine"
         );
     }
 }
