@@ -236,6 +236,51 @@ pub fn params(f: Family, base: &ControllerConfig) -> Vec<ParamDef> {
     v
 }
 
+/// The base controller's tables have the shape the family's genes map onto: 4 schedule
+/// breakpoints, or 5 membership functions per input and 5 × 5 rules.
+fn check_tunable_shape(base: &ControllerConfig) -> Result<(), ConfigError> {
+    if let ControllerConfig::Scheduled(c) = base {
+        if c.breakpoints.len() != SCHEDULE_GENES {
+            return Err(ConfigError::range(
+                "base.breakpoints",
+                format!("{} breakpoints", c.breakpoints.len()),
+                format!("tuning the scheduled controller needs {SCHEDULE_GENES} breakpoints"),
+            ));
+        }
+    }
+    if let ControllerConfig::FuzzyPid(z) = base {
+        for (name, bp) in [
+            ("accel_breakpoints", &z.accel_breakpoints),
+            ("vel_breakpoints", &z.vel_breakpoints),
+        ] {
+            if bp.len() != 5 {
+                return Err(ConfigError::range(
+                    format!("base.{name}"),
+                    format!("{} sets", bp.len()),
+                    "tuning the fuzzy PID needs 5 membership functions per input",
+                ));
+            }
+        }
+        for (name, r) in [("kp_rules", &z.kp_rules), ("ki_rules", &z.ki_rules)] {
+            if r.len() != 5 || r.iter().any(|row| row.len() != 5) {
+                return Err(ConfigError::range(
+                    format!("base.{name}"),
+                    format!(
+                        "{} rows of {}",
+                        r.len(),
+                        r.iter()
+                            .map(|row| row.len().to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                    "tuning the fuzzy PID needs a 5 × 5 rule table",
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Genes ↔ (controller, force-loop gains).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Codec {
@@ -311,45 +356,7 @@ impl Codec {
                 ControllerConfig::Scheduled(ScheduledConfig::speed_default())
             }
         };
-        if let ControllerConfig::Scheduled(c) = &base {
-            if c.breakpoints.len() != SCHEDULE_GENES {
-                return Err(ConfigError::range(
-                    "base.breakpoints",
-                    format!("{} breakpoints", c.breakpoints.len()),
-                    format!("tuning the scheduled controller needs {SCHEDULE_GENES} breakpoints"),
-                ));
-            }
-        }
-        if let ControllerConfig::FuzzyPid(z) = &base {
-            for (name, bp) in [
-                ("accel_breakpoints", &z.accel_breakpoints),
-                ("vel_breakpoints", &z.vel_breakpoints),
-            ] {
-                if bp.len() != 5 {
-                    return Err(ConfigError::range(
-                        format!("base.{name}"),
-                        format!("{} sets", bp.len()),
-                        "tuning the fuzzy PID needs 5 membership functions per input",
-                    ));
-                }
-            }
-            for (name, r) in [("kp_rules", &z.kp_rules), ("ki_rules", &z.ki_rules)] {
-                if r.len() != 5 || r.iter().any(|row| row.len() != 5) {
-                    return Err(ConfigError::range(
-                        format!("base.{name}"),
-                        format!(
-                            "{} rows of {}",
-                            r.len(),
-                            r.iter()
-                                .map(|row| row.len().to_string())
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        ),
-                        "tuning the fuzzy PID needs a 5 × 5 rule table",
-                    ));
-                }
-            }
-        }
+        check_tunable_shape(&base)?;
         let defs = params(family, &base);
         for k in specs.keys() {
             if !defs.iter().any(|d| d.name == k) {
