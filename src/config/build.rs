@@ -37,7 +37,6 @@ impl From<&RigConfig> for Simulator {
                 i_max,
             },
             coil_rate: cfg.damper.coil_lag_per_s,
-            i_max,
             sim: cfg.simulation,
             frequencies: cfg.excitation.frequencies(),
             run_up: cfg.excitation.run_up.map(|r| (r.from_hz, r.ramp_s)),

@@ -33,28 +33,25 @@ impl Engine {
                 return self.breed_ga();
             }
             Algorithm::Cmaes(c) => {
-                let prev = if let AlgoState::Cmaes(s) = algo {
-                    Some(s)
-                } else {
-                    None
+                let prev = match algo {
+                    AlgoState::Cmaes(s) => Some(s),
+                    _ => None,
                 };
                 let (s, u) = cmaes::breed(&c, prev, &self.view());
                 (AlgoState::Cmaes(s), u)
             }
             Algorithm::Shade(c) => {
-                let prev = if let AlgoState::Shade(s) = algo {
-                    Some(s)
-                } else {
-                    None
+                let prev = match algo {
+                    AlgoState::Shade(s) => Some(s),
+                    _ => None,
                 };
                 let (s, u) = shade::breed(&c, prev, &self.view());
                 (AlgoState::Shade(s), u)
             }
             Algorithm::Nsga2(_) => {
-                let prev = if let AlgoState::Nsga2(s) = algo {
-                    Some(s)
-                } else {
-                    None
+                let prev = match algo {
+                    AlgoState::Nsga2(s) => Some(s),
+                    _ => None,
                 };
                 let ops = (self.config.crossover, self.config.mutation);
                 let (s, u) = nsga2::breed(prev, &self.view(), ops);

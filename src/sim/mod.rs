@@ -164,8 +164,6 @@ pub struct Parts {
     pub force_pi: ForcePi,
     /// Coil lag rate η [1/s] (0 = none).
     pub coil_rate: f64,
-    /// Most coil current \[A\].
-    pub i_max: f64,
     pub sim: SimulationConfig,
     /// The scenarios' excitation frequencies \[Hz\], in order.
     pub frequencies: Vec<f64>,
@@ -322,9 +320,10 @@ impl Simulator {
             run_up,
             sensors,
             slew,
-            i_max,
             replace_passive_damping,
         } = parts;
+        // the coil's range is the force loop's clamp
+        let i_max = force_pi.i_max;
         let sites = match layout {
             Layout::PerMount => plant
                 .mounts
@@ -422,14 +421,14 @@ impl Simulator {
     }
 
     /// True when the dampers' forces come from the structure-of-arrays polynomial bank.
-    #[doc(hidden)]
-    pub fn uses_bank(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn uses_bank(&self) -> bool {
         self.bank_eligible
     }
 
     /// The same simulator on the generic per-damper path (for the bank's bit-for-bit test).
-    #[doc(hidden)]
-    pub fn without_bank(&self) -> Self {
+    #[cfg(test)]
+    pub(crate) fn without_bank(&self) -> Self {
         let mut s = self.clone();
         s.bank_eligible = false;
         s
