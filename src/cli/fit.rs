@@ -1,13 +1,13 @@
-//! `mrtune characterize` (virtual test rig → dataset) and `mrtune fit` (dataset → damper model
-//! file, fit report, loop plots).
+//! `mrtune fit`: a dataset → a damper model file, the fit report and the loop plots. The
+//! command line and the plan it resolves to are in `fit_args`.
 
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::{anyhow, Context};
-use clap::ValueEnum;
 
+use super::fit_args::{plan_of, FitArgs, Method};
 use super::fit_plots::{fit_plots, Part};
 use super::util::{read_text, write_atomic};
 use super::{input, io, CliResult, Failure};
@@ -18,72 +18,10 @@ use mrtune::fit::data::{
 use mrtune::fit::models::{
     fit_hard_point, fit_polynomial_ga, fit_polynomial_joint, fit_polynomial_ls, report, FitReport,
 };
-use mrtune::fit::plan::{DataSource, FitPlan, ModelFit, Validation};
+use mrtune::fit::plan::{FitPlan, ModelFit};
 use mrtune::fit::predict::{filtered_currents, score_damper, Drive};
-use mrtune::fit::spencer::{self, BoucWenFit};
+use mrtune::fit::spencer;
 use mrtune::ga::{Control, Engine, GenerationStats, Observer, Timing};
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Model {
-    Polynomial,
-    HardPoint,
-    BoucWen,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Method {
-    Ls,
-    Ga,
-    Cmaes,
-}
-
-#[derive(clap::Args, Debug)]
-pub struct FitArgs {
-    /// Test data (CSV; see docs/formats.md: test-data CSV). Overrides the config's data.file.
-    data: Option<PathBuf>,
-    /// A fit config (TOML): the record, how to read it, validation and the models to fit.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Damper model to fit without a config: the thesis' sixth-order polynomial with
-    /// positive/negative acceleration branches, a hard-point (look-up) table, or Spencer's
-    /// modified Bouc–Wen with command filter and preload.
-    #[arg(long, value_enum)]
-    model: Option<Model>,
-    /// Fitting method (default: ls, except bouc-wen: cmaes).
-    #[arg(long, value_enum)]
-    method: Option<Method>,
-    /// Seed of a GA or CMA-ES fit.
-    #[arg(long)]
-    seed: Option<u64>,
-    /// Population of a GA fit (polynomial: per branch, default 80; Bouc–Wen: default 16).
-    #[arg(long)]
-    population: Option<usize>,
-    /// Generations of a GA fit (polynomial: per branch, default 400; Bouc–Wen: the budget is
-    /// population × generations evaluations, default 3000 evaluations).
-    #[arg(long)]
-    generations: Option<u64>,
-    /// Cut-off of the zero-phase low-pass used when velocity/acceleration must be derived [Hz].
-    #[arg(long)]
-    cutoff_hz: Option<f64>,
-    /// Command voltage per coil current [V/A], for a `command_v` column.
-    #[arg(long)]
-    volts_per_amp: Option<f64>,
-    /// The driver's range [A]: the damper's I_max; larger currents are clamped.
-    #[arg(long)]
-    i_max: Option<f64>,
-    /// Score the fitted damper on this record too (data the fit never sees).
-    #[arg(long, conflicts_with = "holdout")]
-    validate: Option<PathBuf>,
-    /// Hold out the last fraction of the record's samples for validation, in (0, 0.9].
-    #[arg(long)]
-    holdout: Option<f64>,
-    /// Output folder for damper.toml, fit_report.json and the plots.
-    #[arg(long)]
-    out: PathBuf,
-    /// Overwrite existing outputs.
-    #[arg(long)]
-    force: bool,
-}
 
 /// The fit's log: which fit, generation, evaluations, best RMS residual, speed and an ETA
 /// against the evaluation budget: every 20 generations, or every 2 s for a fit with an
@@ -141,158 +79,6 @@ impl Observer for Progress {
     fn on_finish(&mut self, _: &mrtune::ga::GaResult) {
         self.run += 1;
     }
-}
-
-/// The command line's numbers, checked under their own flags.
-fn check_flags(a: &FitArgs) -> Result<(), Failure> {
-    let pos = |flag: &str, v: Option<f64>| match v {
-        Some(x) if !(x.is_finite() && x > 0.0) => {
-            Err(input(anyhow!("{flag} {x}: must be finite and > 0")))
-        }
-        _ => Ok(()),
-    };
-    pos("--cutoff-hz", a.cutoff_hz)?;
-    pos("--volts-per-amp", a.volts_per_amp)?;
-    pos("--i-max", a.i_max)?;
-    if let Some(h) = a.holdout {
-        if !(h > 0.0 && h <= 0.9) {
-            return Err(input(anyhow!("--holdout {h}: must be in (0, 0.9]")));
-        }
-    }
-    if let Some(p) = a.population {
-        if !(2..=10_000).contains(&p) {
-            return Err(input(anyhow!("--population {p}: must be in [2, 10000]")));
-        }
-    }
-    if let Some(g) = a.generations {
-        if !(1..=1_000_000).contains(&g) {
-            return Err(input(anyhow!("--generations {g}: must be in [1, 1000000]")));
-        }
-    }
-    Ok(())
-}
-
-/// The plan from a config file, with the command line's overrides; or from the command line.
-fn plan_of(a: &FitArgs) -> Result<(FitPlan, PathBuf, Option<PathBuf>), Failure> {
-    check_flags(a)?;
-    let (mut plan, base) = match &a.config {
-        Some(p) => {
-            let plan = FitPlan::from_toml(&read_text(p)?)
-                .with_context(|| format!("invalid fit config {}", p.display()))
-                .map_err(input)?;
-            let base = p.parent().map(Path::to_path_buf).unwrap_or_default();
-            (plan, base)
-        }
-        None => {
-            let Some(d) = &a.data else {
-                return Err(input(anyhow!(
-                    "give a data file (mrtune fit DATA.csv --out DIR) or --config FILE"
-                )));
-            };
-            let model = a.model.unwrap_or(Model::Polynomial);
-            let method = a.method.unwrap_or(if model == Model::BoucWen {
-                Method::Cmaes
-            } else {
-                Method::Ls
-            });
-            let model = match (model, method) {
-                (Model::HardPoint, Method::Ls) => ModelFit::HardPoint {
-                    coil_lag_per_s: 0.0,
-                },
-                (Model::HardPoint, _) => {
-                    return Err(input(anyhow!(
-                        "--model hard-point is fitted by --method ls only"
-                    )))
-                }
-                (Model::Polynomial, Method::Cmaes) => {
-                    return Err(input(anyhow!(
-                        "--model polynomial is fitted by --method ls or ga"
-                    )))
-                }
-                (Model::Polynomial, _) => ModelFit::Polynomial {
-                    coil_lag_per_s: 0.0,
-                },
-                (Model::BoucWen, Method::Ls) => {
-                    return Err(input(anyhow!(
-                        "--model bouc-wen is nonlinear in its parameters: use --method cmaes or ga"
-                    )))
-                }
-                (Model::BoucWen, m) => {
-                    let mut b = BoucWenFit::default();
-                    if m == Method::Ga {
-                        b.algorithm = mrtune::ga::Algorithm::Ga;
-                        b.population = 40;
-                        b.max_evaluations = 40 * 60;
-                    }
-                    ModelFit::BoucWen(b)
-                }
-            };
-            let plan = FitPlan {
-                data: DataSource {
-                    file: d.display().to_string(),
-                    volts_per_amp: 1.0,
-                    i_max_a: None,
-                    cutoff_hz: 50.0,
-                },
-                validation: Default::default(),
-                model,
-                compare: Vec::new(),
-            };
-            (plan, PathBuf::new())
-        }
-    };
-    let data = match &a.data {
-        Some(d) => d.clone(),
-        None => base.join(&plan.data.file),
-    };
-    if let Some(v) = a.cutoff_hz {
-        plan.data.cutoff_hz = v;
-    }
-    if let Some(v) = a.volts_per_amp {
-        plan.data.volts_per_amp = v;
-    }
-    if a.i_max.is_some() {
-        plan.data.i_max_a = a.i_max;
-    }
-    if let Some(h) = a.holdout {
-        plan.validation = Validation {
-            file: None,
-            holdout: Some(h),
-        };
-    }
-    let validate = match (&a.validate, &plan.validation.file) {
-        (Some(v), _) => {
-            plan.validation.holdout = None;
-            Some(v.clone())
-        }
-        (None, Some(f)) => Some(base.join(f)),
-        (None, None) => None,
-    };
-    for m in plan.compare.iter_mut() {
-        if let ModelFit::BoucWen(b) = m {
-            b.volts_per_amp = plan.data.volts_per_amp;
-        }
-    }
-    if let ModelFit::BoucWen(b) = &mut plan.model {
-        if let Some(s) = a.seed {
-            b.seed = s;
-        }
-        if let Some(p) = a.population {
-            b.population = p;
-        }
-        if let Some(g) = a.generations {
-            b.max_evaluations = b.population as u64 * g;
-        }
-        b.volts_per_amp = plan.data.volts_per_amp;
-    }
-    let what = a
-        .config
-        .as_deref()
-        .map_or("command line".to_string(), |p| p.display().to_string());
-    plan.validate()
-        .with_context(|| format!("invalid fit settings ({what})"))
-        .map_err(input)?;
-    Ok((plan, data, validate))
 }
 
 fn read_record(path: &Path, opt: &ReadOptions) -> Result<Dataset, Failure> {
@@ -355,33 +141,14 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         .i_max_a
         .unwrap_or_else(|| all.iter().map(|x| x.current).fold(0.0, f64::max))
         .max(1e-3);
-    let started = std::time::Instant::now();
-    let (mut damper, name, method_name, seed, evals) =
-        fit_model(&plan.model, method, &a, est, i_max)?;
-    if ds.derived {
-        // what the fitted terms were identified with; `score` derives the same way
-        damper.test_machine.cutoff_hz = Some(plan.data.cutoff_hz);
-    }
-    let fit_time = started.elapsed().as_secs_f64();
-    damper.validate("").map_err(|e| {
-        input(anyhow!(
-            "the fitted model is not valid ({e}); check the data"
-        ))
-    })?;
-    let (mut rep, pred) = report(&damper, est, name, method_name)
-        .ok_or_else(|| input(anyhow!("the fitted model diverges on the data")))?;
-    if !(rep.fit.rms_error_n.is_finite() && rep.fit.r2.is_finite()) {
-        return Err(input(anyhow!(
-            "{}: the fit has RMS error {} N and R² {}: the forces are out of the range a damper model can represent (largest |force| {:e} N); nothing written",
-            data_path.display(),
-            rep.fit.rms_error_n,
-            rep.fit.r2,
-            est.iter().map(|x| x.force.abs()).fold(0.0, f64::max)
-        )));
-    }
-    rep.derived_kinematics = ds.derived;
-    rep.seed = seed;
-    rep.evaluations = evals;
+    let Fit {
+        damper,
+        mut rep,
+        pred,
+        name,
+        method_name,
+        fit_time,
+    } = fit_checked(&plan, method, &a, (&data_path, ds.derived), est, i_max)?;
     let val_pred = if val.is_empty() {
         None
     } else {
@@ -436,6 +203,65 @@ pub fn fit_cmd(a: FitArgs) -> CliResult {
         a.out.display()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// A fitted damper with its report on the estimation samples.
+struct Fit {
+    damper: DamperConfig,
+    rep: FitReport,
+    /// The model's force at each estimation sample.
+    pred: Vec<f64>,
+    name: &'static str,
+    method_name: &'static str,
+    fit_time: f64,
+}
+
+/// Fits the plan's model to `est` and checks the result: a valid damper that does not diverge
+/// on the data and fits it with finite error. `record` is the data file and whether its
+/// kinematics were derived.
+fn fit_checked(
+    plan: &FitPlan,
+    method: Option<Method>,
+    a: &FitArgs,
+    (data_path, derived): (&Path, bool),
+    est: &[Sample],
+    i_max: f64,
+) -> Result<Fit, Failure> {
+    let started = std::time::Instant::now();
+    let (mut damper, name, method_name, seed, evals) =
+        fit_model(&plan.model, method, a, est, i_max)?;
+    if derived {
+        // what the fitted terms were identified with; `score` derives the same way
+        damper.test_machine.cutoff_hz = Some(plan.data.cutoff_hz);
+    }
+    let fit_time = started.elapsed().as_secs_f64();
+    damper.validate("").map_err(|e| {
+        input(anyhow!(
+            "the fitted model is not valid ({e}); check the data"
+        ))
+    })?;
+    let (mut rep, pred) = report(&damper, est, name, method_name)
+        .ok_or_else(|| input(anyhow!("the fitted model diverges on the data")))?;
+    if !(rep.fit.rms_error_n.is_finite() && rep.fit.r2.is_finite()) {
+        return Err(input(anyhow!(
+            "{}: the fit has RMS error {} N and R² {}: the forces are out of the range a damper model can represent (largest |force| {:e} N); nothing written",
+            data_path.display(),
+            rep.fit.rms_error_n,
+            rep.fit.r2,
+            est.iter().map(|x| x.force.abs()).fold(0.0, f64::max)
+        )));
+    }
+    rep.derived_kinematics = derived;
+    rep.seed = seed;
+    rep.evaluations = evals;
+    Ok(Fit {
+        damper,
+        rep,
+        pred,
+        name,
+        method_name,
+        fit_time,
+    })
 }
 
 /// One line on stderr about the record: its samples, how they are split, its current levels

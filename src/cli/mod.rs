@@ -16,6 +16,7 @@ mod eval;
 mod export;
 mod external;
 mod fit;
+mod fit_args;
 mod fit_plots;
 mod folder;
 mod html_report;
@@ -127,7 +128,7 @@ enum Command {
         allow_negative_numbers = true,
         after_long_help = "Examples:\n  mrtune fit --config configs/fit_sd1000.toml --out fit-sd1000\n  mrtune fit data/dataset.csv --model polynomial --method ls --out fit\n  mrtune fit data/dataset.csv --model bouc-wen --holdout 0.2 --out fit-bw"
     )]
-    Fit(fit::FitArgs),
+    Fit(fit_args::FitArgs),
     /// Score a damper file on a test record: RMS error, R², Spencer's E_t, E_x, E_v.
     #[command(
         allow_negative_numbers = true,

@@ -5,6 +5,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{anyhow, Context, Result};
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -262,122 +263,153 @@ where
         .filter(|(_, s)| s.failure.is_none() && s.objectives.len() == m)
         .map(|(n, s)| (n.as_str(), &s.objectives))
         .collect();
-    for (area, &(a, b)) in areas.iter().zip(&pairs) {
-        let all = front
-            .iter()
-            .map(|o| (o[a], o[b]))
-            .chain(base.iter().map(|(_, o)| (o[a], o[b])))
-            .filter(|p| p.0.is_finite() && p.1.is_finite());
-        let (mut x0, mut x1, mut y0, mut y1) = (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for (x, y) in all {
-            (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
-        }
-        if !x0.is_finite() {
-            continue;
-        }
-        let pad = |lo: f64, hi: f64| {
-            let d = (hi - lo).max(1e-6 * hi.abs().max(1.0));
-            (lo - 0.05 * d, hi + 0.05 * d)
-        };
-        let ((x0, x1), (y0, y1)) = (pad(x0, x1), pad(y0, y1));
-        let mut chart = ChartBuilder::on(area)
-            .caption(
-                if pairs.len() == 1 {
-                    format!(
-                        "Pareto front ({} members), knee ringed; hypervolume {:.4}",
-                        front.len(),
-                        set.hypervolume
-                    )
-                } else {
-                    format!("{} vs {}", set.terms[b], set.terms[a])
-                },
-                ("sans-serif", 18),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc(set.terms[a].as_str())
-            .y_desc(set.terms[b].as_str())
-            .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(err)?;
-        let blue = RGBColor(31, 119, 180);
-        chart
-            .draw_series(
-                front
-                    .iter()
-                    .map(|o| Circle::new((o[a], o[b]), 4, blue.filled())),
-            )
-            .map_err(err)?
-            .label("tuned front")
-            .legend(move |(x, y)| Circle::new((x, y), 4, blue.filled()));
-        let k = &front[set.knee];
-        chart
-            .draw_series(std::iter::once(Circle::new(
-                (k[a], k[b]),
-                9,
-                ShapeStyle::from(&BLACK).stroke_width(2),
-            )))
-            .map_err(err)?;
-        let constant: Vec<(f64, f64)> = base
-            .iter()
-            .filter(|(n, _)| n.starts_with("constant "))
-            .map(|(_, o)| (o[a], o[b]))
-            .collect();
-        let orange = RGBColor(255, 127, 14);
-        chart
-            .draw_series(LineSeries::new(constant.iter().copied(), orange))
-            .map_err(err)?
-            .label("constant current 0 … I_max")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], orange));
-        chart
-            .draw_series(
-                constant
-                    .iter()
-                    .map(|&p| TriangleMarker::new(p, 5, orange.filled())),
-            )
-            .map_err(err)?;
-        let red = RGBColor(214, 39, 40);
-        // baselines at the same point share one label
-        let mut marks: Vec<((f64, f64), Vec<&str>)> = Vec::new();
-        for (name, o) in base.iter().filter(|(n, _)| !n.starts_with("constant ")) {
-            let p = (o[a], o[b]);
-            match marks.iter_mut().find(|(q, _)| *q == p) {
-                Some((_, names)) => names.push(name),
-                None => marks.push((p, vec![name])),
-            }
-        }
-        for (p, names) in &marks {
-            chart
-                .draw_series(std::iter::once(Cross::new(*p, 6, red)))
-                .map_err(err)?;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    names.join(" = "),
-                    *p,
-                    ("sans-serif", 12).into_font(),
-                )))
-                .map_err(err)?;
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(err)?;
+    for (area, &pair) in areas.iter().zip(&pairs) {
+        draw_pair(area, set, &front, &base, pair, pairs.len() == 1)?;
     }
     root.present().map_err(err)
+}
+
+/// One panel of the Pareto plot: objective `b` against objective `a`, the tuned front with its
+/// knee ringed, the constant currents as a line, and every other baseline as a named cross.
+fn draw_pair<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    set: &ParetoSet,
+    front: &[&Vec<f64>],
+    base: &[(&str, &Vec<f64>)],
+    (a, b): (usize, usize),
+    single: bool,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let all = front
+        .iter()
+        .map(|o| (o[a], o[b]))
+        .chain(base.iter().map(|(_, o)| (o[a], o[b])))
+        .filter(|p| p.0.is_finite() && p.1.is_finite());
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for (x, y) in all {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    if !x0.is_finite() {
+        return Ok(());
+    }
+    let pad = |lo: f64, hi: f64| {
+        let d = (hi - lo).max(1e-6 * hi.abs().max(1.0));
+        (lo - 0.05 * d, hi + 0.05 * d)
+    };
+    let ((x0, x1), (y0, y1)) = (pad(x0, x1), pad(y0, y1));
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            if single {
+                format!(
+                    "Pareto front ({} members), knee ringed; hypervolume {:.4}",
+                    front.len(),
+                    set.hypervolume
+                )
+            } else {
+                format!("{} vs {}", set.terms[b], set.terms[a])
+            },
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(set.terms[a].as_str())
+        .y_desc(set.terms[b].as_str())
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    let blue = RGBColor(31, 119, 180);
+    chart
+        .draw_series(
+            front
+                .iter()
+                .map(|o| Circle::new((o[a], o[b]), 4, blue.filled())),
+        )
+        .map_err(err)?
+        .label("tuned front")
+        .legend(move |(x, y)| Circle::new((x, y), 4, blue.filled()));
+    let k = &front[set.knee];
+    chart
+        .draw_series(std::iter::once(Circle::new(
+            (k[a], k[b]),
+            9,
+            ShapeStyle::from(&BLACK).stroke_width(2),
+        )))
+        .map_err(err)?;
+    draw_baselines(&mut chart, base, (a, b))?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+/// The baselines on one Pareto panel: the constant currents as a line of triangles, every
+/// other baseline as a cross named beside it (baselines at one point share the name).
+fn draw_baselines<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    base: &[(&str, &Vec<f64>)],
+    (a, b): (usize, usize),
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let constant: Vec<(f64, f64)> = base
+        .iter()
+        .filter(|(n, _)| n.starts_with("constant "))
+        .map(|(_, o)| (o[a], o[b]))
+        .collect();
+    let orange = RGBColor(255, 127, 14);
+    chart
+        .draw_series(LineSeries::new(constant.iter().copied(), orange))
+        .map_err(err)?
+        .label("constant current 0 … I_max")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], orange));
+    chart
+        .draw_series(
+            constant
+                .iter()
+                .map(|&p| TriangleMarker::new(p, 5, orange.filled())),
+        )
+        .map_err(err)?;
+    let red = RGBColor(214, 39, 40);
+    // baselines at the same point share one label
+    let mut marks: Vec<((f64, f64), Vec<&str>)> = Vec::new();
+    for (name, o) in base.iter().filter(|(n, _)| !n.starts_with("constant ")) {
+        let p = (o[a], o[b]);
+        match marks.iter_mut().find(|(q, _)| *q == p) {
+            Some((_, names)) => names.push(name),
+            None => marks.push((p, vec![name])),
+        }
+    }
+    for (p, names) in &marks {
+        chart
+            .draw_series(std::iter::once(Cross::new(*p, 6, red)))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                names.join(" = "),
+                *p,
+                ("sans-serif", 12).into_font(),
+            )))
+            .map_err(err)?;
+    }
+    Ok(())
 }
 
 /// The front of a multi-objective run over an external objective (`pareto.json` with `kind:

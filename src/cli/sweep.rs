@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use anyhow::{anyhow, Context, Result};
 use clap::ValueEnum;
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -191,151 +192,160 @@ pub fn plot(path: &Path, s: &Sweep) -> Result<()> {
     super::plots::png(path, (1000, 900), |root| {
         root.fill(&WHITE).map_err(|e| err(&e))?;
         let (top, bottom) = root.split_vertically(450);
-        let f0 = s.frequencies_hz.first().copied().unwrap_or(1.0);
-        let f1 = s
-            .frequencies_hz
-            .last()
-            .copied()
-            .unwrap_or(f0 * 2.0)
-            .max(f0 * 1.01);
-        let fx = super::plots::log_ticks(f0, f1);
-        let colours = [
-            BLUE,
-            RED,
-            RGBColor(0, 140, 0),
-            MAGENTA,
-            RGBColor(200, 120, 0),
-            CYAN,
-            BLACK,
-        ];
-        for (area, title, pick) in [
-            (
-                &top,
-                "RMS acceleration / passive (mean of bounce, pitch and roll)",
-                0,
-            ),
-            (&bottom, "RMS transmitted force F_T / passive", 1),
+        for (area, panel) in [
+            (&top, SweepPanel::Acceleration),
+            (&bottom, SweepPanel::Force),
         ] {
-            // the panel's curve of one controller: the mean of the three DOF ratios, or F_T's
-            let curve = |c: &Curve| -> Vec<f64> {
-                if pick == 0 {
-                    c.accel_ratio
-                        .iter()
-                        .map(|a| (a[0] + a[1] + a[2]) / 3.0)
-                        .collect()
-                } else {
-                    c.force_ratio.clone()
-                }
-            };
-            let values: Vec<f64> = s
-                .curves
-                .iter()
-                .flat_map(curve)
-                .filter(|v| v.is_finite() && *v > 0.0)
-                .collect();
-            let lo = values.iter().copied().fold(1.0_f64, f64::min) * 0.8;
-            let hi = values.iter().copied().fold(1.0_f64, f64::max) * 1.25;
-            let ly = super::plots::log_ticks(lo, hi);
-            let mut chart = ChartBuilder::on(area)
-                .caption(title, ("sans-serif", 20))
-                .margin(12)
-                .x_label_area_size(40)
-                .y_label_area_size(60)
-                .build_cartesian_2d(
-                    (f0..f1)
-                        .log_scale()
-                        .with_key_points(fx.0.clone())
-                        .with_light_points(fx.1.clone()),
-                    (lo..hi)
-                        .log_scale()
-                        .with_key_points(ly.0)
-                        .with_light_points(ly.1),
-                )
-                .map_err(|e| err(&e))?;
-            chart
-                .configure_mesh()
-                .x_desc("excitation frequency [Hz]")
-                .y_desc("ratio to passive")
-                .x_label_formatter(&|x| super::plots::log_tick_text(*x))
-                .y_label_formatter(&|y| super::plots::log_tick_text(*y))
-                .bold_line_style(RGBColor(200, 200, 200))
-                .light_line_style(RGBColor(235, 235, 235))
-                .label_style(("sans-serif", 14))
-                .draw()
-                .map_err(|e| err(&e))?;
-            chart
-                .draw_series(LineSeries::new(vec![(f0, 1.0), (f1, 1.0)], BLACK.mix(0.4)))
-                .map_err(|e| err(&e))?
-                .label("passive mount")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
-            let xc = s.crossover_hz;
-            if xc > f0 && xc < f1 {
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        vec![(xc, lo), (xc, hi)],
-                        6,
-                        4,
-                        BLACK.stroke_width(1),
-                    ))
-                    .map_err(|e| err(&e))?
-                    .label(format!("√2·f_n = {xc:.1} Hz"))
-                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-            }
-            for (k, c) in s.curves.iter().enumerate() {
-                let col = colours[k % colours.len()];
-                let ys = curve(c);
-                // the dip, in numbers: the curve's least ratio and where it is
-                let dip = s
-                    .frequencies_hz
-                    .iter()
-                    .zip(&ys)
-                    .filter(|(_, y)| y.is_finite() && **y > 0.0)
-                    .min_by(|a, b| a.1.total_cmp(b.1))
-                    .map(|(f, y)| (*f, *y));
-                if let Some((f, y)) = dip {
-                    chart
-                        .draw_series(std::iter::once(Circle::new((f, y), 4, col.filled())))
-                        .map_err(|e| err(&e))?;
-                }
-                chart
-                    .draw_series(LineSeries::new(
-                        s.frequencies_hz
-                            .iter()
-                            .zip(ys)
-                            .filter(|(_, y)| y.is_finite() && *y > 0.0)
-                            .map(|(f, y)| (*f, y)),
-                        col.stroke_width(2),
-                    ))
-                    .map_err(|e| err(&e))?
-                    .label(match dip {
-                        Some((f, y)) => format!(
-                            "{}: least {} at {} Hz",
-                            c.name,
-                            super::plots::log_tick_text(y),
-                            super::plots::log_tick_text(f)
-                        ),
-                        None => c.name.clone(),
-                    })
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .position(if pick == 0 {
-                    SeriesLabelPosition::LowerRight
-                } else {
-                    SeriesLabelPosition::UpperLeft
-                })
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.85))
-                .label_font(("sans-serif", 14))
-                .draw()
-                .map_err(|e| err(&e))?;
+            draw_panel(area, s, panel).map_err(|e| err(&e))?;
         }
         root.present().map_err(|e| err(&e))?;
         Ok(())
     })
+}
+
+/// One panel of the sweep plot.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum SweepPanel {
+    /// The mean of the three DOFs' RMS acceleration ratios.
+    Acceleration,
+    /// The RMS transmitted-force ratio.
+    Force,
+}
+
+impl SweepPanel {
+    fn title(self) -> &'static str {
+        match self {
+            Self::Acceleration => "RMS acceleration / passive (mean of bounce, pitch and roll)",
+            Self::Force => "RMS transmitted force F_T / passive",
+        }
+    }
+
+    /// The panel's curve of one controller.
+    fn curve(self, c: &Curve) -> Vec<f64> {
+        match self {
+            Self::Acceleration => c
+                .accel_ratio
+                .iter()
+                .map(|a| (a[0] + a[1] + a[2]) / 3.0)
+                .collect(),
+            Self::Force => c.force_ratio.clone(),
+        }
+    }
+}
+
+/// The curves' colours, in order (then repeated).
+const COLOURS: [RGBColor; 7] = [
+    BLUE,
+    RED,
+    RGBColor(0, 140, 0),
+    MAGENTA,
+    RGBColor(200, 120, 0),
+    CYAN,
+    BLACK,
+];
+
+/// One panel: log-log axes with labelled decades, the passive line at 1, √2·f_n dashed, and
+/// every controller's curve with its dip (least ratio) ringed and named in the legend.
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    s: &Sweep,
+    panel: SweepPanel,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let f0 = s.frequencies_hz.first().copied().unwrap_or(1.0);
+    let f1 = s
+        .frequencies_hz
+        .last()
+        .copied()
+        .unwrap_or(f0 * 2.0)
+        .max(f0 * 1.01);
+    let fx = super::plots::log_ticks(f0, f1);
+    let values: Vec<f64> = s
+        .curves
+        .iter()
+        .flat_map(|c| panel.curve(c))
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
+    let lo = values.iter().copied().fold(1.0_f64, f64::min) * 0.8;
+    let hi = values.iter().copied().fold(1.0_f64, f64::max) * 1.25;
+    let ly = super::plots::log_ticks(lo, hi);
+    let mut chart = ChartBuilder::on(area)
+        .caption(panel.title(), ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(
+            (f0..f1)
+                .log_scale()
+                .with_key_points(fx.0)
+                .with_light_points(fx.1),
+            (lo..hi)
+                .log_scale()
+                .with_key_points(ly.0)
+                .with_light_points(ly.1),
+        )?;
+    chart
+        .configure_mesh()
+        .x_desc("excitation frequency [Hz]")
+        .y_desc("ratio to passive")
+        .x_label_formatter(&|x| super::plots::log_tick_text(*x))
+        .y_label_formatter(&|y| super::plots::log_tick_text(*y))
+        .bold_line_style(RGBColor(200, 200, 200))
+        .light_line_style(RGBColor(235, 235, 235))
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    chart
+        .draw_series(LineSeries::new(vec![(f0, 1.0), (f1, 1.0)], BLACK.mix(0.4)))?
+        .label("passive mount")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
+    let xc = s.crossover_hz;
+    if xc > f0 && xc < f1 {
+        chart
+            .draw_series(DashedLineSeries::new(
+                vec![(xc, lo), (xc, hi)],
+                6,
+                4,
+                BLACK.stroke_width(1),
+            ))?
+            .label(format!("√2·f_n = {xc:.1} Hz"))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    }
+    for (k, c) in s.curves.iter().enumerate() {
+        let col = COLOURS[k % COLOURS.len()];
+        let points: Vec<(f64, f64)> = s
+            .frequencies_hz
+            .iter()
+            .copied()
+            .zip(panel.curve(c))
+            .filter(|(_, y)| y.is_finite() && *y > 0.0)
+            .collect();
+        // the dip, in numbers: the curve's least ratio and where it is
+        let dip = points.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((f, y)) = dip {
+            chart.draw_series(std::iter::once(Circle::new((f, y), 4, col.filled())))?;
+        }
+        chart
+            .draw_series(LineSeries::new(points, col.stroke_width(2)))?
+            .label(match dip {
+                Some((f, y)) => format!(
+                    "{}: least {} at {} Hz",
+                    c.name,
+                    super::plots::log_tick_text(y),
+                    super::plots::log_tick_text(f)
+                ),
+                None => c.name.clone(),
+            })
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(match panel {
+            SweepPanel::Acceleration => SeriesLabelPosition::LowerRight,
+            SweepPanel::Force => SeriesLabelPosition::UpperLeft,
+        })
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.85))
+        .label_font(("sans-serif", 14))
+        .draw()
 }
 
 fn csv_text(s: &Sweep) -> String {

@@ -59,6 +59,33 @@ fn spread(simplex: &[Vertex]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// One polish: where it starts, its budget and its cancel flag.
+struct NelderMead<'a> {
+    /// The best genome, whose fixed genes every vertex keeps.
+    genes: &'a [f64],
+    /// The number of free genes (the simplex's dimension).
+    nf: usize,
+    /// The run's evaluation count when the polish began.
+    start: u64,
+    budget: u64,
+    cancel: Option<&'a AtomicBool>,
+}
+
+impl NelderMead<'_> {
+    fn spent(&self, e: &Engine) -> bool {
+        e.state.evaluations - self.start >= self.budget
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.is_some_and(|c| c.load(Ordering::SeqCst))
+    }
+
+    /// The genome of unit point `u`.
+    fn genome(&self, e: &Engine, u: &[f64]) -> Vec<f64> {
+        e.child(self.genes, u, &vec![true; self.nf])
+    }
+}
+
 impl Engine {
     /// The local CMA-ES phase's budget in evaluations (0 without one).
     pub fn local_budget(&self) -> u64 {
@@ -293,7 +320,6 @@ impl Engine {
         let Some(best) = self.state.best.clone() else {
             return true;
         };
-        let cancelled = || cancel.is_some_and(|c| c.load(Ordering::SeqCst));
         let saved = (
             self.state.evaluations,
             self.state.cache_hits,
@@ -309,86 +335,20 @@ impl Engine {
         observer.on_event(&Event::PolishStarted {
             evaluations: budget,
         });
-        let c = self.config.constraints;
-        let nf = self.free.len();
-        let start = self.state.evaluations;
-        let to_genome = |e: &Engine, u: &[f64]| e.child(&best.genes, u, &vec![true; nf]);
-        let u0 = self.units(&best.genes);
-        let mut simplex: Vec<Vertex> = vec![(u0.clone(), best.eval.clone())];
-        for j in 0..nf {
-            let mut u = u0.clone();
-            u[j] = if u[j] + step <= 1.0 {
-                u[j] + step
-            } else {
-                u[j] - step
-            };
-            if self.state.evaluations - start >= budget || cancelled() {
-                break;
-            }
-            let g = to_genome(self, &u);
-            let e = self.eval_one(problem, &g);
-            simplex.push((u, e));
-        }
-        let cmp = |a: &Vertex, b: &Vertex| vertex_order(&c, a, b);
-        while simplex.len() == nf + 1 && self.state.evaluations - start < budget && !cancelled() {
-            simplex.sort_by(cmp);
-            let worst = simplex[nf].clone();
-            let mut centroid = vec![0.0; nf];
-            for (u, _) in &simplex[..nf] {
-                for j in 0..nf {
-                    centroid[j] += u[j] / nf as f64;
-                }
-            }
-            let point = |t: f64| -> Vec<f64> {
-                (0..nf)
-                    .map(|j| (centroid[j] + t * (worst.0[j] - centroid[j])).clamp(0.0, 1.0))
-                    .collect()
-            };
-            let ur = point(-1.0);
-            let er = self.eval_one(problem, &to_genome(self, &ur));
-            if better(&c, &er, &simplex[0].1) {
-                let ue = point(-2.0);
-                if self.state.evaluations - start >= budget {
-                    simplex[nf] = (ur, er);
-                    break;
-                }
-                let ee = self.eval_one(problem, &to_genome(self, &ue));
-                simplex[nf] = if better(&c, &ee, &er) {
-                    (ue, ee)
-                } else {
-                    (ur, er)
-                };
-            } else if better(&c, &er, &simplex[nf - 1].1) {
-                simplex[nf] = (ur, er);
-            } else {
-                if self.state.evaluations - start >= budget {
-                    break;
-                }
-                let uc = point(0.5);
-                let ec = self.eval_one(problem, &to_genome(self, &uc));
-                if better(&c, &ec, &worst.1) {
-                    simplex[nf] = (uc, ec);
-                } else {
-                    // shrink towards the best
-                    let b0 = simplex[0].0.clone();
-                    for k in 1..=nf {
-                        if self.state.evaluations - start >= budget {
-                            break;
-                        }
-                        let u: Vec<f64> = (0..nf)
-                            .map(|j| b0[j] + 0.5 * (simplex[k].0[j] - b0[j]))
-                            .collect();
-                        let e = self.eval_one(problem, &to_genome(self, &u));
-                        simplex[k] = (u, e);
-                    }
-                }
-            }
-            // a collapsed simplex cannot improve further
-            if spread(&simplex) < 1e-12 {
+        let nm = NelderMead {
+            genes: &best.genes,
+            nf: self.free.len(),
+            start: self.state.evaluations,
+            budget,
+            cancel,
+        };
+        let mut simplex = self.nm_simplex(problem, &nm, &best.eval, step);
+        while simplex.len() == nm.nf + 1 && !nm.spent(self) && !nm.cancelled() {
+            if !self.nm_step(problem, &nm, &mut simplex) {
                 break;
             }
         }
-        if cancelled() {
+        if nm.cancelled() {
             (
                 self.state.evaluations,
                 self.state.cache_hits,
@@ -397,15 +357,110 @@ impl Engine {
             ) = saved;
             return false;
         }
-        simplex.sort_by(cmp);
+        let c = self.config.constraints;
+        simplex.sort_by(|a, b| vertex_order(&c, a, b));
         if let Some((u, e)) = simplex.into_iter().next() {
             if better(&c, &e, &best.eval) {
-                let g = to_genome(self, &u);
+                let g = nm.genome(self, &u);
                 self.adopt_polished(observer, best.eval.cost, Individual { genes: g, eval: e });
             }
         }
         self.state.polished = true;
         true
+    }
+
+    /// The polish's first simplex: the best, then one step along each free gene (inwards
+    /// at the upper bound), as far as the budget allows.
+    fn nm_simplex<P: Problem + ?Sized>(
+        &mut self,
+        problem: &P,
+        nm: &NelderMead,
+        best: &Evaluation,
+        step: f64,
+    ) -> Vec<Vertex> {
+        let u0 = self.units(nm.genes);
+        let mut simplex: Vec<Vertex> = vec![(u0.clone(), best.clone())];
+        for j in 0..nm.nf {
+            let mut u = u0.clone();
+            u[j] = if u[j] + step <= 1.0 {
+                u[j] + step
+            } else {
+                u[j] - step
+            };
+            if nm.spent(self) || nm.cancelled() {
+                break;
+            }
+            let e = self.eval_one(problem, &nm.genome(self, &u));
+            simplex.push((u, e));
+        }
+        simplex
+    }
+
+    /// One Nelder–Mead iteration (reflect, expand, contract or shrink, in unit coordinates
+    /// clamped to the box). Returns false when the polish ends here: the budget ran out
+    /// mid-step, or the simplex collapsed.
+    fn nm_step<P: Problem + ?Sized>(
+        &mut self,
+        problem: &P,
+        nm: &NelderMead,
+        simplex: &mut [Vertex],
+    ) -> bool {
+        let c = self.config.constraints;
+        let nf = nm.nf;
+        simplex.sort_by(|a, b| vertex_order(&c, a, b));
+        let worst = simplex[nf].clone();
+        let mut centroid = vec![0.0; nf];
+        for (u, _) in &simplex[..nf] {
+            for j in 0..nf {
+                centroid[j] += u[j] / nf as f64;
+            }
+        }
+        let point = |t: f64| -> Vec<f64> {
+            (0..nf)
+                .map(|j| (centroid[j] + t * (worst.0[j] - centroid[j])).clamp(0.0, 1.0))
+                .collect()
+        };
+        let ur = point(-1.0);
+        let er = self.eval_one(problem, &nm.genome(self, &ur));
+        if better(&c, &er, &simplex[0].1) {
+            let ue = point(-2.0);
+            if nm.spent(self) {
+                simplex[nf] = (ur, er);
+                return false;
+            }
+            let ee = self.eval_one(problem, &nm.genome(self, &ue));
+            simplex[nf] = if better(&c, &ee, &er) {
+                (ue, ee)
+            } else {
+                (ur, er)
+            };
+        } else if better(&c, &er, &simplex[nf - 1].1) {
+            simplex[nf] = (ur, er);
+        } else {
+            if nm.spent(self) {
+                return false;
+            }
+            let uc = point(0.5);
+            let ec = self.eval_one(problem, &nm.genome(self, &uc));
+            if better(&c, &ec, &worst.1) {
+                simplex[nf] = (uc, ec);
+            } else {
+                // shrink towards the best
+                let b0 = simplex[0].0.clone();
+                for k in 1..=nf {
+                    if nm.spent(self) {
+                        break;
+                    }
+                    let u: Vec<f64> = (0..nf)
+                        .map(|j| b0[j] + 0.5 * (simplex[k].0[j] - b0[j]))
+                        .collect();
+                    let e = self.eval_one(problem, &nm.genome(self, &u));
+                    simplex[k] = (u, e);
+                }
+            }
+        }
+        // a collapsed simplex cannot improve further
+        spread(simplex) >= 1e-12
     }
 
     /// The polish's better point becomes the run's best.

@@ -192,7 +192,6 @@ pub fn robustness(
     // searched once here, not again by each case's evaluator
     let mut objective = objective.clone();
     super::crossings::pin(&mut objective, rig)?;
-    let objective = &objective;
     let i_max = rig.damper.i_max_a;
     let levels: Vec<f64> = (0..cfg.constant_levels)
         .map(|k| i_max * k as f64 / (cfg.constant_levels - 1) as f64)
@@ -203,24 +202,76 @@ pub fn robustness(
             .iter()
             .map(|&c| (ControllerConfig::Constant { current_a: c }, *ft)),
     );
-    let mut rows = Vec::new();
-    let mut speeds = Vec::new();
-    let (lo, hi) = band(objective);
+    let mut cases = Cases {
+        rig,
+        objective: &objective,
+        candidates,
+        levels,
+        nominal: None,
+        report: RobustnessReport {
+            rows: Vec::new(),
+            speeds: Vec::new(),
+        },
+    };
 
     // per-speed cases: the dense sweep from rest, then a run-down to each of its speeds
+    let (lo, hi) = band(&objective);
     let from = cfg.run_down_from_hz.unwrap_or(hi);
     let sweep = log_grid(lo, hi, cfg.sweep_points);
-    let mut per_speed = |case: &str, o: ObjectiveConfig| -> Result<(), ObjectiveError> {
-        let s = score_all(rig, &o, &candidates)?;
+    let mut o = plain(&objective);
+    o.frequencies_hz = sweep.clone();
+    cases.per_speed("sweep", o)?;
+    let mut o = plain(&objective);
+    o.frequencies_hz = sweep.into_iter().filter(|&f| f < from).collect();
+    if !o.frequencies_hz.is_empty() {
+        o.run_up = Some(RunUpConfig {
+            from_hz: from,
+            ramp_s: cfg.run_down_ramp_s,
+        });
+        cases.per_speed("run-down", o)?;
+    }
+    // whole-objective cases: J against the best constant's J
+    cases.plant_variants(cfg.plant_scale)?;
+    cases.sensor_offsets(cfg)?;
+    Ok(cases.report)
+}
+
+/// The robustness cases of one controller, scored against the constant levels.
+struct Cases<'a> {
+    rig: &'a RigConfig,
+    objective: &'a ObjectiveConfig,
+    /// The controller first, then one constant current per level.
+    candidates: Vec<(ControllerConfig, ForceTrackingConfig)>,
+    levels: Vec<f64>,
+    /// The constants' J on the nominal objective (scored once, for the sensor cases).
+    nominal: Option<Vec<f64>>,
+    report: RobustnessReport,
+}
+
+impl Cases<'_> {
+    /// The best constant of `values` (indexed as the candidates, 0 the controller): its index
+    /// and value.
+    fn best_constant(values: impl Iterator<Item = f64>) -> (usize, f64) {
+        values
+            .enumerate()
+            .skip(1)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("at least two constant levels (validated)")
+    }
+
+    /// A per-speed case: J_s at each speed of `o` against the best constant there; the row
+    /// is the worst speed, and every speed goes into the report's `speeds`.
+    fn per_speed(&mut self, case: &str, o: ObjectiveConfig) -> Result<(), ObjectiveError> {
+        let s = score_all(self.rig, &o, &self.candidates)?;
         let mut worst: Option<RobustnessRow> = None;
         for (j, label) in s.labels.iter().enumerate() {
-            let (k, best) = (1..s.costs.len())
-                .map(|k| (k, s.costs[k][j]))
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .expect("at least two constant levels");
+            let (k, best) = Self::best_constant(s.costs.iter().map(|c| c[j]));
             let tuned = s.costs[0][j];
             let label = format!("{case} {label}");
-            speeds.push((label.clone(), tuned, best, levels[k - 1]));
+            let current = self.levels[k - 1];
+            self.report
+                .speeds
+                .push((label.clone(), tuned, best, current));
             let rel = tuned / best - 1.0;
             if worst.as_ref().is_none_or(|w| rel > w.rel || rel.is_nan()) {
                 worst = Some(RobustnessRow {
@@ -228,103 +279,95 @@ pub fn robustness(
                     worst_at: label,
                     tuned,
                     best_constant: best,
-                    best_constant_a: levels[k - 1],
+                    best_constant_a: current,
                     rel,
                 });
             }
         }
-        rows.extend(worst);
+        self.report.rows.extend(worst);
         Ok(())
-    };
-    let mut o = plain(objective);
-    o.frequencies_hz = sweep.clone();
-    per_speed("sweep", o)?;
-    let mut o = plain(objective);
-    o.frequencies_hz = sweep.into_iter().filter(|&f| f < from).collect();
-    if !o.frequencies_hz.is_empty() {
-        o.run_up = Some(RunUpConfig {
-            from_hz: from,
-            ramp_s: cfg.run_down_ramp_s,
-        });
-        per_speed("run-down", o)?;
     }
 
-    // whole-objective cases: J against the best constant's J. A constant current reads no
-    // sensor, so a sensor case scores the controller alone against the nominal constants.
-    let mut nominal: Option<Vec<f64>> = None;
-    let mut whole =
-        |case: String, o: ObjectiveConfig, sensors_only: bool| -> Result<(), ObjectiveError> {
-            let totals = if sensors_only {
-                if nominal.is_none() {
-                    let mut n = objective.clone();
-                    n.pareto = None;
-                    nominal = Some(score_all(rig, &n, &candidates)?.totals);
-                }
-                let mut t = score_all(rig, &o, &candidates[..1])?.totals;
-                t.extend_from_slice(&nominal.as_ref().expect("scored above")[1..]);
-                t
-            } else {
-                score_all(rig, &o, &candidates)?.totals
-            };
-            let (k, best) = (1..totals.len())
-                .map(|k| (k, totals[k]))
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .expect("at least two constant levels");
-            rows.push(RobustnessRow {
-                case,
-                worst_at: "J".into(),
-                tuned: totals[0],
-                best_constant: best,
-                best_constant_a: levels[k - 1],
-                rel: totals[0] / best - 1.0,
-            });
-            Ok(())
+    /// A whole-objective case: J on `o` against the best constant's J. A constant current
+    /// reads no sensor, so a sensor case (`sensors_only`) scores the controller alone against
+    /// the nominal constants.
+    fn whole(
+        &mut self,
+        case: String,
+        o: ObjectiveConfig,
+        sensors_only: bool,
+    ) -> Result<(), ObjectiveError> {
+        let totals = if sensors_only {
+            if self.nominal.is_none() {
+                let mut n = self.objective.clone();
+                n.pareto = None;
+                self.nominal = Some(score_all(self.rig, &n, &self.candidates)?.totals);
+            }
+            let mut t = score_all(self.rig, &o, &self.candidates[..1])?.totals;
+            t.extend_from_slice(&self.nominal.as_ref().expect("scored above")[1..]);
+            t
+        } else {
+            score_all(self.rig, &o, &self.candidates)?.totals
         };
-    let sc = cfg.plant_scale;
-    if sc > 0.0 {
-        for (what, sign) in [
-            ("mass", -1.0),
-            ("mass", 1.0),
-            ("damper", -1.0),
-            ("damper", 1.0),
-        ]
-        .into_iter()
-        .chain([("unbalance", -1.0), ("unbalance", 1.0)])
-        {
-            let k = 1.0 + sign * sc;
-            let mut v = Variant::nominal(&format!("{what}{:+}%", (sign * sc * 100.0).round()));
-            match what {
-                "mass" => v.mass_scale = k,
-                "damper" => v.damper_force_scale = k,
-                _ => v.unbalance_scale = k,
-            }
-            let mut o = objective.clone();
-            o.pareto = None;
-            o.variants = vec![v.clone()];
-            whole(v.name, o, false)?;
-        }
+        let (k, best) = Self::best_constant(totals.iter().copied());
+        self.report.rows.push(RobustnessRow {
+            case,
+            worst_at: "J".into(),
+            tuned: totals[0],
+            best_constant: best,
+            best_constant_a: self.levels[k - 1],
+            rel: totals[0] / best - 1.0,
+        });
+        Ok(())
     }
-    let base = objective.sensors.unwrap_or(rig.sensors);
-    for (what, off) in [
-        ("velocity", cfg.velocity_offset_m_s),
-        ("acceleration", cfg.acceleration_offset_m_s2),
-    ] {
-        if off == 0.0 {
-            continue;
+
+    /// Engine mass, damper force and unbalance, each ∓`sc`.
+    fn plant_variants(&mut self, sc: f64) -> Result<(), ObjectiveError> {
+        if sc <= 0.0 {
+            return Ok(());
         }
-        for sign in [1.0, -1.0] {
-            let mut s = base;
-            match what {
-                "velocity" => s.velocity.bias += sign * off,
-                _ => s.acceleration.bias += sign * off,
+        for what in ["mass", "damper", "unbalance"] {
+            for sign in [-1.0, 1.0] {
+                let k = 1.0 + sign * sc;
+                let mut v = Variant::nominal(&format!("{what}{:+}%", (sign * sc * 100.0).round()));
+                match what {
+                    "mass" => v.mass_scale = k,
+                    "damper" => v.damper_force_scale = k,
+                    _ => v.unbalance_scale = k,
+                }
+                let mut o = self.objective.clone();
+                o.pareto = None;
+                o.variants = vec![v.clone()];
+                self.whole(v.name, o, false)?;
             }
-            let mut o = objective.clone();
-            o.pareto = None;
-            o.sensors = Some(s);
-            whole(format!("{what} offset {:+e}", sign * off), o, true)?;
         }
+        Ok(())
     }
-    Ok(RobustnessReport { rows, speeds })
+
+    /// The velocity and acceleration sensor offsets, each ±.
+    fn sensor_offsets(&mut self, cfg: &RobustnessConfig) -> Result<(), ObjectiveError> {
+        let base = self.objective.sensors.unwrap_or(self.rig.sensors);
+        for (what, off) in [
+            ("velocity", cfg.velocity_offset_m_s),
+            ("acceleration", cfg.acceleration_offset_m_s2),
+        ] {
+            if off == 0.0 {
+                continue;
+            }
+            for sign in [1.0, -1.0] {
+                let mut s = base;
+                match what {
+                    "velocity" => s.velocity.bias += sign * off,
+                    _ => s.acceleration.bias += sign * off,
+                }
+                let mut o = self.objective.clone();
+                o.pareto = None;
+                o.sensors = Some(s);
+                self.whole(format!("{what} offset {:+e}", sign * off), o, true)?;
+            }
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@ use mrtune::config::{
 };
 use mrtune::control::ForcePi;
 use mrtune::objective::{Evaluator, ObjectiveConfig};
-use mrtune::sim::{DivergenceReason, Isa, LaneParams, MemoryTrace, RunResult, Simulator};
+use mrtune::sim::{DivergenceReason, Isa, LaneParams, MemoryTrace, RunResult, Scenario, Simulator};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -208,12 +208,18 @@ fn full_scenarios_agree_with_the_scalar_loop() {
                 p
             })
             .collect();
-        let got = sim.run_batch(&sc, &lanes);
-        for (p, r) in lanes.iter().zip(&got) {
-            let s = sim.with_lane(p);
-            let want = s.run(&sc, &mut s.workspace());
-            assert_eq!(format!("{r:?}"), format!("{want:?}"), "{family}");
-        }
+        assert_batch_is_scalar(&sim, &sc, &lanes, family);
+    }
+}
+
+/// `run_batch` of `lanes` gives, lane by lane, what the scalar loop gives each (its `Debug`
+/// text: metrics, or the divergence).
+fn assert_batch_is_scalar(sim: &Simulator, sc: &Scenario, lanes: &[LaneParams], what: &str) {
+    let got = sim.run_batch(sc, lanes);
+    for (p, r) in lanes.iter().zip(&got) {
+        let s = sim.with_lane(p);
+        let want = s.run(sc, &mut s.workspace());
+        assert_eq!(format!("{r:?}"), format!("{want:?}"), "{what}");
     }
 }
 
@@ -250,12 +256,7 @@ fn other_shapes_take_the_scalar_loop_with_the_same_results() {
         let lanes: Vec<LaneParams> = (0..5)
             .map(|_| random_lane(&mut rng, "pid", sim.i_max))
             .collect();
-        let got = sim.run_batch(&sc, &lanes);
-        for (p, r) in lanes.iter().zip(&got) {
-            let s = sim.with_lane(p);
-            let want = s.run(&sc, &mut s.workspace());
-            assert_eq!(format!("{r:?}"), format!("{want:?}"), "{name}");
-        }
+        assert_batch_is_scalar(&sim, &sc, &lanes, name);
     }
 }
 
@@ -327,9 +328,7 @@ impl mrtune::ga::Problem for OneAtATime<'_> {
 fn a_tuning_run_is_the_same_batched_or_one_at_a_time() {
     use mrtune::ga::{Engine, Problem};
     let dir = tempfile::tempdir().unwrap();
-    let cfg = super::tune::quick(dir.path(), "q.toml", |t| {
-        t.replace("plots = true", "plots = false")
-    });
+    let cfg = super::common::quick_no_plots(dir.path());
     let out = dir.path().join("out");
     let o = super::common::tune(&cfg, &out);
     assert!(o.status.success(), "{}", super::cli::stderr(&o));

@@ -49,15 +49,20 @@ fn simulate_trace_writes_csv_and_never_overwrites() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("t.csv");
     let ps = p.to_str().unwrap();
-    let o = run(&[
-        "simulate",
-        "--freq",
-        "10",
-        "--duration",
-        "1.2",
-        "--trace",
-        ps,
-    ]);
+    let simulate = |trace: &str, extra: &[&str]| {
+        let mut args = vec![
+            "simulate",
+            "--freq",
+            "10",
+            "--duration",
+            "1.2",
+            "--trace",
+            trace,
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    let o = simulate(ps, &[]);
     super::common::assert_ok(&o);
     let text = std::fs::read_to_string(&p).unwrap();
     let mut lines = text.lines();
@@ -75,31 +80,13 @@ fn simulate_trace_writes_csv_and_never_overwrites() {
         meta["columns"].as_array().unwrap().len(),
         header.split(',').count()
     );
-    let o = run(&[
-        "simulate",
-        "--freq",
-        "10",
-        "--duration",
-        "1.2",
-        "--trace",
-        ps,
-    ]);
+    let o = simulate(ps, &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("refusing to overwrite"));
     assert_eq!(std::fs::read_to_string(&p).unwrap(), text);
     // every 10th step: the same rows, a tenth of them
     let q = dir.path().join("t10.csv");
-    let o = run(&[
-        "simulate",
-        "--freq",
-        "10",
-        "--duration",
-        "1.2",
-        "--trace",
-        q.to_str().unwrap(),
-        "--trace-every",
-        "10",
-    ]);
+    let o = simulate(q.to_str().unwrap(), &["--trace-every", "10"]);
     super::common::assert_ok(&o);
     let every: Vec<String> = text.lines().skip(1).step_by(10).map(String::from).collect();
     let thin = std::fs::read_to_string(&q).unwrap();
@@ -199,26 +186,21 @@ fn damper_file_replaces_the_model() {
     let mut hp = mrtune::config::DamperConfig::default();
     hp.model = mrtune::config::DamperModelConfig::HardPoint(Default::default());
     let p = write(dir.path(), "hp.toml", &toml::to_string(&hp).unwrap());
-    let a = run(&[
-        "simulate",
-        "--format",
-        "json",
-        "--freq",
-        "5",
-        "--duration",
-        "1.5",
-    ]);
-    let b = run(&[
-        "simulate",
-        "--format",
-        "json",
-        "--freq",
-        "5",
-        "--duration",
-        "1.5",
-        "--damper",
-        p.to_str().unwrap(),
-    ]);
+    let simulate = |extra: &[&str]| {
+        let mut args = vec![
+            "simulate",
+            "--format",
+            "json",
+            "--freq",
+            "5",
+            "--duration",
+            "1.5",
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    let a = simulate(&[]);
+    let b = simulate(&["--damper", p.to_str().unwrap()]);
     super::common::assert_ok(&b);
     let va: serde_json::Value = serde_json::from_slice(&a.stdout).unwrap();
     let vb: serde_json::Value = serde_json::from_slice(&b.stdout).unwrap();

@@ -338,34 +338,8 @@ fn the_c_header_compiles_as_cxx() {
         "fuzzy_pid.json",
     ] {
         let h = dir.path().join("g.h");
-        let o = run(&[
-            "export",
-            golden_path(name).to_str().unwrap(),
-            "--format",
-            "c",
-            "--out",
-            h.to_str().unwrap(),
-            "--force",
-        ]);
-        super::common::assert_ok(&o);
-        let o = Command::new(&cxx)
-            .args([
-                "-std=c++17",
-                "-Wall",
-                "-Wextra",
-                "-Werror",
-                "-fsyntax-only",
-                "-x",
-                "c++",
-            ])
-            .arg(&h)
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "{name}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
+        export_golden(name, "c", &h);
+        super::common::assert_header_compiles(&cxx, "c++17", "c++", &h, name);
     }
 }
 
@@ -482,16 +456,7 @@ fn the_matlab_script_runs_in_octave() {
     for name in ["isolation_fuzzy_rules.json", "isolation_speed.json"] {
         let g = load(&golden_path(name));
         let m = dir.path().join("gains_export.m");
-        let o = run(&[
-            "export",
-            golden_path(name).to_str().unwrap(),
-            "--format",
-            "matlab",
-            "--out",
-            m.to_str().unwrap(),
-            "--force",
-        ]);
-        super::common::assert_ok(&o);
+        export_golden(name, "matlab", &m);
         let fields = g
             .parameters
             .iter()
@@ -750,4 +715,19 @@ fn the_report_renders_at_desktop_and_phone_widths() {
         "the screenshot shows something: {} bytes",
         png.len()
     );
+}
+
+/// `mrtune export results/golden/<name> --format <format> --out <out> --force`, which must
+/// succeed.
+fn export_golden(name: &str, format: &str, out: &Path) {
+    let o = run(&[
+        "export",
+        golden_path(name).to_str().unwrap(),
+        "--format",
+        format,
+        "--out",
+        out.to_str().unwrap(),
+        "--force",
+    ]);
+    super::common::assert_ok(&o);
 }

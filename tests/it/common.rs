@@ -27,12 +27,69 @@ pub fn root() -> PathBuf {
 
 /// configs/quick.toml with the objective path made absolute, optionally edited.
 pub fn quick(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/quick.toml")).unwrap();
-    let obj = root().join("objectives/thesis_rms_peak.toml");
-    let text = text.replace(
-        "\"../objectives/thesis_rms_peak.toml\"",
-        &format!("{:?}", obj.to_str().unwrap()),
+    shipped(dir, "quick.toml", name, edit)
+}
+
+/// `configs/quick.toml` as `dir/q.toml`, without plots.
+pub fn quick_no_plots(dir: &Path) -> PathBuf {
+    quick(dir, "q.toml", |t| {
+        t.replace("plots = true", "plots = false")
+    })
+}
+
+/// `configs/quick.toml` as `dir/<name>` with runs of 1.5 s (`shipped_short`), edited by `edit`.
+pub fn quick_short(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
+    shipped_short(dir, "quick.toml", name, edit)
+}
+
+/// [`shipped`] with the objective copied beside the config and its runs cut to 1.5 s (metric
+/// window (0.5, 1.5]): for the tests of a run's mechanics (kills, resumes, signals, ranks),
+/// where simulated time only costs.
+pub fn shipped_short(
+    dir: &Path,
+    config: &str,
+    name: &str,
+    edit: impl Fn(String) -> String,
+) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("configs").join(config)).unwrap();
+    let from = text
+        .find("\"../objectives/")
+        .expect("the config names its objective")
+        + 1;
+    let to = from + text[from..].find('"').unwrap();
+    let objective = &text[from..to];
+    let short = dir.join(format!("short_{}", &objective["../objectives/".len()..]));
+    let body = std::fs::read_to_string(root().join("configs").join(objective)).unwrap();
+    assert!(
+        !body.contains("\n[simulation]"),
+        "{objective} sets its own simulation"
     );
+    std::fs::write(
+        &short,
+        format!(
+            "{body}\n[simulation]\ndt_s = 1.0e-4\nduration_s = 1.5\nwindow_s = [0.5, 1.5]\n\
+             max_displacement_m = 0.05\nmax_angle_rad = 0.5\n"
+        ),
+    )
+    .unwrap();
+    let text = format!(
+        "{}{}{}",
+        &text[..from],
+        short.to_str().unwrap(),
+        &text[to..]
+    );
+    let p = dir.join(name);
+    std::fs::write(&p, edit(text)).unwrap();
+    p
+}
+
+/// A copy of the shipped run config `configs/<config>`, written to `dir/<name>` with its
+/// objective's path (relative to `configs/`) made absolute, and edited by `edit`.
+pub fn shipped(dir: &Path, config: &str, name: &str, edit: impl Fn(String) -> String) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("configs").join(config)).unwrap();
+    let objectives = format!("{:?}", root().join("objectives").to_str().unwrap());
+    // `"…/objectives` without its closing quote, in place of `"../objectives`
+    let text = text.replace("\"../objectives", &objectives[..objectives.len() - 1]);
     let p = dir.join(name);
     std::fs::write(&p, edit(text)).unwrap();
     p
@@ -156,4 +213,31 @@ pub fn spawn_tune_quiet(cfg: &Path, out: &Path) -> std::process::Child {
 #[track_caller]
 pub fn assert_ok(o: &Output) {
     assert!(o.status.success(), "{}", stderr(o));
+}
+
+/// Every single-controller golden gain set in `results/golden/` (`pareto_pid.json` is a front).
+pub const GOLDEN_SETS: [&str; 7] = [
+    "pid.json",
+    "fuzzy_pid.json",
+    "isolation_scheduled.json",
+    "isolation_balance.json",
+    "isolation_fuzzy_pid.json",
+    "isolation_fuzzy_rules.json",
+    "isolation_speed.json",
+];
+
+/// Compiles header `h` with `compiler` as `-std=<std>` in language `lang` (`c`, `c++`) with
+/// `-Wall -Wextra -Werror -fsyntax-only`; fails with the compiler's message, under `name`.
+pub fn assert_header_compiles(compiler: &str, std: &str, lang: &str, h: &Path, name: &str) {
+    let o = Command::new(compiler)
+        .arg(format!("-std={std}"))
+        .args(["-Wall", "-Wextra", "-Werror", "-fsyntax-only", "-x", lang])
+        .arg(h)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }

@@ -5,22 +5,10 @@ use std::path::{Path, PathBuf};
 
 use super::cli::{run, stderr};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn quick(dir: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/quick.toml")).unwrap();
-    let obj = root().join("objectives/thesis_rms_peak.toml");
-    let text = text
-        .replace(
-            "\"../objectives/thesis_rms_peak.toml\"",
-            &format!("{:?}", obj.to_str().unwrap()),
-        )
-        .replace("plots = true", "plots = false");
-    let p = dir.join("quick.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    super::common::quick(dir, "quick.toml", |t| {
+        t.replace("plots = true", "plots = false")
+    })
 }
 
 fn eval(cfg: &Path, input: &str) -> (Vec<serde_json::Value>, std::process::Output) {
@@ -129,30 +117,14 @@ fn describe_lists_the_genome() {
     assert_eq!(v["genes"][2]["kind"], "frozen");
 }
 
+/// The fixture worker's Rosenbrock run (`common::worker_config`) with a Nelder–Mead polish.
 fn external_config(dir: &Path, mode: &str, gens: u32, timeout: f64) -> PathBuf {
-    let worker = root().join("tests/fixtures/rosenbrock_worker.py");
-    let text = format!(
-        r#"objective = {{ kind = "command", command = ["python3", {:?}, "{mode}"], workers = 2, timeout_s = {timeout}, retries = 1 }}
-seed = 3
-warm_start = false
-
-[genome]
-x0 = {{ lo = -2.0, hi = 2.0 }}
-x1 = {{ lo = -2.0, hi = 2.0 }}
-
-[ga]
-population = 30
-polish = {{ kind = "nelder-mead", max_evaluations = 400 }}
-
-[ga.termination]
-max_generations = {gens}
-
-[output]
-plots = false
-"#,
-        worker.to_str().unwrap()
+    let name = format!("ext-{mode}.toml");
+    let p = super::common::worker_config(dir, &name, &[mode], gens, timeout);
+    let text = std::fs::read_to_string(&p).unwrap().replace(
+        "population = 30\n",
+        "population = 30\npolish = { kind = \"nelder-mead\", max_evaluations = 400 }\n",
     );
-    let p = dir.join(format!("ext-{mode}.toml"));
     std::fs::write(&p, text).unwrap();
     p
 }

@@ -182,35 +182,11 @@ fn the_c_header_compiles_and_its_reference_matches_mrtune() {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    for name in [
-        "pid.json",
-        "fuzzy_pid.json",
-        "isolation_scheduled.json",
-        "isolation_balance.json",
-        "isolation_fuzzy_pid.json",
-        "isolation_fuzzy_rules.json",
-    ] {
+    for name in super::common::GOLDEN_SETS {
         let (path, _) = golden(name);
         let h = dir.path().join(name.replace(".json", ".h"));
         std::fs::write(&h, export(&path, "c")).unwrap();
-        let o = std::process::Command::new(&cc)
-            .args([
-                "-std=c99",
-                "-Wall",
-                "-Wextra",
-                "-Werror",
-                "-fsyntax-only",
-                "-x",
-                "c",
-            ])
-            .arg(&h)
-            .output()
-            .unwrap();
-        assert!(
-            o.status.success(),
-            "{name}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
+        super::common::assert_header_compiles(&cc, "c99", "c", &h, name);
     }
     // the fuzzy scheduler and the force PI, run in C
     let (path, g) = golden("fuzzy_pid.json");

@@ -163,15 +163,7 @@ fn mutated_inputs_never_panic() {
             count += 1;
         }
     }
-    let golden = [
-        "pid.json",
-        "fuzzy_pid.json",
-        "isolation_scheduled.json",
-        "isolation_balance.json",
-        "isolation_fuzzy_pid.json",
-        "isolation_fuzzy_rules.json",
-    ];
-    for (gi, name) in golden.iter().enumerate() {
+    for (gi, name) in super::common::GOLDEN_SETS.iter().enumerate() {
         let v: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(root().join("results/golden").join(name)).unwrap(),
         )

@@ -4,6 +4,8 @@
 use mrtune::ga::checkpoint::{self, CheckpointError};
 use mrtune::ga::samples::{Function, TestProblem};
 use mrtune::ga::*;
+
+use super::observers::{budget, in_pool, Events, SnapAt};
 use proptest::prelude::*;
 
 fn config(gens: u64) -> GaConfig {
@@ -180,12 +182,25 @@ pub fn history_bits(e: &Engine) -> Vec<u64> {
     v
 }
 
+/// `config(gens)` with stall re-seeding after `stall` flat generations and a Nelder–Mead
+/// polish of `polish` evaluations.
+fn reseeded_and_polished(gens: u64, stall: u64, polish: u64) -> GaConfig {
+    let mut cfg = config(gens);
+    cfg.stall = Some(StallReseed {
+        generations: stall,
+        fraction: 0.3,
+        sigma: 0.1,
+        relative: None,
+    });
+    cfg.polish = Some(Polish::NelderMead {
+        max_evaluations: polish,
+        step: 0.05,
+    });
+    cfg
+}
+
 fn run_with_threads(threads: usize, f: Function, cfg: GaConfig, seed: u64) -> Engine {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap();
-    pool.install(|| {
+    in_pool(threads, || {
         let p = TestProblem::new(f, 10);
         let mut e = Engine::new(cfg, p.genes().clone(), seed, &[]).unwrap();
         e.run(&p, &mut Quiet, None);
@@ -195,17 +210,7 @@ fn run_with_threads(threads: usize, f: Function, cfg: GaConfig, seed: u64) -> En
 
 #[test]
 fn identical_bits_at_1_2_and_8_threads() {
-    let mut cfg = config(120);
-    cfg.stall = Some(StallReseed {
-        generations: 10,
-        fraction: 0.3,
-        sigma: 0.1,
-        relative: None,
-    });
-    cfg.polish = Some(Polish::NelderMead {
-        max_evaluations: 200,
-        step: 0.05,
-    });
+    let cfg = reseeded_and_polished(120, 10, 200);
     let a = run_with_threads(1, Function::Rastrigin, cfg.clone(), 11);
     for t in [2, 8] {
         let b = run_with_threads(t, Function::Rastrigin, cfg.clone(), 11);
@@ -215,36 +220,15 @@ fn identical_bits_at_1_2_and_8_threads() {
     }
 }
 
-/// Observer that snapshots the engine at one generation.
-struct SnapAt(u64, Option<Vec<u8>>);
-impl Observer for SnapAt {
-    fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
-        if s.generation == self.0 {
-            self.1 = Some(checkpoint::to_bytes(e, "fp"));
-        }
-        Control::Continue
-    }
-}
-
 #[test]
 fn resume_from_any_checkpoint_is_bit_identical() {
-    let mut cfg = config(60);
-    cfg.stall = Some(StallReseed {
-        generations: 6,
-        fraction: 0.3,
-        sigma: 0.1,
-        relative: None,
-    });
-    cfg.polish = Some(Polish::NelderMead {
-        max_evaluations: 150,
-        step: 0.05,
-    });
+    let cfg = reseeded_and_polished(60, 6, 150);
     let p = TestProblem::new(Function::Ackley, 10);
     let mut full = Engine::new(cfg.clone(), p.genes().clone(), 5, &[]).unwrap();
     let rf = full.run(&p, &mut Quiet, None);
     for k in [0, 1, 17, 42, 58] {
         let mut e = Engine::new(cfg.clone(), p.genes().clone(), 5, &[]).unwrap();
-        let mut snap = SnapAt(k, None);
+        let mut snap = SnapAt::at(k);
         e.run(&p, &mut snap, None);
         let bytes = snap.1.expect("snapshot taken");
         let mut resumed = checkpoint::from_bytes(&bytes, "fp").unwrap();
@@ -477,15 +461,21 @@ fn cancel_during_the_polish_is_honoured_and_resumes_exactly() {
     }
 }
 
+/// CMA-ES in its earlier form: IPOP restarts, passive (no negative weights), reflected bounds.
+fn ipop_passive_reflected() -> Algorithm {
+    Algorithm::Cmaes(cmaes::CmaesConfig {
+        restarts: cmaes::RestartPolicy::Ipop,
+        active: false,
+        bounds: cmaes::BoundHandling::Reflect,
+        ..Default::default()
+    })
+}
+
 fn algo_config(a: Algorithm, population: usize, evals: u64) -> GaConfig {
     GaConfig {
         population,
         algorithm: a,
-        termination: Termination {
-            max_evaluations: Some(evals),
-            max_generations: Some(5_000),
-            ..Default::default()
-        },
+        termination: budget(evals),
         ..Default::default()
     }
 }
@@ -500,12 +490,7 @@ fn algo_config(a: Algorithm, population: usize, evals: u64) -> GaConfig {
 /// follow a rotated valley.
 #[test]
 fn cmaes_and_shade_reach_known_optima_including_rotated_functions() {
-    let old_form = Algorithm::Cmaes(cmaes::CmaesConfig {
-        restarts: cmaes::RestartPolicy::Ipop,
-        active: false,
-        bounds: cmaes::BoundHandling::Reflect,
-        ..Default::default()
-    });
+    let old_form = ipop_passive_reflected();
     let (cma, shade) = (
         Algorithm::Cmaes(Default::default()),
         Algorithm::Shade(Default::default()),
@@ -557,12 +542,7 @@ fn cmaes_and_shade_reach_known_optima_including_rotated_functions() {
 /// small-population runs as well) and IPOP with the passive, reflected form.
 #[test]
 fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
-    let ipop = Algorithm::Cmaes(cmaes::CmaesConfig {
-        restarts: cmaes::RestartPolicy::Ipop,
-        active: false,
-        bounds: cmaes::BoundHandling::Reflect,
-        ..Default::default()
-    });
+    let ipop = ipop_passive_reflected();
     let (cma, shade) = (
         Algorithm::Cmaes(Default::default()),
         Algorithm::Shade(Default::default()),
@@ -598,7 +578,7 @@ fn every_algorithm_is_thread_independent_and_resumes_bit_identical() {
         }
         for k in at {
             let mut e = Engine::new(cfg.clone(), p.genes().clone(), 3, &[]).unwrap();
-            let mut snap = SnapAt(k, None);
+            let mut snap = SnapAt::at(k);
             e.run(&p, &mut snap, None);
             let bytes = snap.1.expect("snapshot taken");
             let mut resumed = checkpoint::from_bytes(&bytes, "fp").unwrap();
@@ -647,16 +627,6 @@ fn a_run_that_only_revisits_cached_genomes_ends() {
     assert!(r.evaluations < 1_000_000);
 }
 
-struct Events(Vec<Event>);
-impl Observer for Events {
-    fn on_generation(&mut self, _: &GenerationStats, _: &Engine, _: &Timing) -> Control {
-        Control::Continue
-    }
-    fn on_event(&mut self, e: &Event) {
-        self.0.push(e.clone());
-    }
-}
-
 /// The polish is a budgeted part of the run: with an evaluation budget its share is reserved,
 /// so a run ended by `max_evaluations` still polishes (before, it got no polish at all, and
 /// the GA solved 4 % of BBOB in 5-D instead of the polish's share).
@@ -675,7 +645,7 @@ fn the_polish_budget_is_reserved_out_of_max_evaluations() {
         ..Default::default()
     };
     let mut e = Engine::new(cfg, p.genes().clone(), 1, &[]).unwrap();
-    let mut ev = Events(Vec::new());
+    let mut ev = Events::default();
     let r = e.run(&p, &mut ev, None);
     assert_eq!(r.reason, TerminationReason::MaxEvaluations);
     let budget = ev.0.iter().find_map(|e| match e {

@@ -5,6 +5,8 @@ use mrtune::ga::checkpoint;
 use mrtune::ga::samples::{Function, TestProblem};
 use mrtune::ga::*;
 
+use super::observers::{budget, in_pool, Events, SnapAt};
+
 /// The settings of `examples/bbob/run.py`'s `ga-local`.
 fn improved(evals: u64) -> GaConfig {
     GaConfig {
@@ -23,20 +25,8 @@ fn improved(evals: u64) -> GaConfig {
             max_evaluations: None,
             sigma: 0.05,
         }),
-        termination: Termination {
-            max_evaluations: Some(evals),
-            max_generations: Some(5_000),
-            ..Default::default()
-        },
+        termination: budget(evals),
         ..Default::default()
-    }
-}
-
-#[derive(Default)]
-struct Events(Vec<Event>);
-impl Observer for Events {
-    fn on_event(&mut self, e: &Event) {
-        self.0.push(e.clone());
     }
 }
 
@@ -100,14 +90,10 @@ fn the_improved_ga_is_thread_independent_and_resumes_bit_identical() {
     let cfg = improved(4_000);
     let f = Function::Rastrigin;
     let run = |threads: usize, snap_at: Option<u64>| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        in_pool(threads, || {
             let p = TestProblem::new(f, 10);
             let mut e = Engine::new(cfg.clone(), p.genes().clone(), 4, &[]).unwrap();
-            let mut snap = Snap(snap_at, None);
+            let mut snap = SnapAt(snap_at, None);
             e.run(&p, &mut snap, None);
             (e, snap.1)
         })
@@ -133,16 +119,6 @@ fn the_improved_ga_is_thread_independent_and_resumes_bit_identical() {
         resumed.run(&p, &mut Quiet, None);
         assert_eq!(bits(&full), bits(&resumed), "resumed at {k}");
         assert_eq!(full.best(), resumed.best(), "resumed at {k}");
-    }
-}
-
-struct Snap(Option<u64>, Option<Vec<u8>>);
-impl Observer for Snap {
-    fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
-        if Some(s.generation) == self.0 {
-            self.1 = Some(checkpoint::to_bytes(e, "fp"));
-        }
-        Control::Continue
     }
 }
 
@@ -242,16 +218,12 @@ fn restarts_share_the_budget_keep_the_best_and_resume_exactly() {
     };
     let f = Function::Rastrigin;
     let run = |threads: usize, snap_at: Option<u64>| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        in_pool(threads, || {
             let p = TestProblem::new(f, 5);
             let mut e = Engine::new(cfg.clone(), p.genes().clone(), 7, &[]).unwrap();
             let mut ev = Events::default();
-            let mut snap = Snap(snap_at, None);
-            struct Both<'a>(&'a mut Events, &'a mut Snap);
+            let mut snap = SnapAt(snap_at, None);
+            struct Both<'a>(&'a mut Events, &'a mut SnapAt);
             impl Observer for Both<'_> {
                 fn on_generation(
                     &mut self,

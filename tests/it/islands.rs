@@ -7,6 +7,8 @@ use mrtune::ga::islands::{Islands, Topology};
 use mrtune::ga::samples::{Function, TestProblem};
 use mrtune::ga::*;
 
+use super::observers::in_pool;
+
 fn config(population: usize, generations: u64, islands: Option<Islands>) -> GaConfig {
     GaConfig {
         population,
@@ -200,11 +202,7 @@ fn islands_are_thread_independent_and_resume_bit_identical_at_any_generation() {
     let isl = ring(4, 3, 2);
     let cfg = config(37, 30, Some(isl));
     let go = |threads: usize, snap_at: Option<u64>| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        pool.install(|| {
+        in_pool(threads, || {
             let mut s = Snap(snap_at, None, Genomes::default());
             let e = run(&cfg, Function::Rastrigin, 6, 21, &mut s);
             (e, s)

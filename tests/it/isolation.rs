@@ -306,19 +306,12 @@ fn sweep_reports_ratios_and_the_crossover_and_refuses_an_empty_grid() {
 #[test]
 fn band_run_writes_its_sweep_and_verifies() {
     let tmp = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(root().join("configs/isolation_scheduled.toml")).unwrap();
-    let obj = root().join("objectives/isolation_band.toml");
-    let text = text
-        .replace(
-            "\"../objectives/isolation_band.toml\"",
-            &format!("{:?}", obj.to_str().unwrap()),
-        )
-        .replace("population = 32", "population = 4")
-        .replace("elitism = 2", "elitism = 1")
-        .replace("max_generations = 30", "max_generations = 1")
-        .replace("max_evaluations = 80", "max_evaluations = 2");
-    let cfg = tmp.path().join("band.toml");
-    std::fs::write(&cfg, text).unwrap();
+    let cfg = super::common::shipped(tmp.path(), "isolation_scheduled.toml", "band.toml", |t| {
+        t.replace("population = 32", "population = 4")
+            .replace("elitism = 2", "elitism = 1")
+            .replace("max_generations = 30", "max_generations = 1")
+            .replace("max_evaluations = 80", "max_evaluations = 2")
+    });
     let out = tmp.path().join("o");
     let o = super::common::tune(&cfg, &out);
     super::common::assert_ok(&o);

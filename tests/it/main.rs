@@ -19,6 +19,7 @@ mod hardening;
 mod islands;
 mod isolation;
 mod layers;
+mod observers;
 mod pareto;
 mod physics;
 mod sd1000;

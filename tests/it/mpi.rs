@@ -64,7 +64,7 @@ mod ranks {
     }
 
     fn quick(dir: &Path, name: &str, extra: &str) -> std::path::PathBuf {
-        crate::common::quick(dir, name, |t| {
+        crate::common::quick_short(dir, name, |t| {
             t.replace("plots = true", "plots = false") + extra
         })
     }
@@ -153,7 +153,7 @@ mod ranks {
     }
 
     fn long(dir: &Path) -> std::path::PathBuf {
-        crate::common::quick(dir, "long.toml", |t| {
+        crate::common::quick_short(dir, "long.toml", |t| {
             t.replace("max_generations = 12", "max_generations = 60")
                 .replace("plots = true", "plots = false")
                 + "\n[ga.islands]\ncount = 2\nmigration_every = 4\nmigrants = 1\n"

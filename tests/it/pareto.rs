@@ -5,6 +5,8 @@ use mrtune::ga::nsga2::{hypervolume, Nsga2Config};
 use mrtune::ga::samples::{MultiFunction, MultiProblem};
 use mrtune::ga::*;
 
+use super::observers::{in_pool, SnapAt};
+
 fn config(population: usize, generations: u64) -> GaConfig {
     GaConfig {
         population,
@@ -18,11 +20,7 @@ fn config(population: usize, generations: u64) -> GaConfig {
 }
 
 fn run(f: MultiFunction, dim: usize, cfg: GaConfig, seed: u64, threads: usize) -> Engine {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap();
-    pool.install(|| {
+    in_pool(threads, || {
         let p = MultiProblem::new(f, dim);
         let mut e = Engine::new(cfg, p.genes().clone(), seed, &[]).unwrap();
         e.run(&p, &mut Quiet, None);
@@ -120,16 +118,6 @@ fn identical_fronts_at_1_2_and_8_threads() {
     assert!(!runs[0].pareto_front().is_empty());
 }
 
-struct SnapAt(u64, Option<Vec<u8>>);
-impl Observer for SnapAt {
-    fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
-        if s.generation == self.0 {
-            self.1 = Some(checkpoint::to_bytes(e, "fp"));
-        }
-        Control::Continue
-    }
-}
-
 #[test]
 fn resume_from_a_checkpoint_ends_with_the_same_front() {
     let p = MultiProblem::new(MultiFunction::Zdt1, 8);
@@ -138,7 +126,7 @@ fn resume_from_a_checkpoint_ends_with_the_same_front() {
     let rf = full.run(&p, &mut Quiet, None);
     for k in [0, 1, 13, 29] {
         let mut e = Engine::new(cfg.clone(), p.genes().clone(), 4, &[]).unwrap();
-        let mut snap = SnapAt(k, None);
+        let mut snap = SnapAt::at(k);
         e.run(&p, &mut snap, None);
         let mut resumed = checkpoint::from_bytes(&snap.1.unwrap(), "fp").unwrap();
         let rr = resumed.run(&p, &mut Quiet, None);
@@ -176,25 +164,16 @@ fn nsga2_refuses_a_polish_and_restarts() {
     assert!(config(20, 5).validate().is_ok());
 }
 
-/// configs/pareto_pid.toml made small: population 16, `generations`, no plots.
+/// configs/pareto_pid.toml made small: population 16, `generations`, runs of 1.5 s, no plots.
 fn pareto_config(dir: &std::path::Path, generations: u64) -> std::path::PathBuf {
-    let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let t = std::fs::read_to_string(root.join("configs/pareto_pid.toml")).unwrap();
-    let obj = root.join("objectives/pareto_rms_current.toml");
-    let t = t
-        .replace(
-            "\"../objectives/pareto_rms_current.toml\"",
-            &format!("{:?}", obj.to_str().unwrap()),
-        )
-        .replace("population = 40", "population = 16")
-        .replace(
-            "max_evaluations = 1200",
-            &format!("max_generations = {generations}"),
-        )
-        .replace("plots = true", "plots = false");
-    let p = dir.join("pareto.toml");
-    std::fs::write(&p, t).unwrap();
-    p
+    super::common::shipped_short(dir, "pareto_pid.toml", "pareto.toml", |t| {
+        t.replace("population = 40", "population = 16")
+            .replace(
+                "max_evaluations = 1200",
+                &format!("max_generations = {generations}"),
+            )
+            .replace("plots = true", "plots = false")
+    })
 }
 
 fn tune(cfg: &std::path::Path, out: &std::path::Path) -> std::process::Output {
@@ -262,36 +241,25 @@ fn tune_writes_a_front_that_verifies_and_exports() {
     assert!(text.contains(&format!("bad.json[{}]", n / 2)) && text.contains("FAIL"));
     // export: the knee, an index, and the errors
     let knee = set["knee"].as_u64().unwrap() as usize;
-    let o = run(&[
-        "export",
-        path.to_str().unwrap(),
-        "--format",
-        "json",
-        "--pick",
-        "knee",
-    ]);
+    let export = |args: &[&str]| {
+        let mut a = vec!["export", path.to_str().unwrap()];
+        a.extend_from_slice(args);
+        run(&a)
+    };
+    let o = export(&["--format", "json", "--pick", "knee"]);
     super::common::assert_ok(&o);
     let g: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     for p in set["members"][knee]["parameters"].as_array().unwrap() {
         let name = p["name"].as_str().unwrap();
         assert_eq!(g["parameters"][name]["value"], p["value"], "{name}");
     }
-    let o = run(&[
-        "export",
-        path.to_str().unwrap(),
-        "--format",
-        "csv",
-        "--index",
-        "0",
-    ]);
+    let o = export(&["--format", "csv", "--index", "0"]);
     super::common::assert_ok(&o);
     for (args, what) in [
         (vec!["--format", "csv"], "--pick knee"),
         (vec!["--format", "csv", "--index", "999"], "--index 999"),
     ] {
-        let mut a = vec!["export", path.to_str().unwrap()];
-        a.extend(args);
-        let o = run(&a);
+        let o = export(&args);
         assert_eq!(o.status.code(), Some(2));
         assert!(stderr(&o).contains(what), "{}", stderr(&o));
     }

@@ -294,13 +294,7 @@ fn bad_records_and_damper_files_name_what_is_wrong() {
     )
     .unwrap();
     let out = dir.path().join("o");
-    let o = run(&[
-        "fit",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = fit_config(&cfg, &out);
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{e}");
     assert!(
@@ -336,13 +330,7 @@ fn the_shipped_sd1000_fit_validates_and_feeds_the_mount_damper() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("fit");
     let cfg = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/fit_sd1000.toml");
-    let o = run(&[
-        "fit",
-        "--config",
-        cfg.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = fit_config(&cfg, &out);
     super::common::assert_ok(&o);
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -435,4 +423,15 @@ fn the_shipped_sd1000_fit_validates_and_feeds_the_mount_damper() {
     let (a, b) = (v["rms_error_n"].as_f64().unwrap(), rms);
     assert!((a - b).abs() < 1e-3 * b, "score {a} vs fit report {b}");
     assert!(v["r2"].as_f64().is_some());
+}
+
+/// `mrtune fit --config CFG --out OUT`.
+fn fit_config(cfg: &Path, out: &Path) -> std::process::Output {
+    run(&[
+        "fit",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
 }

@@ -171,8 +171,10 @@ fn quick_run_writes_a_complete_results_folder_and_threads_do_not_matter() {
     assert_eq!(read(&a.join("history.csv")), hist);
 }
 
+/// The quick run over 40 generations, with short runs (`common::quick_short`): a run to
+/// interrupt.
 fn longer(dir: &Path) -> PathBuf {
-    quick(dir, "long.toml", |t| {
+    super::common::quick_short(dir, "long.toml", |t| {
         t.replace("max_generations = 12", "max_generations = 40")
             .replace("plots = true", "plots = false")
     })
@@ -246,9 +248,7 @@ fn sigint_and_sigterm_save_and_exit_130_and_143() {
 #[test]
 fn truncated_checkpoint_is_a_clear_error_and_is_left_alone() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = quick(tmp.path(), "q.toml", |t| {
-        t.replace("plots = true", "plots = false")
-    });
+    let cfg = super::common::quick_no_plots(tmp.path());
     let out = tmp.path().join("r");
     assert!(tune(&cfg, &out, &[]).status.success());
     let cp = out.join("checkpoint.bin");
@@ -370,9 +370,7 @@ fn golden_gain_sets_verify() {
 #[test]
 fn time_budget_stops_and_a_new_budget_continues() {
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = quick(tmp.path(), "q.toml", |t| {
-        t.replace("plots = true", "plots = false")
-    });
+    let cfg = super::common::quick_no_plots(tmp.path());
     let out = tmp.path().join("r");
     let o = tune(&cfg, &out, &["--max-time", "1ms"]);
     super::common::assert_ok(&o);
@@ -395,7 +393,7 @@ fn time_budget_stops_and_a_new_budget_continues() {
 fn optimizer_section_selects_the_algorithm() {
     let tmp = tempfile::tempdir().unwrap();
     for kind in ["cmaes", "shade"] {
-        let cfg = quick(tmp.path(), &format!("{kind}.toml"), |t| {
+        let cfg = super::common::quick_short(tmp.path(), &format!("{kind}.toml"), |t| {
             t.replace(
                 "[genome]",
                 &format!("[optimizer]\nkind = \"{kind}\"\n\n[genome]"),
@@ -500,9 +498,7 @@ fn status_reports_a_running_and_a_finished_run() {
     let o = run(&["status", latest.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("not running"));
     // a finished run
-    let q = quick(tmp.path(), "q.toml", |t| {
-        t.replace("plots = true", "plots = false")
-    });
+    let q = super::common::quick_no_plots(tmp.path());
     let dir = tmp.path().join("done");
     assert!(tune(&q, &dir, &[]).status.success());
     let o = run(&["status", dir.to_str().unwrap()]);
