@@ -19,8 +19,12 @@
 //! conditions are selects, and a lane that diverges is masked: its error is kept, its state
 //! is zeroed so the arithmetic stays benign, and the batch ends when every lane has ended.
 //!
-//! The batch width is chosen at run time: 8 lanes (one 512-bit register of doubles) where the
-//! CPU has AVX-512F, otherwise 4 (AVX2 or the baseline instruction set); see [`batch_width`].
+//! The batch width is chosen at run time: 8 lanes where the CPU has AVX-512F (one 512-bit
+//! register of doubles) or AVX2 (two 256-bit ones), otherwise 4 (the baseline instruction set);
+//! see [`batch_width`]. AVX2 runs 8 lanes because with 4 the compiler unrolled the lane loops
+//! completely and packed few of them (2 323 scalar against 688 packed arithmetic instructions in
+//! that copy); with 8 it vectorises them (678 against 2 519), and a candidate-scenario takes
+//! about half the time (docs/benchmarks.md).
 //! Shapes outside this loop (hard-point and Bouc–Wen dampers, a single damper, mount counts
 //! other than four, internal damper states) keep the scalar loop: [`Simulator::batchable`].
 
@@ -58,7 +62,7 @@ pub type RunResult = Result<Metrics, Diverged>;
 pub enum Isa {
     /// 8 lanes, compiled for AVX-512F (+DQ, VL).
     Avx512,
-    /// 4 lanes, compiled for AVX2.
+    /// 8 lanes (two registers per value), compiled for AVX2.
     Avx2,
     /// 4 lanes on the baseline instruction set of the target.
     Baseline,
@@ -93,13 +97,13 @@ impl Isa {
     /// Lanes of this copy.
     pub fn lanes(self) -> usize {
         match self {
-            Isa::Avx512 => 8,
-            Isa::Avx2 | Isa::Baseline => 4,
+            Isa::Avx512 | Isa::Avx2 => 8,
+            Isa::Baseline => 4,
         }
     }
 }
 
-/// Candidates per batch on this CPU (8 with AVX-512, else 4).
+/// Candidates per batch on this CPU (8 with AVX-512 or AVX2, else 4).
 pub fn batch_width() -> usize {
     Isa::detect().lanes()
 }
@@ -653,7 +657,7 @@ impl Simulator {
         sinks: &mut [T],
         out: &mut [Option<RunResult>; 8],
     ) {
-        self.batch_core::<4, T>(sc, lanes, sinks, out)
+        self.batch_core::<8, T>(sc, lanes, sinks, out)
     }
 
     /// Body accelerations of every lane, the lane form of the scalar `rhs` on the bank path,
