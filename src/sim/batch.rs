@@ -607,7 +607,7 @@ impl Simulator {
                 let mut res = [None; 8];
                 match isa {
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx512 if n > 4 => {
+                    Isa::Avx512 => {
                         // SAFETY: the copy is compiled for AVX-512F/DQ/VL, whose presence
                         // `isa.available()` checked above.
                         #[allow(unsafe_code)]
@@ -616,8 +616,8 @@ impl Simulator {
                         }
                     }
                     #[cfg(target_arch = "x86_64")]
-                    Isa::Avx512 | Isa::Avx2 => {
-                        // SAFETY: AVX-512F implies AVX2, and `Isa::Avx2` was checked above.
+                    Isa::Avx2 => {
+                        // SAFETY: `isa.available()` checked AVX2 above.
                         #[allow(unsafe_code)]
                         unsafe {
                             self.batch_avx2(sc, ps, ss, &mut res)
