@@ -16,6 +16,8 @@
 //!   magnetorheological damper", ASCE J. Eng. Mech. 123(3) (1997) 230–238,
 //!   doi:10.1061/(ASCE)0733-9399(1997)123:3(230).
 
+use super::indices::upto;
+
 /// Highest supported polynomial order + 1 (coefficients are kept in fixed arrays).
 pub const MAX_COEFFS: usize = 11;
 
@@ -280,7 +282,7 @@ impl DamperModel {
         out.current = current;
         match self {
             DamperModel::Polynomial(p) => {
-                for i in 0..p.n {
+                for i in upto(p.n) {
                     let ap = p.pos_b[i] + p.pos_c[i] * current;
                     let an = p.neg_b[i] + p.neg_c[i] * current;
                     out.mean[i] = 0.5 * (ap + an);

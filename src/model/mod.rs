@@ -3,6 +3,7 @@
 //! Must not import `control`, `sim`, `ga`, the CLI, rand or rayon.
 
 pub mod damper;
+pub(crate) mod indices;
 pub mod plant;
 pub mod tanh;
 

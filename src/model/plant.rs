@@ -13,6 +13,7 @@
 //!   Systems*, MSc thesis, UTeM (symbols, layout).
 //! - `shared/spec/model.md` §2 (equations, sign conventions) and §5 (default parameters).
 
+use super::indices::upto;
 use nalgebra::{Matrix3, Vector3};
 
 use serde::{Deserialize, Serialize};
@@ -165,12 +166,12 @@ impl Plant {
     ) -> [f64; 3] {
         let mut out = [0.0; 3];
         if self.diagonal {
-            for r in 0..3 {
+            for r in upto(3) {
                 out[r] = (gen[r] - self.k[r][r] * q[r] - c[r][r] * qd[r]) * self.inv_mass[r];
             }
             return out;
         }
-        for r in 0..3 {
+        for r in upto(3) {
             let kr = &self.k[r];
             let cr = &c[r];
             let f = gen[r]
@@ -184,9 +185,9 @@ impl Plant {
     /// Kinetic plus elastic energy of the body: ½ q̇ᵀ M q̇ + ½ qᵀ K q \[J\].
     pub fn stored_energy(&self, q: &[f64], qd: &[f64]) -> f64 {
         let mut e = 0.0;
-        for r in 0..3 {
+        for r in upto(3) {
             e += 0.5 * self.mass[r] * qd[r] * qd[r];
-            for col in 0..3 {
+            for col in upto(3) {
                 e += 0.5 * q[r] * self.k[r][col] * q[col];
             }
         }
@@ -196,8 +197,8 @@ impl Plant {
     /// Power dissipated by the rubber damping, q̇ᵀ C q̇ \[W\].
     pub fn dissipated_power(&self, c: &[[f64; 3]; 3], qd: &[f64]) -> f64 {
         let mut p = 0.0;
-        for r in 0..3 {
-            for col in 0..3 {
+        for r in upto(3) {
+            for col in upto(3) {
                 p += qd[r] * c[r][col] * qd[col];
             }
         }

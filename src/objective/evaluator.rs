@@ -149,11 +149,14 @@ impl Evaluator {
         }
     }
 
-    /// Scores one controller (with its force-loop gains) on every scenario.
+    /// Scores one controller (with its force-loop gains) on every scenario. The scenarios run
+    /// on rayon's threads (each is independent and deterministic, and the results are taken in
+    /// scenario order, so the score does not depend on the thread count).
     pub fn score(&self, controller: &ControllerConfig, ft: &ForceTrackingConfig) -> Score {
+        use rayon::prelude::*;
         let runs: Vec<RunResult> = self
             .prepared
-            .iter()
+            .par_iter()
             .map(|p| {
                 let sim = p.sim.with_lane(&Self::lane(p, controller, ft));
                 sim.run(&p.scenario, &mut sim.workspace())
@@ -342,10 +345,13 @@ impl Evaluator {
 
 /// The best constant coil current on this objective: a 17-point grid over [0, I_max], then a
 /// golden-section search between the best point's neighbours (J of a constant current is
-/// smooth in I). Deterministic; about 40 evaluations. Returns the current and its score.
+/// smooth in I) until the bracket is narrower than [`CONSTANT_CURRENT_TOLERANCE`] × I_max.
+/// Deterministic; 30–31 evaluations (the grid's 17 as one batch), where a fixed 20 steps took
+/// 39. Returns the current and its score.
 pub fn best_constant_current(ev: &Evaluator, ft: &ForceTrackingConfig) -> (f64, Score) {
     let i_max = ev.i_max;
-    let score = |i: f64| ev.score(&ControllerConfig::Constant { current_a: i }, ft);
+    let constant = |i: f64| (ControllerConfig::Constant { current_a: i }, *ft);
+    let score = |i: f64| ev.score(&constant(i).0, ft);
     let better = |a: &Score, b: &Score| {
         (a.violation, a.cost)
             .partial_cmp(&(b.violation, b.cost))
@@ -353,20 +359,19 @@ pub fn best_constant_current(ev: &Evaluator, ft: &ForceTrackingConfig) -> (f64, 
     };
     let n = 16;
     let grid: Vec<f64> = (0..=n).map(|k| i_max * k as f64 / n as f64).collect();
-    let mut best = (grid[0], score(grid[0]));
+    let scores = ev.score_batch(&grid.iter().map(|&i| constant(i)).collect::<Vec<_>>());
     let mut bk = 0;
-    for (k, &i) in grid.iter().enumerate().skip(1) {
-        let s = score(i);
-        if better(&s, &best.1) {
-            best = (i, s);
+    for k in 1..=n {
+        if better(&scores[k], &scores[bk]) {
             bk = k;
         }
     }
+    let mut best = (grid[bk], scores[bk].clone());
     let (mut lo, mut hi) = (grid[bk.saturating_sub(1)], grid[(bk + 1).min(n)]);
     let g = (5f64.sqrt() - 1.0) / 2.0;
     let (mut a, mut b) = (hi - g * (hi - lo), lo + g * (hi - lo));
     let (mut sa, mut sb) = (score(a), score(b));
-    for _ in 0..20 {
+    while b - a > CONSTANT_CURRENT_TOLERANCE * i_max {
         if better(&sa, &sb) {
             hi = b;
             (b, sb) = (a, sa);
@@ -386,6 +391,10 @@ pub fn best_constant_current(ev: &Evaluator, ft: &ForceTrackingConfig) -> (f64, 
     }
     best
 }
+
+/// Where [`best_constant_current`] stops: its last two points lie closer than this fraction of
+/// I_max (0.15 mA at 1.5 A: the fourth decimal of the ampere figure that reports print).
+pub const CONSTANT_CURRENT_TOLERANCE: f64 = 1e-4;
 
 /// The "oracle schedule" of spec §4.6: in each scenario the better of 0 A and I_max, chosen
 /// with hindsight, aggregated as the objective does. A causal controller can approach it

@@ -2,6 +2,7 @@
 //! [`MAX_DAMPERS`] dampers in lanes of four.
 
 use super::MAX_DAMPERS;
+use crate::model::indices::upto;
 
 /// Dampers evaluated together in the default model's bank.
 pub(super) const LANES: usize = 4;
@@ -53,10 +54,10 @@ impl PolyBank {
         w: &[f64; MAX_DAMPERS],
     ) {
         let chunks = nd.div_ceil(LANES).min(CHUNKS);
-        for c in 0..chunks {
+        for c in upto(chunks) {
             let mut i = [0.0; LANES];
             let mut wl = [0.0; LANES];
-            for l in 0..LANES {
+            for l in upto(LANES) {
                 // padding lanes carry zero coefficients whatever their current
                 if c * LANES + l < nd {
                     i[l] = current[c * LANES + l];
@@ -65,7 +66,7 @@ impl PolyBank {
             }
             let line = |j: usize, odd: bool| {
                 let mut out = [0.0; LANES];
-                for l in 0..LANES {
+                for l in upto(LANES) {
                     let ap = k.pos_b[j] + k.pos_c[j] * i[l];
                     let an = k.neg_b[j] + k.neg_c[j] * i[l];
                     out[l] = if odd {
@@ -83,11 +84,11 @@ impl PolyBank {
             self.d2[c] = line(2, false);
             self.d4[c] = line(4, false);
             self.d6[c] = line(6, false);
-            for l in 0..LANES {
+            for l in upto(LANES) {
                 self.c_post[c][l] = k.c_post[0] + k.c_post[1] * i[l];
             }
             // padding lanes: zero coefficients, so they add exact zeros
-            for l in 0..LANES {
+            for l in upto(LANES) {
                 if c * LANES + l >= nd {
                     for a in [
                         &mut self.m1,

@@ -6,7 +6,7 @@
 //! `sin`/`cos`, the mount geometry, the damper's coefficient lines) and one lane per candidate
 //! of everything else (state, RK4 stages, controller and force-loop states, currents, branch
 //! weights, metric sums). Every per-lane value lives in a `[f64; L]`, and every operation on it
-//! is the scalar loop's operation written as `for l in 0..L`, calling the same `#[inline]`
+//! is the scalar loop's operation written as `for l in upto(L)` (the indices `0..L`), calling the same `#[inline]`
 //! kernels ([`antisymmetric_parts`], [`Plant::accelerations`](crate::model::Plant::accelerations), the branch weight, the tanh
 //! kernel). The compiler turns those loops into packed instructions, L wide; it cannot change
 //! their results, because it never reorders or fuses floating-point operations (no FMA, no
@@ -38,6 +38,7 @@ use super::{
 };
 use crate::control::{Command, ForcePi, FuzzyScheduler, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
+use crate::model::indices::upto;
 use crate::model::tanh::tanh;
 use crate::model::BranchMode;
 
@@ -128,8 +129,8 @@ impl<const L: usize> LaneBank<L> {
     /// then the half sum (odd powers) or half difference (even powers).
     #[inline(always)]
     fn load(&mut self, k: &BankLines, current: &[[f64; L]; D]) {
-        for d in 0..D {
-            for l in 0..L {
+        for d in upto(D) {
+            for l in upto(L) {
                 let i = current[d][l];
                 let half = |j: usize, odd: bool| {
                     let ap = k.pos_b[j] + k.pos_c[j] * i;
@@ -201,16 +202,16 @@ impl<const L: usize> LaneAccum<L> {
         ft_total: &[f64; L],
         ft: &[[f64; L]; D],
     ) {
-        for r in 0..3 {
-            for l in 0..L {
+        for r in upto(3) {
+            for l in upto(L) {
                 self.sq[r][l] += a[r][l] * a[r][l];
                 self.peak[r][l] = self.peak[r][l].max(a[r][l].abs());
             }
         }
         self.n += 1;
         let mut over = [false; L];
-        for d in 0..D {
-            for l in 0..L {
+        for d in upto(D) {
+            for l in upto(L) {
                 self.i_sum[l] += i[d][l];
                 self.i_max[l] = self.i_max[l].max(i[d][l]);
                 let feasible = fd[d][l] * v[d][l] > 0.0;
@@ -221,13 +222,13 @@ impl<const L: usize> LaneAccum<L> {
                 over[l] |= v[d][l].abs() > v_lim;
             }
         }
-        for l in 0..L {
+        for l in upto(L) {
             self.over[l] += over[l] as u32;
             self.ft_sq[l] += ft_total[l] * ft_total[l];
             self.ft_peak[l] = self.ft_peak[l].max(ft_total[l].abs());
         }
-        for j in 0..D {
-            for l in 0..L {
+        for j in upto(D) {
+            for l in upto(L) {
                 self.ftm_sq[j][l] += ft[j][l] * ft[j][l];
                 self.ftm_peak[j][l] = self.ftm_peak[j][l].max(ft[j][l].abs());
             }
@@ -247,11 +248,11 @@ impl<const L: usize> LaneAccum<L> {
             ft_peak: self.ft_peak[l],
             ..Accum::default()
         };
-        for r in 0..3 {
+        for r in upto(3) {
             a.sq[r] = self.sq[r][l];
             a.peak[r] = self.peak[r][l];
         }
-        for j in 0..D {
+        for j in upto(D) {
             a.ftm_sq[j] = self.ftm_sq[j][l];
             a.ftm_peak[j] = self.ftm_peak[j][l];
         }
@@ -314,7 +315,7 @@ fn wash<const L: usize>(
     on: &[bool; L],
 ) -> [f64; L] {
     let mut out = *acc;
-    for l in 0..L {
+    for l in upto(L) {
         if on[l] {
             st.wash_out[l] = a[l] * (st.wash_out[l] + acc[l] - st.wash_in[l]);
             st.wash_in[l] = acc[l];
@@ -450,7 +451,7 @@ fn advance<const L: usize>(
     leak: &[f64; L],
     limit: &[f64; L],
 ) {
-    for l in 0..L {
+    for l in upto(L) {
         st.integral[l] += e[l] * dt - leak[l] * st.integral[l] * dt;
         st.integral[l] = st.integral[l].clamp(-limit[l], limit[l]);
         st.deriv[l] += alpha[l] * ((e[l] - st.e_prev[l]) / dt - st.deriv[l]);
@@ -465,7 +466,7 @@ impl<const L: usize> PidGains<L> {
         let acc = wash(st, acc, &self.wash_a, &self.washed);
         let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
         advance(st, &e, dt, &self.alpha, &self.leak, &self.limit);
-        for l in 0..L {
+        for l in upto(L) {
             f_des[l] =
                 -(self.kp[l] * e[l] + self.ki[l] * st.integral[l] + self.kd[l] * st.deriv[l]);
         }
@@ -487,7 +488,7 @@ impl<const L: usize> FuzzyGains<L> {
         let acc = &wash(st, acc, &self.wash_a, &self.washed);
         let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
         advance(st, &e, dt, &self.alpha, &self.leak, &self.limit);
-        for l in 0..L {
+        for l in upto(L) {
             let (a, v) = if self.envelope[l] {
                 st.env[l] += self.k_env[l] * (acc[l].abs() - st.env[l]);
                 st.env2[l] += self.k_env[l] * (vel[l].abs() - st.env2[l]);
@@ -529,7 +530,7 @@ impl<const L: usize> ForcePiLanes<L> {
         dt: f64,
         i_cmd: &mut [f64; L],
     ) {
-        for l in 0..L {
+        for l in upto(L) {
             let feasible = f_des[l] * v[l] > 0.0;
             let e = v[l].signum() * (f_des[l] - f_meas[l]);
             let int1 = integral[l] + e * dt;
@@ -678,9 +679,9 @@ impl Simulator {
         let mut s = [[0.0_f64; L]; 3];
         let mut p0 = [[0.0_f64; L]; D];
         let mut p1 = [[0.0_f64; L]; D];
-        for d in 0..D {
+        for d in upto(D) {
             let (sx, sy) = (self.site_x[0][d], self.site_y[0][d]);
-            for l in 0..L {
+            for l in upto(L) {
                 let v = x[3][l] + sx * x[4][l] + sy * x[5][l];
                 // the clamp as selects: NaN passes through
                 let vc = if v > vl {
@@ -712,12 +713,12 @@ impl Simulator {
         }
         let cs = &self.plant.c_semi_active;
         let mut acc = [[0.0_f64; L]; 3];
-        for l in 0..L {
+        for l in upto(L) {
             let q = [x[0][l], x[1][l], x[2][l]];
             let qd = [x[3][l], x[4][l], x[5][l]];
             let g = [gen[0] - s[0][l], gen[1] - s[1][l], gen[2] - s[2][l]];
             let a = self.plant.accelerations(cs, &q, &qd, g);
-            for r in 0..3 {
+            for r in upto(3) {
                 acc[r][l] = a[r];
             }
         }
@@ -818,8 +819,8 @@ impl Simulator {
         for k in 0..steps {
             let t = k as f64 * dt;
             // 1. mount velocities
-            for d in 0..D {
-                for l in 0..L {
+            for d in upto(D) {
+                for l in upto(L) {
                     v[d][l] = x[3][l] + px[d] * x[4][l] + py[d] * x[5][l];
                 }
             }
@@ -831,8 +832,8 @@ impl Simulator {
                 let (acc_s, v_s, f_s) = if sensors.ideal {
                     (&acc, &v, &f_meas)
                 } else {
-                    for d in 0..D {
-                        for l in 0..L {
+                    for d in upto(D) {
+                        for l in upto(L) {
                             acc_r[d][l] = sensors.read(ACC, d, acc[d][l]);
                             v_r[d][l] = sensors.read(VEL, d, v[d][l]);
                             f_r[d][l] = sensors.read(FORCE, d, f_meas[d][l]);
@@ -843,8 +844,8 @@ impl Simulator {
                 match &law {
                     Law::Generic => {
                         // lane by lane through the scalar laws
-                        for d in 0..D {
-                            for l in 0..L {
+                        for d in upto(D) {
+                            for l in upto(L) {
                                 let disp = x[0][l] + px[d] * x[1][l] + py[d] * x[2][l];
                                 let sig = Signals {
                                     acc: acc_s[d][l],
@@ -882,13 +883,13 @@ impl Simulator {
                         }
                     }
                     Law::Pid(g) => {
-                        for d in 0..D {
+                        for d in upto(D) {
                             g.step(&mut pid[d], &acc_s[d], dt_c, &mut f_des[d]);
                             fpi.step(&mut pi[d], &f_des[d], &f_s[d], &v_s[d], dt_c, &mut i_cmd[d]);
                         }
                     }
                     Law::Fuzzy(g) => {
-                        for d in 0..D {
+                        for d in upto(D) {
                             g.step(&mut pid[d], &acc_s[d], &v_s[d], dt_c, &mut f_des[d]);
                             fpi.step(&mut pi[d], &f_des[d], &f_s[d], &v_s[d], dt_c, &mut i_cmd[d]);
                         }
@@ -898,8 +899,8 @@ impl Simulator {
                     read_speed = speed;
                     if !matches!(law, Law::Generic) {
                         // the packed laws read acceleration, velocity and force
-                        for d in 0..D {
-                            for l in 0..L {
+                        for d in upto(D) {
+                            for l in upto(L) {
                                 let disp = x[0][l] + px[d] * x[1][l] + py[d] * x[2][l];
                                 read_acc[d][l] = acc_s[d][l];
                                 read_vel[d][l] = v_s[d][l];
@@ -912,8 +913,8 @@ impl Simulator {
             }
             // 4. current driver (slew limit) and coil lag; the held currents fix the damper
             // coefficients of the step
-            for d in 0..D {
-                for l in 0..L {
+            for d in upto(D) {
+                for l in upto(L) {
                     let target = if slewed {
                         driver[d][l] += (i_cmd[d][l] - driver[d][l]).clamp(-slew_step, slew_step);
                         driver[d][l]
@@ -955,7 +956,7 @@ impl Simulator {
             let t1 = t + dt;
             let (max_d, max_a) = (self.sim.max_displacement_m, self.sim.max_angle_rad);
             let mut any_bad = false;
-            for l in 0..L {
+            for l in upto(L) {
                 // the scalar loop's left-to-right sum (its sign of zero cannot matter here)
                 let sum = ((((x[0][l] + x[1][l]) + x[2][l]) + x[3][l]) + x[4][l]) + x[5][l];
                 let ang = x[1][l].abs().max(x[2][l].abs());
@@ -963,7 +964,7 @@ impl Simulator {
                 any_bad |= bad & alive[l];
             }
             if any_bad {
-                for l in 0..L {
+                for l in upto(L) {
                     if !alive[l] {
                         continue;
                     }
@@ -999,26 +1000,26 @@ impl Simulator {
             let acc_body =
                 self.rhs_lanes(&x, gens[2], &bank, &w, &mut tmp, Some((&mut p0, &mut p1)));
             // 7. branch weights, then measured forces at the end of the step
-            for d in 0..D {
-                for l in 0..L {
+            for d in upto(D) {
+                for l in upto(L) {
                     acc[d][l] = acc_body[0][l] + px[d] * acc_body[1][l] + py[d] * acc_body[2][l];
                 }
                 // the branch mode is matched once, outside the lanes, so that the tanh
                 // kernel's selects pack across them
                 match self.branch {
                     BranchMode::Tanh { accel_scale } => {
-                        for l in 0..L {
+                        for l in upto(L) {
                             w[d][l] = tanh(acc[d][l] / accel_scale);
                         }
                     }
                     _ if uses_branch => {
-                        for l in 0..L {
+                        for l in upto(L) {
                             w[d][l] = self.branch.weight(acc[d][l], w[d][l]);
                         }
                     }
                     _ => {}
                 }
-                for l in 0..L {
+                for l in upto(L) {
                     v[d][l] = x[3][l] + px[d] * x[4][l] + py[d] * x[5][l];
                     f_meas[d][l] = p0[d][l] + w[d][l] * p1[d][l];
                 }
@@ -1029,8 +1030,8 @@ impl Simulator {
             if in_window || T::RECORDS {
                 // F_T,i = k z_i + c ż_i + F_mr,i, summed in mount order from +0
                 ft_total = [0.0; L];
-                for j in 0..D {
-                    for l in 0..L {
+                for j in upto(D) {
+                    for l in upto(L) {
                         let z = x[0][l] + ml.x[j] * x[1][l] + ml.y[j] * x[2][l];
                         let zd = x[3][l] + ml.x[j] * x[4][l] + ml.y[j] * x[5][l];
                         ft[j][l] = ml.k[j] * z + mc[j] * zd + f_meas[j][l];
@@ -1054,7 +1055,7 @@ impl Simulator {
                             speed_hz: read_speed,
                             ..ControlRead::default()
                         };
-                        for d in 0..D {
+                        for d in upto(D) {
                             (r.acc[d], r.vel[d], r.disp[d]) =
                                 (read_acc[d][l], read_vel[d][l], read_disp[d][l]);
                             r.force[d] = read_force[d][l];

@@ -1,5 +1,6 @@
 //! Metrics of a run and the trace sinks that receive every step's signals.
 
+use crate::model::indices::upto;
 use serde::{Deserialize, Serialize};
 
 use super::bank::{CHUNKS, LANES};
@@ -175,13 +176,13 @@ impl Accum {
         fd: &[f64],
         v_lim: f64,
     ) {
-        for r in 0..3 {
+        for r in upto(3) {
             self.sq[r] += a[r] * a[r];
             self.peak[r] = self.peak[r].max(a[r].abs());
         }
         self.n += 1;
         let mut over = false;
-        for d in 0..i.len() {
+        for d in upto(i.len()) {
             self.i_sum += i[d];
             self.i_max = self.i_max.max(i[d]);
             // NaN demand (current commands) fails this test, as intended
@@ -207,8 +208,8 @@ impl Accum {
     ) {
         self.ft_sq += total * total;
         self.ft_peak = self.ft_peak.max(total.abs());
-        for c in 0..nm.div_ceil(LANES).min(CHUNKS) {
-            for l in 0..LANES {
+        for c in upto(nm.div_ceil(LANES).min(CHUNKS)) {
+            for l in upto(LANES) {
                 let j = c * LANES + l;
                 let f = per_mount[j];
                 self.ftm_sq[j] += f * f;
@@ -220,7 +221,7 @@ impl Accum {
     pub(super) fn finish(&self, nd: usize, nm: usize) -> Metrics {
         let n = self.n.max(1) as f64;
         let mut mount_rms = [0.0; MAX_DAMPERS];
-        for j in 0..nm.min(MAX_DAMPERS) {
+        for j in upto(nm.min(MAX_DAMPERS)) {
             mount_rms[j] = (self.ftm_sq[j] / n).sqrt();
         }
         Metrics {
@@ -255,7 +256,7 @@ impl Accum {
 /// Percent reduction `100 (passive − x) / passive` per DOF (0 where the passive value is 0).
 pub fn reduction_pct(passive: &[f64; 3], x: &[f64; 3]) -> [f64; 3] {
     let mut r = [0.0; 3];
-    for i in 0..3 {
+    for i in upto(3) {
         r[i] = if passive[i] != 0.0 {
             100.0 * (passive[i] - x[i]) / passive[i]
         } else {

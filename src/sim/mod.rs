@@ -25,6 +25,7 @@ mod settings;
 pub mod tracking;
 pub mod zn;
 
+use crate::model::indices::upto;
 use std::fmt;
 
 use serde::{Deserialize, Serialize};
@@ -510,7 +511,7 @@ impl Simulator {
             // zero coefficients and add exact zeros, and the sums run in damper order.
             let chunks = nd.div_ceil(LANES).min(CHUNKS);
             let (vl, qd0, qd1, qd2) = (b.v_lim, qd[0], qd[1], qd[2]);
-            for c in 0..chunks {
+            for c in upto(chunks) {
                 let (sx, sy) = (&self.site_x[c], &self.site_y[c]);
                 let (m1, m3, m5) = (&b.m1[c], &b.m3[c], &b.m5[c]);
                 let (d0, d2, d4, d6) = (&b.d0[c], &b.d2[c], &b.d4[c], &b.d6[c]);
@@ -518,7 +519,7 @@ impl Simulator {
                 let mut f0 = [0.0; LANES];
                 let mut f1 = [0.0; LANES];
                 let mut f = [0.0; LANES];
-                for l in 0..LANES {
+                for l in upto(LANES) {
                     let v = qd0 + sx[l] * qd1 + sy[l] * qd2;
                     // the clamp as selects: NaN passes through
                     let vc = if v > vl {
@@ -537,14 +538,14 @@ impl Simulator {
                     );
                     f[l] = f0[l] + w[l] * f1[l];
                 }
-                for l in 0..LANES {
+                for l in upto(LANES) {
                     s0 += f[l];
                     s1 += sx[l] * f[l];
                     s2 += sy[l] * f[l];
                 }
                 if let Some(p) = parts.as_deref_mut() {
                     let o = c * LANES;
-                    for l in 0..LANES.min(nd - o) {
+                    for l in upto(LANES.min(nd - o)) {
                         p[o + l] = (f0[l], f1[l]);
                     }
                 }
@@ -556,7 +557,7 @@ impl Simulator {
             // summed as in the bank (damper order, then subtracted), so that both paths give
             // the same bits for the default model (a unit test checks)
             let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
-            for d in 0..nd {
+            for d in upto(nd) {
                 let s = &self.sites[d];
                 let disp = q[0] + s.x * q[1] + s.y * q[2];
                 let v = qd[0] + s.x * qd[1] + s.y * qd[2];
@@ -755,10 +756,10 @@ impl Simulator {
             ..PolyBank::default()
         };
 
-        for k in 0..steps {
+        for k in upto(steps) {
             let t = k as f64 * dt;
             // 1. mount velocities
-            for d in 0..nd {
+            for d in upto(nd) {
                 v[d] = x[3] + px[d] * x[4] + py[d] * x[5];
             }
             // 2.–3. outer loop and force tracking, once per control period, on what the
@@ -770,7 +771,7 @@ impl Simulator {
                 if T::RECORDS {
                     read.speed_hz = speed;
                 }
-                for d in 0..nd {
+                for d in upto(nd) {
                     let (a, vel, disp) = if body_fb[d] {
                         (acc_body[0], x[3], x[0])
                     } else {
@@ -807,7 +808,7 @@ impl Simulator {
             }
             // 4. current driver (slew limit) and coil lag; the held current fixes the
             // damper's per-step coefficients
-            for d in 0..nd {
+            for d in upto(nd) {
                 let target = if slewed {
                     driver[d] += (i_cmd[d] - driver[d]).clamp(-slew_step, slew_step);
                     driver[d]
@@ -823,7 +824,7 @@ impl Simulator {
             if use_bank {
                 bank.load(&self.bank_lines, nd, &current, &w);
             } else {
-                for d in 0..nd {
+                for d in upto(nd) {
                     self.damper.hold(current[d], &mut held[d]);
                 }
             }
@@ -889,7 +890,7 @@ impl Simulator {
                 bank_ref,
             );
             // 7. branch weights, then measured forces at the end of the step
-            for d in 0..nd {
+            for d in upto(nd) {
                 acc[d] = acc_body[0] + px[d] * acc_body[1] + py[d] * acc_body[2];
                 if uses_branch {
                     w[d] = self.branch.weight(acc[d], w[d]);
@@ -908,22 +909,22 @@ impl Simulator {
                 // padding mounts have k = c = 0 and no damper force, so they add exact zeros
                 // and the sums keep mount order.
                 let (x0, x1, x2, x3, x4, x5) = (x[0], x[1], x[2], x[3], x[4], x[5]);
-                for c in 0..nm.div_ceil(LANES).min(CHUNKS) {
+                for c in upto(nm.div_ceil(LANES).min(CHUNKS)) {
                     let mut lane = [0.0_f64; LANES];
-                    for l in 0..LANES {
+                    for l in upto(LANES) {
                         let j = c * LANES + l;
                         let z = x0 + ml.x[j] * x1 + ml.y[j] * x2;
                         let zd = x3 + ml.x[j] * x4 + ml.y[j] * x5;
                         let at = if dampers_at_mounts { f_meas[j] } else { 0.0 };
                         lane[l] = ml.k[j] * z + mc[j] * zd + at;
                     }
-                    for l in 0..LANES {
+                    for l in upto(LANES) {
                         ft[c * LANES + l] = lane[l];
                         ft_total += lane[l];
                     }
                 }
                 if !dampers_at_mounts {
-                    for d in 0..nd {
+                    for d in upto(nd) {
                         ft_total += f_meas[d];
                     }
                 }

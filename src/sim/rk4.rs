@@ -1,6 +1,8 @@
 //! Classical fixed-step fourth-order Runge–Kutta with caller-owned scratch (no allocation per
 //! step).
 
+use crate::model::indices::upto;
+
 /// Scratch memory of one RK4 integrator for a state of fixed length.
 #[derive(Debug, Clone)]
 pub struct Rk4 {
@@ -81,20 +83,20 @@ pub fn step_with(
         &mut tmp[..n],
     );
     f.eval(0, x, k1);
-    for i in 0..n {
+    for i in upto(n) {
         tmp[i] = x[i] + 0.5 * h * k1[i];
     }
     f.eval(1, tmp, k2);
-    for i in 0..n {
+    for i in upto(n) {
         tmp[i] = x[i] + 0.5 * h * k2[i];
     }
     f.eval(2, tmp, k3);
-    for i in 0..n {
+    for i in upto(n) {
         tmp[i] = x[i] + h * k3[i];
     }
     f.eval(3, tmp, k4);
     let h6 = h / 6.0;
-    for i in 0..n {
+    for i in upto(n) {
         x[i] += h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
     }
 }

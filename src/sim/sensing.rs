@@ -9,6 +9,7 @@
 //! any thread count, rank count or batch. The normal deviates come from a Box–Muller
 //! transform over `libm`, so that the bits do not depend on the platform's `ln` or `sin`.
 
+use crate::model::indices::upto;
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -252,8 +253,8 @@ impl Sensors {
         }
         let first = !self.started;
         self.started = true;
-        for d in 0..nd.min(super::MAX_DAMPERS) {
-            for c in 0..SPEED {
+        for d in upto(nd.min(super::MAX_DAMPERS)) {
+            for c in upto(SPEED) {
                 if self.ch[c].noisy {
                     let w = self.normal();
                     let ch = self.ch[c];

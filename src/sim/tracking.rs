@@ -2,6 +2,7 @@
 //! velocity, the PI asked to follow a desired force waveform.
 
 use crate::control::ForcePi;
+use crate::model::indices::upto;
 use crate::model::{BranchMode, DamperModel, Held};
 
 /// Desired-force waveform, in phase with the velocity.
@@ -63,7 +64,7 @@ pub fn track(
     let mut internal = [0.0_f64; 2];
     let (mut e2, mut d2, mut n) = (0.0, 0.0, 0usize);
     let lag = (coil_rate * dt).min(1.0);
-    for k in 0..steps {
+    for k in upto(steps) {
         let t = k as f64 * dt;
         let i_cmd = pi.step(&mut integ, desired(t), f_meas, vel(t), dt);
         current = if coil_rate > 0.0 {
@@ -91,7 +92,7 @@ pub fn track(
             let k3 = f(t + 0.5 * dt, &y3);
             let y4 = [internal[0] + dt * k3[0], internal[1] + dt * k3[1]];
             let k4 = f(t + dt, &y4);
-            for j in 0..2 {
+            for j in upto(2) {
                 internal[j] += dt / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j]);
             }
         }
