@@ -430,8 +430,7 @@ fn golden(name: &str) -> mrtune::objective::run::GainSet {
 }
 
 /// Every golden gain set is converged in the time step: J moves by at most 1e-3 (relative)
-/// when dt halves, as `verify --dt-check` reports it. The Pareto front is left out: 6 of its
-/// 40 members move by up to 5.8e-3 (docs/limitations.md).
+/// when dt halves, as `verify --dt-check` reports it. The Pareto front has its own test below.
 #[test]
 fn every_golden_set_is_converged_in_the_time_step() {
     let dir = root().join("results/golden");
@@ -462,6 +461,19 @@ fn every_golden_set_is_converged_in_the_time_step() {
             r.worst_scenario_rel_change
         );
     }
+}
+
+/// Every member of the golden Pareto front is converged in the time step too: `verify
+/// --dt-check` passes on all 40 (its objective integrates at 2.5e-5 s; at 1e-4 s six members
+/// of the earlier front moved J by 1.1e-3 to 5.8e-3 when dt halved).
+#[test]
+fn every_member_of_the_golden_front_is_converged_in_the_time_step() {
+    let front = root().join("results/golden/pareto_pid.json");
+    let o = run(&["verify", "--dt-check", front.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let checked = out.lines().filter(|l| l.starts_with("ok dt ")).count();
+    assert_eq!(checked, 40, "{out}");
 }
 
 /// The speed-scheduled band controller, on the car objective it was tuned on (jitter, ramps,

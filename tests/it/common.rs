@@ -43,8 +43,9 @@ pub fn quick_short(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> P
 }
 
 /// [`shipped`] with the objective copied beside the config and its runs cut to 1.5 s (metric
-/// window (0.5, 1.5]): for the tests of a run's mechanics (kills, resumes, signals, ranks),
-/// where simulated time only costs.
+/// window (0.5, 1.5]) at the rig's step of 1e-4 s (an objective's own `[simulation]` table is
+/// replaced): for the tests of a run's mechanics (kills, resumes, signals, ranks), where
+/// simulated time only costs.
 pub fn shipped_short(
     dir: &Path,
     config: &str,
@@ -59,11 +60,13 @@ pub fn shipped_short(
     let to = from + text[from..].find('"').unwrap();
     let objective = &text[from..to];
     let short = dir.join(format!("short_{}", &objective["../objectives/".len()..]));
-    let body = std::fs::read_to_string(root().join("configs").join(objective)).unwrap();
-    assert!(
-        !body.contains("\n[simulation]"),
-        "{objective} sets its own simulation"
-    );
+    let mut body = std::fs::read_to_string(root().join("configs").join(objective)).unwrap();
+    if let Some(at) = body.find("\n[simulation]") {
+        let end = body[at + 1..]
+            .find("\n[")
+            .map_or(body.len(), |e| at + 1 + e);
+        body.replace_range(at..end, "");
+    }
     std::fs::write(
         &short,
         format!(
