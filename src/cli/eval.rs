@@ -7,6 +7,12 @@
 //! one array line in the same order. Out: `{"id", "cost", "feasible", "violation", "metrics",
 //! "failure", "error": null}` per request, flushed at once; a bad request gets
 //! `{"id", "line", "error": "..."}` and the evaluator keeps serving. Exit 0 at end of input.
+//!
+//! Single-object lines that have already arrived together (they are in the input buffer when
+//! the first of them is read) are evaluated as one batch, in the lanes and on every thread, and
+//! answered one line each, in order; `eval` never waits for a line that has not arrived, so a
+//! client that sends one request and waits gets its answer at once. A batch scores every
+//! candidate bit for bit as one at a time.
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -20,6 +26,8 @@ use super::tune::{resolve, Job};
 
 /// Longest request line `eval` reads; a longer one is answered with an error and skipped.
 const MAX_REQUEST_BYTES: usize = 64 << 20;
+/// Most single-object lines evaluated as one batch.
+const MAX_GROUP: usize = 256;
 use super::{input, io, CliResult};
 use mrtune::ga::{Evaluation, GeneKind, GeneSet, Scale};
 
@@ -181,15 +189,36 @@ pub fn run(a: Args) -> CliResult {
         .num_threads(threads)
         .build()
         .map_err(|e| input(anyhow::anyhow!("--threads: {e}")))?;
-    let stdin = std::io::stdin();
-    let mut input_lines = stdin.lock();
+    // our own buffer over stdin, so that what has already arrived can be seen without a read
+    let mut input_lines = std::io::BufReader::with_capacity(1 << 16, std::io::stdin().lock());
     let mut buf = Vec::new();
     let mut line_no = 0;
+    // single-object requests read but not yet answered: (id, genome)
+    let mut group: Vec<(Value, Vec<f64>)> = Vec::new();
+    let answer_group = |group: &mut Vec<(Value, Vec<f64>)>, out: &mut std::io::StdoutLock| {
+        if group.is_empty() {
+            return Ok(());
+        }
+        let genomes: Vec<Vec<f64>> = group.iter().map(|(_, g)| g.clone()).collect();
+        let evals = if genomes.len() == 1 {
+            vec![pool.install(|| problem.evaluate(&genomes[0]))]
+        } else {
+            pool.install(|| problem.evaluate_batch(&genomes))
+        };
+        for ((id, _), e) in group.iter().zip(&evals) {
+            writeln!(out, "{}", answer(id, e)).map_err(io)?;
+        }
+        group.clear();
+        out.flush().map_err(io)
+    };
     loop {
         let read = read_line_capped(&mut input_lines, MAX_REQUEST_BYTES, true, &mut buf)
             .context("reading standard input")
             .map_err(io)?;
-        let Some(fits) = read else { break };
+        let Some(fits) = read else {
+            answer_group(&mut group, &mut out)?;
+            break;
+        };
         line_no += 1;
         let bad = |id: &Value, msg: String| json!({"id": id, "line": line_no, "error": msg});
         let text = std::str::from_utf8(&buf);
@@ -203,6 +232,10 @@ pub fn run(a: Args) -> CliResult {
         } else {
             let line = text.unwrap_or_default();
             if line.trim().is_empty() {
+                // nothing to answer; a group waits only on lines that have arrived
+                if !input_lines.buffer().contains(&b'\n') {
+                    answer_group(&mut group, &mut out)?;
+                }
                 continue;
             }
             match serde_json::from_str::<Value>(line) {
@@ -239,7 +272,15 @@ pub fn run(a: Args) -> CliResult {
                 Ok(req @ Value::Object(_)) => {
                     let id = req.get("id").cloned().unwrap_or(Value::Null);
                     match genome_of(&req, &genes, &base) {
-                        Ok(g) => answer(&id, &pool.install(|| problem.evaluate(&g))),
+                        Ok(g) => {
+                            group.push((id, g));
+                            // more to group only if a whole next line has already arrived
+                            let arrived = input_lines.buffer().contains(&b'\n');
+                            if !arrived || group.len() >= MAX_GROUP {
+                                answer_group(&mut group, &mut out)?;
+                            }
+                            continue;
+                        }
                         Err(msg) => bad(&id, msg),
                     }
                 }
@@ -249,6 +290,7 @@ pub fn run(a: Args) -> CliResult {
                 ),
             }
         };
+        answer_group(&mut group, &mut out)?;
         writeln!(out, "{reply}").map_err(io)?;
         out.flush().map_err(io)?;
     }

@@ -93,6 +93,50 @@ fn eval_round_trip_matches_tune_and_survives_bad_lines() {
     }
 }
 
+/// `eval` groups only lines that have already arrived: a client that sends one request (or one
+/// and a blank line) and waits gets its answer without closing its end, and the answers equal
+/// those of the same requests sent all at once.
+#[test]
+fn eval_answers_a_lone_request_without_waiting_for_more() {
+    use std::io::BufRead;
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = quick(tmp.path());
+    let mut child = super::common::spawn_eval(&cfg);
+    let mut stdin = child.stdin.take().unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines() {
+            if tx.send(line.unwrap()).is_err() {
+                break;
+            }
+        }
+    });
+    let req = |k: usize| format!("{{\"id\": {k}, \"params\": {{\"kp\": {}}}}}\n", 5 + k);
+    let mut one_by_one = Vec::new();
+    for (k, tail) in [(0, ""), (1, "\n"), (2, "\n\n")] {
+        stdin
+            .write_all(format!("{}{tail}", req(k)).as_bytes())
+            .unwrap();
+        stdin.flush().unwrap();
+        // generous: a lost answer would hang here for ever; a slow machine answers in seconds
+        let line = rx
+            .recv_timeout(std::time::Duration::from_secs(120))
+            .unwrap_or_else(|_| panic!("no answer to request {k} while the input stays open"));
+        one_by_one.push(line);
+    }
+    drop(stdin);
+    assert!(child.wait().unwrap().success());
+    let all: String = (0..3).map(req).collect();
+    let (together, o) = eval(&cfg, &all);
+    super::common::assert_ok(&o);
+    let one_by_one: Vec<serde_json::Value> = one_by_one
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(one_by_one, together);
+}
+
 #[test]
 fn describe_lists_the_genome() {
     let tmp = tempfile::tempdir().unwrap();
