@@ -19,7 +19,6 @@ use mrtune::objective::run::GainSet;
 use mrtune::objective::{
     best_constant_current, oracle_schedule, Evaluator, ObjectiveConfig, Score,
 };
-use rayon::prelude::*;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -317,9 +316,13 @@ pub fn baselines(ev: &Evaluator, rig: &RigConfig) -> (Vec<(String, Score)>, f64,
     if let Some(zn) = super::zn::baseline_pid(rig) {
         named.push((zn.0, ControllerConfig::Pid(zn.1)));
     }
+    // one batch: the lanes and every thread, each score bit for bit as alone
+    let candidates: Vec<(ControllerConfig, _)> =
+        named.iter().map(|(_, c)| (c.clone(), ft)).collect();
     let mut rows: Vec<(String, Score)> = named
-        .par_iter()
-        .map(|(name, c)| (name.clone(), ev.score(c, &ft)))
+        .iter()
+        .map(|(name, _)| name.clone())
+        .zip(ev.score_batch(&candidates))
         .collect();
     let (best_i, best_c) = best_constant_current(ev, &ft);
     rows.insert(

@@ -3,7 +3,6 @@
 //! and in the scenario-averaged metrics. The perturbed genomes are scored in parallel; the
 //! rows come back in gene order, so the table is the same at any thread count.
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::{Score, TuningProblem};
@@ -97,12 +96,19 @@ pub fn sensitivity(problem: &TuningProblem, genome: &[f64]) -> Sensitivity {
             jobs.push((g.name.clone(), step, x, moved));
         }
     }
-    let nominal = MetricMeans::of(&problem.score(genome));
+    // the nominal genome and every perturbation as one batch (bit for bit as one at a time)
+    let candidates: Vec<_> = std::iter::once(genome)
+        .chain(jobs.iter().map(|(_, _, x, _)| x.as_slice()))
+        .map(|x| problem.codec.decode(x))
+        .collect();
+    let mut scores = problem.evaluator.score_batch(&candidates).into_iter();
+    let nominal = MetricMeans::of(&scores.next().expect("the nominal genome's score"));
     let rows = jobs
-        .into_par_iter()
-        .map(|(gene, step, x, moved)| Perturbation {
+        .into_iter()
+        .zip(scores)
+        .map(|((gene, step, x, moved), s)| Perturbation {
             value: x[genes.genes.iter().position(|g| g.name == gene).unwrap_or(0)],
-            metrics: MetricMeans::of(&problem.score(&x)),
+            metrics: MetricMeans::of(&s),
             gene,
             step,
             moved,
@@ -188,21 +194,34 @@ pub fn bound_probes(problem: &TuningProblem, genome: &[f64]) -> Vec<BoundProbe> 
         return Vec::new();
     }
     let cost = problem.score(genome).cost;
-    let scored: Vec<(usize, f64, f64, Result<f64, String>)> = jobs
-        .into_par_iter()
-        .map(|(j, side, x, g2)| {
-            let (c, ft) = problem.codec.decode(&g2);
-            let r = match c.check("controller", i_max).and_then(|_| ft.validate()) {
+    // the probes that decode to a valid controller, as one batch
+    let decoded: Vec<_> = jobs
+        .iter()
+        .map(|(_, _, _, g2)| {
+            let (c, ft) = problem.codec.decode(g2);
+            match c.check("controller", i_max).and_then(|_| ft.validate()) {
                 Err(e) => Err(e.to_string()),
-                Ok(()) => {
-                    let s = problem.evaluator.score(&c, &ft);
-                    Ok(if s.violation > 0.0 {
-                        f64::INFINITY
-                    } else {
-                        s.cost
-                    })
+                Ok(()) => Ok((c, ft)),
+            }
+        })
+        .collect();
+    let valid: Vec<_> = decoded
+        .iter()
+        .filter_map(|d| d.as_ref().ok().cloned())
+        .collect();
+    let mut valid_scores = problem.evaluator.score_batch(&valid).into_iter();
+    let scored: Vec<(usize, f64, f64, Result<f64, String>)> = jobs
+        .into_iter()
+        .zip(decoded)
+        .map(|((j, side, x, _), d)| {
+            let r = d.map(|_| {
+                let s = valid_scores.next().expect("one score per valid probe");
+                if s.violation > 0.0 {
+                    f64::INFINITY
+                } else {
+                    s.cost
                 }
-            };
+            });
             (j, side, x, r)
         })
         .collect();
