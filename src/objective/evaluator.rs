@@ -371,7 +371,11 @@ pub fn best_constant_current(ev: &Evaluator, ft: &ForceTrackingConfig) -> (f64, 
     let g = (5f64.sqrt() - 1.0) / 2.0;
     let (mut a, mut b) = (hi - g * (hi - lo), lo + g * (hi - lo));
     let (mut sa, mut sb) = (score(a), score(b));
-    while b - a > CONSTANT_CURRENT_TOLERANCE * i_max {
+    // the tolerance is reached within 12 steps; the cap ends a bracket that became NaN
+    for _ in 0..60 {
+        if b - a <= CONSTANT_CURRENT_TOLERANCE * i_max {
+            break;
+        }
         if better(&sa, &sb) {
             hi = b;
             (b, sb) = (a, sa);
