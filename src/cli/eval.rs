@@ -199,16 +199,15 @@ pub fn run(a: Args) -> CliResult {
         if group.is_empty() {
             return Ok(());
         }
-        let genomes: Vec<Vec<f64>> = group.iter().map(|(_, g)| g.clone()).collect();
+        let (ids, genomes): (Vec<Value>, Vec<Vec<f64>>) = group.drain(..).unzip();
         let evals = if genomes.len() == 1 {
             vec![pool.install(|| problem.evaluate(&genomes[0]))]
         } else {
             pool.install(|| problem.evaluate_batch(&genomes))
         };
-        for ((id, _), e) in group.iter().zip(&evals) {
+        for (id, e) in ids.iter().zip(&evals) {
             writeln!(out, "{}", answer(id, e)).map_err(io)?;
         }
-        group.clear();
         out.flush().map_err(io)
     };
     loop {

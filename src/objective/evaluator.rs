@@ -350,8 +350,8 @@ impl Evaluator {
 /// 39. Returns the current and its score.
 pub fn best_constant_current(ev: &Evaluator, ft: &ForceTrackingConfig) -> (f64, Score) {
     let i_max = ev.i_max;
-    let constant = |i: f64| (ControllerConfig::Constant { current_a: i }, *ft);
-    let score = |i: f64| ev.score(&constant(i).0, ft);
+    let constant = |i: f64| ControllerConfig::Constant { current_a: i };
+    let score = |i: f64| ev.score(&constant(i), ft);
     let better = |a: &Score, b: &Score| {
         (a.violation, a.cost)
             .partial_cmp(&(b.violation, b.cost))
@@ -359,7 +359,7 @@ pub fn best_constant_current(ev: &Evaluator, ft: &ForceTrackingConfig) -> (f64, 
     };
     let n = 16;
     let grid: Vec<f64> = (0..=n).map(|k| i_max * k as f64 / n as f64).collect();
-    let scores = ev.score_batch(&grid.iter().map(|&i| constant(i)).collect::<Vec<_>>());
+    let scores = ev.score_batch(&grid.iter().map(|&i| (constant(i), *ft)).collect::<Vec<_>>());
     let mut bk = 0;
     for k in 1..=n {
         if better(&scores[k], &scores[bk]) {
