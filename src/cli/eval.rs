@@ -200,11 +200,7 @@ pub fn run(a: Args) -> CliResult {
             return Ok(());
         }
         let (ids, genomes): (Vec<Value>, Vec<Vec<f64>>) = group.drain(..).unzip();
-        let evals = if genomes.len() == 1 {
-            vec![pool.install(|| problem.evaluate(&genomes[0]))]
-        } else {
-            pool.install(|| problem.evaluate_batch(&genomes))
-        };
+        let evals = pool.install(|| problem.evaluate_batch(&genomes));
         for (id, e) in ids.iter().zip(&evals) {
             writeln!(out, "{}", answer(id, e)).map_err(io)?;
         }

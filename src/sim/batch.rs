@@ -6,8 +6,9 @@
 //! `sin`/`cos`, the mount geometry, the damper's coefficient lines) and one lane per candidate
 //! of everything else (state, RK4 stages, controller and force-loop states, currents, branch
 //! weights, metric sums). Every per-lane value lives in a `[f64; L]`, and every operation on it
-//! is the scalar loop's operation written as `for l in upto(L)` (the indices `0..L`), calling the same `#[inline]`
-//! kernels ([`antisymmetric_parts`], [`Plant::accelerations`](crate::model::Plant::accelerations), the branch weight, the tanh
+//! is the scalar loop's operation written as `for l in upto(L)` (the indices `0..L`), calling
+//! the same `#[inline]` kernels ([`antisymmetric_parts`],
+//! [`Plant::accelerations`](crate::model::Plant::accelerations), the branch weight, the tanh
 //! kernel). The compiler turns those loops into packed instructions, L wide; it cannot change
 //! their results, because it never reorders or fuses floating-point operations (no FMA, no
 //! fast-math). **So each lane computes exactly the scalar path's bits**, whatever its position
