@@ -20,9 +20,21 @@ fn main() {
     divan::main();
 }
 
-fn evaluator() -> Evaluator {
-    let objective =
-        ObjectiveConfig::from_toml(include_str!("../objectives/thesis_rms_peak.toml")).unwrap();
+/// The thesis objective; for a kind ending in `-sensors`, read through objectives/thesis_car.toml's
+/// noisy, biased and quantised sensors (the rule lookup then meets inputs that jitter across
+/// its breakpoints).
+fn evaluator(kind: &str) -> Evaluator {
+    let mut text = include_str!("../objectives/thesis_rms_peak.toml").to_string();
+    if kind.ends_with("-sensors") {
+        text += r#"
+[sensors]
+seed = 2
+acceleration = { noise_rms = 0.05, bandwidth_hz = 500.0, bias = 0.02, quantum = 0.01 }
+velocity = { noise_rms = 1.0e-4, bandwidth_hz = 200.0, bias = 2.0e-5 }
+force = { noise_rms = 0.5, bandwidth_hz = 1000.0, bias = 0.5 }
+"#;
+    }
+    let objective = ObjectiveConfig::from_toml(&text).unwrap();
     Evaluator::new(&RigConfig::default(), &objective).unwrap()
 }
 
@@ -32,7 +44,7 @@ fn population(kind: &str) -> Vec<Candidate> {
     let ft = RigConfig::default().force_tracking;
     (0..POPULATION)
         .map(|_| {
-            let c = if kind == "pid" {
+            let c = if kind.starts_with("pid") {
                 ControllerConfig::Pid(PidConfig {
                     kp: rng.gen_range(0.0..100.0),
                     ki: 10.0 * libm::pow(2000.0, rng.gen::<f64>()),
@@ -62,32 +74,43 @@ fn pool(threads: usize) -> rayon::ThreadPool {
 }
 
 /// The population in lane batches (the tuning path), one thread.
-#[divan::bench(args = ["pid", "fuzzy-pid"], sample_count = 10, sample_size = 1)]
+#[divan::bench(
+    args = ["pid", "fuzzy-pid", "pid-sensors", "fuzzy-pid-sensors"],
+    sample_count = 10,
+    sample_size = 1
+)]
 fn batched_1_thread(bencher: divan::Bencher, kind: &str) {
-    let (ev, pop, pool) = (evaluator(), population(kind), pool(1));
+    let (ev, pop, pool) = (evaluator(kind), population(kind), pool(1));
     bencher
         .counter(divan::counter::ItemsCount::new(2 * POPULATION))
         .bench_local(|| pool.install(|| ev.score_batch(divan::black_box(&pop))));
 }
 
 /// The same population one candidate-scenario at a time in the scalar loop, one thread.
-#[divan::bench(args = ["pid", "fuzzy-pid"], sample_count = 10, sample_size = 1)]
+#[divan::bench(
+    args = ["pid", "fuzzy-pid", "pid-sensors", "fuzzy-pid-sensors"],
+    sample_count = 10,
+    sample_size = 1
+)]
 fn scalar_1_thread(bencher: divan::Bencher, kind: &str) {
-    let (ev, pop) = (evaluator(), population(kind));
+    // `score` runs its scenarios on rayon's threads: the pool keeps it to one
+    let (ev, pop, pool) = (evaluator(kind), population(kind), pool(1));
     bencher
         .counter(divan::counter::ItemsCount::new(2 * POPULATION))
         .bench_local(|| {
-            divan::black_box(&pop)
-                .iter()
-                .map(|(c, ft)| ev.score(c, ft))
-                .collect::<Vec<_>>()
+            pool.install(|| {
+                divan::black_box(&pop)
+                    .iter()
+                    .map(|(c, ft)| ev.score(c, ft))
+                    .collect::<Vec<_>>()
+            })
         });
 }
 
 /// The batched population on two threads (rayon splits the lane batches).
 #[divan::bench(args = ["pid", "fuzzy-pid"], sample_count = 10, sample_size = 1)]
 fn batched_2_threads(bencher: divan::Bencher, kind: &str) {
-    let (ev, pop, pool) = (evaluator(), population(kind), pool(2));
+    let (ev, pop, pool) = (evaluator(kind), population(kind), pool(2));
     bencher
         .counter(divan::counter::ItemsCount::new(2 * POPULATION))
         .bench_local(|| pool.install(|| ev.score_batch(divan::black_box(&pop))));

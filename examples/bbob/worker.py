@@ -14,11 +14,12 @@ import cocoex
 
 suite = cocoex.Suite("bbob", sys.argv[1], sys.argv[2])
 problem = suite[int(sys.argv[3])]
-count, first_hit = 0, None
+count, first_hit, best = 0, None, float("inf")
 for line in sys.stdin:
     req = json.loads(line)
     f = problem(req["genes"])
     count += 1
+    best = min(best, f)
     if problem.final_target_hit:
         if first_hit is None:
             first_hit = count
@@ -26,4 +27,4 @@ for line in sys.stdin:
     print(json.dumps({"id": req["id"], "cost": f}), flush=True)
     if len(sys.argv) > 4:
         with open(sys.argv[4], "w") as out:
-            json.dump({"evaluations": count, "first_hit": first_hit}, out)
+            json.dump({"evaluations": count, "first_hit": first_hit, "best": best}, out)
