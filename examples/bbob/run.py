@@ -24,9 +24,9 @@ GROUPS = [("separable", 1, 5), ("moderate", 6, 9), ("ill-cond", 10, 14),
           ("multi-modal", 15, 19), ("weak-struct", 20, 24)]
 
 
-def cmaes(extra=""):
+def cmaes(extra="", factor=1):
     return lambda d, budget: (f"[optimizer]\nkind = \"cmaes\"\nsigma0 = 0.2\n{extra}",
-                              f"[ga]\npopulation = {4 + int(3 * np.log(d))}\n")
+                              f"[ga]\npopulation = {factor * (4 + int(3 * np.log(d)))}\n")
 
 
 # (optimizer table, ga table) per algorithm
@@ -59,6 +59,8 @@ polish = { kind = "cmaes", share = 0.8, sigma = 0.05 }
     "cmaes-reflect": cmaes('bounds = "reflect"\n'),
     "cmaes-bipop-passive-reflect": cmaes('active = false\nbounds = "reflect"\n'),
     "cmaes-old": cmaes('restarts = "ipop"\nactive = false\nbounds = "reflect"\n'),
+    # a larger first population (the λ default's alternative)
+    "cmaes-2lambda": cmaes(factor=2),
     "shade": lambda d, budget: ("[optimizer]\nkind = \"shade\"\n", "[ga]\npopulation = 50\n"),
 }
 

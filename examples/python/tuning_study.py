@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Each algorithm on a shipped tuning config over several seeds at one evaluation budget:
 median, best and worst J, and the evaluations each seed needed to come within 0.1 % of the
-best J any run found (docs/algorithms.md, "Search algorithms"). Needs `cargo build --release` (or MRTUNE).
+best J any run found, and each run's wall time (one thread per run; the end-of-run checks
+included) (docs/algorithms.md, "Search algorithms"). Needs `cargo build --release` (or MRTUNE).
 
     python3 examples/python/tuning_study.py fuzzy_pid --evals 2400 --seeds 1-5 [--jobs 2]
 
@@ -11,7 +12,7 @@ mutation, relative stall rule, 50 % of the budget to the local CMA-ES phase), `c
 `--wide` replaces the genome bounds by the widened ones of `configs/<name>.toml` (no-op when
 the config already ships them). Writes study-<config>.json next to the working folder.
 """
-import argparse, csv, json, os, re, subprocess, statistics
+import argparse, csv, json, os, re, subprocess, statistics, time
 from concurrent.futures import ThreadPoolExecutor
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
@@ -62,15 +63,17 @@ def make_config(base, algo, evals, pop, out_dir, overrides):
 def run(args):
     cfg, out, seed = args
     subprocess.run(["rm", "-rf", out])
+    t0 = time.perf_counter()
     r = subprocess.run([B, "tune", cfg, "--out", out, "--seed", str(seed), "--threads", "1"],
                        capture_output=True, text=True)
+    wall = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(r.stderr[-1500:])
     hist = [(int(h["evaluations"]), float(h["best_cost"]))
             for h in csv.DictReader(open(os.path.join(out, "history.csv")))]
     best = json.load(open(os.path.join(out, "best.json")))
     return {"seed": seed, "best": best["objective"]["cost"], "evaluations": best["evaluations"],
-            "hist": hist}
+            "hist": hist, "wall_s": wall}
 
 
 def main():
@@ -101,8 +104,8 @@ def main():
         res.setdefault(algo, []).append(r)
     best_known = min(r["best"] for rs in res.values() for r in rs)
     print(f"{a.config}, {a.evals} evaluations, seeds {a.seeds}; best J found {best_known:.5f}")
-    print("| algorithm | median J | best J | worst J | seeds within 1 % | evaluations to 0.1 % (median) |")
-    print("|---|---|---|---|---|---|")
+    print("| algorithm | median J | best J | worst J | seeds within 1 % | evaluations to 0.1 % (median) | wall s per run (median) |")
+    print("|---|---|---|---|---|---|---|")
     for algo, rs in res.items():
         js = sorted(r["best"] for r in rs)
         within = sum(j <= best_known * 1.01 for j in js)
@@ -114,7 +117,8 @@ def main():
             to.append(hit)
         hits = sorted(x for x in to if x is not None)
         med = f"{statistics.median(hits):.0f} ({len(hits)}/{len(rs)} seeds)" if hits else f"– (0/{len(rs)})"
-        print(f"| {algo} | {statistics.median(js):.5f} | {js[0]:.5f} | {js[-1]:.5f} | {within}/{len(js)} | {med} |")
+        wall = statistics.median(r["wall_s"] for r in rs)
+        print(f"| {algo} | {statistics.median(js):.5f} | {js[0]:.5f} | {js[-1]:.5f} | {within}/{len(js)} | {med} | {wall:.1f} |")
     json.dump({"best_known": best_known, "results": res},
               open(os.path.join(work, "study.json"), "w"))
 
