@@ -109,6 +109,9 @@ typedef struct {
     double env2;
     double wash_in;  /* the acceleration washout's previous input and output */
     double wash_out;
+    double phase;    /* the engine-order estimator's phase [rad] and in-phase and */
+    double order_i;  /* quadrature parts [m/s] (fuzzy PID with engine-order inputs) */
+    double order_q;
 } mrtune_outer_state;
 
 /* The integrator (leak = 1/τ_leak, 0 = none; clamped to ±limit, INFINITY = none) and the
@@ -142,6 +145,24 @@ static inline void mrtune_memberships(const double *c, int n, double u, int j[2]
     while (k + 2 < n && u >= c[k + 1]) k++;
     f = (u - c[k]) / (c[k + 1] - c[k]);
     j[0] = k; j[1] = k + 1; m[0] = 1.0 - f; m[1] = f;
+}
+
+/* The engine-order component of the mount velocity and its derivative: the phase integrates
+ * the engine speed the ECU reports, and an LMS fit (an adaptive notch) of
+ * I cos(phase) + Q sin(phase) to vel with time constant tau [s] gives *vel_o and *acc_o. */
+static inline void mrtune_engine_order(mrtune_outer_state *st, double vel, double speed_hz,
+                                       double dt, double tau, double *acc_o, double *vel_o) {
+    const double two_pi = 2.0 * 3.14159265358979323846;
+    double w = two_pi * speed_hz, k = dt / (tau + dt), sn, cs, e;
+    st->phase += w * dt;
+    st->phase -= two_pi * round(st->phase / two_pi);
+    sn = sin(st->phase);
+    cs = cos(st->phase);
+    e = vel - (st->order_i * cs + st->order_q * sn);
+    st->order_i += 2.0 * k * e * cs;
+    st->order_q += 2.0 * k * e * sn;
+    *vel_o = st->order_i * cs + st->order_q * sn;
+    *acc_o = w * (st->order_q * cs - st->order_i * sn);
 }
 
 /* Zero-order Sugeno schedule (spec §4.4): Kp [kg] and Ki [N·s/m] from the two inputs. */
@@ -290,6 +311,9 @@ fn c_law_body(g: &GainSet) -> String {
         ControllerConfig::Constant { .. } => {
             "    (void)st; (void)d; (void)in; (void)dt;\n    *y = fmin(MRTUNE_CTRL_CURRENT_A, MRTUNE_I_MAX_A);\n    return 0;\n".into()
         }
+        ControllerConfig::FuzzyPid(f) if f.inputs == FuzzyInputs::EngineOrder => {
+            "    (void)d;\n    *y = mrtune_outer(st, in->acc, in->vel, in->speed_hz, dt);\n    return 1;\n".into()
+        }
         ControllerConfig::Pid(_) | ControllerConfig::FuzzyPid(_) => {
             "    (void)d;\n    *y = mrtune_outer(st, in->acc, in->vel, dt);\n    return 1;\n".into()
         }
@@ -353,8 +377,17 @@ fn c_reference(g: &GainSet) -> String {
             };
             let (leak, limit, wash) =
                 c_integrator(f.integrator_leak_s, f.integral_limit_m_s, f.input_washout_s);
+            // on engine-order inputs the law also reads the engine speed
+            let (speed, order) = if f.inputs == FuzzyInputs::EngineOrder {
+                (
+                    " double speed_hz,",
+                    "    /* speed_hz is the engine speed the ECU reports [Hz]: the law runs on the engine-order\n     * estimates of the mount's velocity and acceleration */\n    mrtune_engine_order(st, vel, speed_hz, dt, MRTUNE_CTRL_ENVELOPE_TAU_S, &acc, &vel);\n",
+                )
+            } else {
+                ("", "")
+            };
             s.push_str(&format!(
-                "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel, double dt) {{\n{wash}    double e = -acc, kp, ki;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, {leak}, {limit});\n{schedule}    return -(kp * e + ki * st->integral + MRTUNE_CTRL_KD * d);\n}}\n"
+                "static inline double mrtune_outer(mrtune_outer_state *st, double acc, double vel,{speed} double dt) {{\n{order}{wash}    double e = -acc, kp, ki;\n    double d = mrtune_advance(st, e, dt, MRTUNE_CTRL_DERIVATIVE_FILTER_S, {leak}, {limit});\n{schedule}    return -(kp * e + ki * st->integral + MRTUNE_CTRL_KD * d);\n}}\n"
             ));
         }
         ControllerConfig::Scheduled(_) => s.push_str(C_SCHEDULE),

@@ -405,10 +405,13 @@ pub fn fis(g: &GainSet) -> Result<String, String> {
         t.push('\n');
         t
     };
-    let (ia, iv) = if f.inputs == FuzzyInputs::Envelope {
-        ("accel_envelope_normalised", "vel_envelope_normalised")
-    } else {
-        ("accel_normalised", "vel_normalised")
+    let (ia, iv) = match f.inputs {
+        FuzzyInputs::Envelope => ("accel_envelope_normalised", "vel_envelope_normalised"),
+        FuzzyInputs::EngineOrder => (
+            "accel_engine_order_normalised",
+            "vel_engine_order_normalised",
+        ),
+        FuzzyInputs::Signed => ("accel_normalised", "vel_normalised"),
     };
     s.push_str(&input(1, ia, &f.accel_breakpoints));
     s.push_str(&input(2, iv, &f.vel_breakpoints));

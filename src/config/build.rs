@@ -213,8 +213,12 @@ impl ControllerConfig {
                 limit: f.integral_limit_m_s.unwrap_or(f64::INFINITY),
                 washout: f.input_washout_s.unwrap_or(0.0),
                 envelope_tau: match f.inputs {
-                    FuzzyInputs::Signed => 0.0,
                     FuzzyInputs::Envelope => f.envelope_tau_s,
+                    _ => 0.0,
+                },
+                order_tau: match f.inputs {
+                    FuzzyInputs::EngineOrder => f.envelope_tau_s,
+                    _ => 0.0,
                 },
             },
             ControllerConfig::Skyhook(s) => Outer::Skyhook {

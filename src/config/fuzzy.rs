@@ -96,6 +96,11 @@ pub enum FuzzyInputs {
     Signed,
     /// First-order envelopes of |z̈_i| and |ż_i| (spec §4.6): where the engine is in its band.
     Envelope,
+    /// The engine-order (fundamental) component of the mount's velocity, demodulated at the
+    /// phase of the engine speed the ECU reports, and its derivative for the acceleration:
+    /// sensor offsets, noise and harmonics do not reach the law. Both the PID's error and
+    /// the scheduler use them.
+    EngineOrder,
 }
 
 fn is_default<T: Default + PartialEq>(x: &T) -> bool {
@@ -141,7 +146,8 @@ pub struct FuzzyPidConfig {
     /// Signed inputs (default) or envelopes of |z̈| and |ż|.
     #[serde(default, skip_serializing_if = "is_default")]
     pub inputs: FuzzyInputs,
-    /// Time constant of the input envelopes \[s\] (with `inputs = "envelope"`).
+    /// Time constant of the input filters \[s\]: the envelopes (`inputs = "envelope"`) or the
+    /// engine-order estimator's demodulation low-pass (`inputs = "engine-order"`).
     #[serde(
         default = "default_envelope_tau",
         skip_serializing_if = "is_default_envelope_tau"

@@ -47,6 +47,9 @@ pub enum Outer {
         /// Schedule on envelopes of |z̈| and |ż| with this time constant \[s\] (0 = signed
         /// inputs).
         envelope_tau: f64,
+        /// Run on the engine-order estimates of ż and z̈ ([`Outer::engine_order`]) with this
+        /// demodulation time constant \[s\] (0 = the sensors' signals).
+        order_tau: f64,
     },
     Skyhook {
         c_sky: f64,
@@ -73,6 +76,10 @@ pub struct OuterState {
     /// The washout's previous input and output [m/s²].
     pub wash_in: f64,
     pub wash_out: f64,
+    /// The engine-order estimator's phase \[rad\] and in-phase and quadrature parts [m/s].
+    pub phase: f64,
+    pub order_i: f64,
+    pub order_q: f64,
 }
 
 impl Outer {
@@ -109,7 +116,13 @@ impl Outer {
                 leak,
                 limit,
                 washout,
+                order_tau,
             } => {
+                let (acc, vel) = if *order_tau > 0.0 {
+                    Self::engine_order(st, vel, s.speed_hz, dt, *order_tau)
+                } else {
+                    (acc, vel)
+                };
                 let acc = Self::wash(st, acc, dt, *washout);
                 let e = -acc;
                 let d = Self::advance(st, e, dt, *tau_d, *leak, *limit);
@@ -138,6 +151,35 @@ impl Outer {
             Outer::Balance(b) => b.step(s),
             Outer::Scheduled(c) => c.step(&mut st.env, &mut st.env2, s, dt),
         }
+    }
+
+    /// The engine-order component of the mount velocity and its derivative, (z̈̂, ż̂): the
+    /// phase θ integrates the reported engine speed, the in-phase and quadrature parts
+    /// I, Q low-pass 2 ż cos θ and 2 ż sin θ with time constant τ (a first-order filter of the
+    /// control period), and ż̂ = I cos θ + Q sin θ, z̈̂ = ω (Q cos θ − I sin θ). A constant
+    /// offset or a harmonic of ż moves I and Q only by a ripple the filter attenuates.
+    #[inline(always)]
+    pub fn engine_order(
+        st: &mut OuterState,
+        vel: f64,
+        speed_hz: f64,
+        dt: f64,
+        tau: f64,
+    ) -> (f64, f64) {
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let w = two_pi * speed_hz;
+        st.phase += w * dt;
+        st.phase -= two_pi * libm::round(st.phase / two_pi);
+        let (sn, cs) = libm::sincos(st.phase);
+        // an LMS fit of I cos θ + Q sin θ to ż (an adaptive notch): the error, not ż itself,
+        // is demodulated, so the fitted part leaves no ripple at 2ω
+        let k = dt / (tau + dt);
+        let e = vel - (st.order_i * cs + st.order_q * sn);
+        st.order_i += 2.0 * k * e * cs;
+        st.order_q += 2.0 * k * e * sn;
+        let v = st.order_i * cs + st.order_q * sn;
+        let a = w * (st.order_q * cs - st.order_i * sn);
+        (a, v)
     }
 
     /// The washout of the acceleration input, y_k = a·(y_{k−1} + x_k − x_{k−1}) with
@@ -199,5 +241,30 @@ mod tests {
             Command::Force(f) => assert!((f - 200.0).abs() < 1e-9, "{f}"),
             _ => panic!("pid asks for force"),
         }
+    }
+
+    /// A velocity of 10 mm/s at 7 Hz with a 50 µm/s offset and a 5 % third harmonic: after
+    /// 1 s the estimates are within 2 % of the fundamental and its derivative.
+    #[test]
+    fn the_engine_order_estimator_recovers_the_fundamental_past_an_offset() {
+        let (f, dt, tau) = (7.0, 1e-3, 0.05);
+        let w = 2.0 * std::f64::consts::PI * f;
+        let mut st = OuterState::default();
+        let mut worst: f64 = 0.0;
+        for k in 0..3000 {
+            let t = k as f64 * dt;
+            // the phase the estimator integrates is w·(t + dt) at step k
+            let tt = t + dt;
+            let vel = 0.01 * libm::cos(w * tt + 0.7) + 5e-5 + 0.0005 * libm::sin(3.0 * w * tt);
+            let (a, v) = Outer::engine_order(&mut st, vel, f, dt, tau);
+            if t > 1.0 {
+                let v_true = 0.01 * libm::cos(w * tt + 0.7);
+                let a_true = -0.01 * w * libm::sin(w * tt + 0.7);
+                worst = worst
+                    .max((v - v_true).abs() / 0.01)
+                    .max((a - a_true).abs() / (0.01 * w));
+            }
+        }
+        assert!(worst < 0.02, "{worst}");
     }
 }

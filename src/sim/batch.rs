@@ -393,10 +393,10 @@ impl<const L: usize> Law<L> {
             }
             return Law::Pid(g);
         }
-        if params
-            .iter()
-            .all(|p| matches!(p.outer, Outer::FuzzyPid { .. }))
-        {
+        if params.iter().all(|p| {
+            // the engine-order estimator steps lane by lane, through the scalar law
+            matches!(p.outer, Outer::FuzzyPid { order_tau, .. } if order_tau == 0.0)
+        }) {
             let sched = std::array::from_fn(|l| match params[l].outer {
                 Outer::FuzzyPid { sched, .. } => sched,
                 _ => unreachable!("checked above"),

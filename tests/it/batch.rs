@@ -38,9 +38,11 @@ fn random_lane(rng: &mut ChaCha8Rng, kind: &str, i_max: f64) -> LaneParams {
             f.accel_norm_m_s2 = 0.05 * libm::pow(400.0, rng.gen::<f64>());
             f.vel_norm_m_s = 0.0005 * libm::pow(300.0, rng.gen::<f64>());
             f.kd = rng.gen_range(0.0..0.05);
-            if rng.gen_bool(0.5) {
-                f.inputs = mrtune::config::FuzzyInputs::Envelope;
-            }
+            f.inputs = match rng.gen_range(0..4) {
+                0 | 1 => mrtune::config::FuzzyInputs::Envelope,
+                2 => mrtune::config::FuzzyInputs::EngineOrder,
+                _ => mrtune::config::FuzzyInputs::Signed,
+            };
             ControllerConfig::FuzzyPid(f)
         }
         "skyhook" => ControllerConfig::Skyhook(SkyhookConfig {

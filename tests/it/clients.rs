@@ -286,8 +286,9 @@ fn replay(cc: &str, dir: &Path, gains: &Path, freq: f64, what: &str) {
 
 /// Every tuned family's exported C law (and each family's other modes) reproduces mrtune's
 /// current commands from a recorded trace within 1e-12 A: PID, fuzzy PID, the fuzzy PID with
-/// rules, envelope- and speed-scheduled (with sensors, 1 kHz sampling and a slew-limited
-/// driver), balance logic continuous and on-off, and a skyhook-output schedule.
+/// rules, the fuzzy PID on engine-order inputs, envelope- and speed-scheduled (with sensors,
+/// 1 kHz sampling and a slew-limited driver), balance logic continuous and on-off, and a
+/// skyhook-output schedule.
 #[test]
 fn every_family_s_c_law_replays_its_trace() {
     let Some(cc) = cc() else {
@@ -323,6 +324,10 @@ fn every_family_s_c_law_replays_its_trace() {
         }
     });
     replay(&cc, d, &sky, 5.0, "scheduled skyhook output");
+    let order = variant(d, "isolation_fuzzy_pid.json", "fuzzy_engine_order", |v| {
+        v["controller_config"]["inputs"] = "engine-order".into();
+    });
+    replay(&cc, d, &order, 10.0, "fuzzy PID on engine-order inputs");
 }
 
 /// The header compiles as C++17 too (a C++ ECU project includes it).
