@@ -361,8 +361,9 @@ fn ident(name: &str) -> String {
 
 /// A Fuzzy Logic Toolbox `.fis` (Sugeno, product AND, weighted average) of a fuzzy PID's
 /// scheduler. Its inputs are the normalised, clipped signals: clip(z̈/A_n, −1, 1) and
-/// clip(ż/V_n, −1, 1), or of their envelopes with envelope inputs. Each rule has its own
-/// constant output, so tuned λ rules export exactly.
+/// clip(ż/V_n, −1, 1), or of their envelopes with envelope inputs, or of their engine-order
+/// estimates with engine-order inputs. Each rule has its own constant output, so tuned λ
+/// rules export exactly.
 pub fn fis(g: &GainSet) -> Result<String, String> {
     let ControllerConfig::FuzzyPid(f) = &g.controller_config else {
         return Err(format!(

@@ -147,7 +147,7 @@ pub struct FuzzyPidConfig {
     #[serde(default, skip_serializing_if = "is_default")]
     pub inputs: FuzzyInputs,
     /// Time constant of the input filters \[s\]: the envelopes (`inputs = "envelope"`) or the
-    /// engine-order estimator's demodulation low-pass (`inputs = "engine-order"`).
+    /// engine-order estimator's LMS fit (`inputs = "engine-order"`).
     #[serde(
         default = "default_envelope_tau",
         skip_serializing_if = "is_default_envelope_tau"

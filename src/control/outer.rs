@@ -48,7 +48,7 @@ pub enum Outer {
         /// inputs).
         envelope_tau: f64,
         /// Run on the engine-order estimates of ż and z̈ ([`Outer::engine_order`]) with this
-        /// demodulation time constant \[s\] (0 = the sensors' signals).
+        /// fit's time constant \[s\] (0 = the sensors' signals).
         order_tau: f64,
     },
     Skyhook {
@@ -154,10 +154,11 @@ impl Outer {
     }
 
     /// The engine-order component of the mount velocity and its derivative, (z̈̂, ż̂): the
-    /// phase θ integrates the reported engine speed, the in-phase and quadrature parts
-    /// I, Q low-pass 2 ż cos θ and 2 ż sin θ with time constant τ (a first-order filter of the
-    /// control period), and ż̂ = I cos θ + Q sin θ, z̈̂ = ω (Q cos θ − I sin θ). A constant
-    /// offset or a harmonic of ż moves I and Q only by a ripple the filter attenuates.
+    /// phase θ integrates the reported engine speed, and the in-phase and quadrature parts
+    /// I, Q follow an LMS fit of ż̂ = I cos θ + Q sin θ to ż (an adaptive notch) with time
+    /// constant τ; z̈̂ = ω (Q cos θ − I sin θ). A constant offset or a harmonic of ż leaves
+    /// the fit's error, and moves I and Q only by a ripple at a multiple of ω, which the
+    /// slow fit attenuates.
     #[inline(always)]
     pub fn engine_order(
         st: &mut OuterState,
