@@ -1,6 +1,8 @@
 //! Population throughput (issue 13): 64 candidates × the two thesis scenarios (5 and 10 Hz,
 //! 3 s each) scored on one thread, in lane batches against the scalar loop, for `pid` and
-//! `fuzzy-pid`; and the batched population on two threads.
+//! `fuzzy-pid`; and the batched population on two threads. The `-sensors` rows read through
+//! objectives/thesis_car.toml's noisy, biased, quantised sensors, and `fuzzy-pid-order-sensors`
+//! runs the fuzzy PID on engine-order inputs through them.
 //!
 //! Run: `cargo bench --bench population`. Divan prints the time per population (128
 //! candidate-scenarios) and, under `item/s`, candidate-scenarios per second: the mean time per
@@ -59,6 +61,9 @@ fn population(kind: &str) -> Vec<Candidate> {
                 f.ki_out.sort_by(f64::total_cmp);
                 f.accel_norm_m_s2 = 0.05 * libm::pow(400.0, rng.gen::<f64>());
                 f.vel_norm_m_s = 0.0005 * libm::pow(300.0, rng.gen::<f64>());
+                if kind.starts_with("fuzzy-pid-order") {
+                    f.inputs = mrtune::config::FuzzyInputs::EngineOrder;
+                }
                 ControllerConfig::FuzzyPid(f)
             };
             (c, ft)
@@ -75,7 +80,7 @@ fn pool(threads: usize) -> rayon::ThreadPool {
 
 /// The population in lane batches (the tuning path), one thread.
 #[divan::bench(
-    args = ["pid", "fuzzy-pid", "pid-sensors", "fuzzy-pid-sensors"],
+    args = ["pid", "fuzzy-pid", "pid-sensors", "fuzzy-pid-sensors", "fuzzy-pid-order-sensors"],
     sample_count = 10,
     sample_size = 1
 )]
@@ -88,7 +93,7 @@ fn batched_1_thread(bencher: divan::Bencher, kind: &str) {
 
 /// The same population one candidate-scenario at a time in the scalar loop, one thread.
 #[divan::bench(
-    args = ["pid", "fuzzy-pid", "pid-sensors", "fuzzy-pid-sensors"],
+    args = ["pid", "fuzzy-pid", "pid-sensors", "fuzzy-pid-sensors", "fuzzy-pid-order-sensors"],
     sample_count = 10,
     sample_size = 1
 )]

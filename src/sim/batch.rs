@@ -290,6 +290,11 @@ struct PidLanes<const L: usize> {
     env2: [f64; L],
     wash_in: [f64; L],
     wash_out: [f64; L],
+    /// The engine-order estimator's phase (the same in every lane: it integrates the
+    /// reported engine speed only) and its in-phase and quadrature parts.
+    phase: f64,
+    order_i: [f64; L],
+    order_q: [f64; L],
 }
 
 impl<const L: usize> Default for PidLanes<L> {
@@ -302,6 +307,9 @@ impl<const L: usize> Default for PidLanes<L> {
             env2: [0.0; L],
             wash_in: [0.0; L],
             wash_out: [0.0; L],
+            phase: 0.0,
+            order_i: [0.0; L],
+            order_q: [0.0; L],
         }
     }
 }
@@ -357,6 +365,10 @@ struct FuzzyGains<const L: usize> {
     washed: [bool; L],
     envelope: [bool; L],
     k_env: [f64; L],
+    /// The lanes on engine-order inputs, their fit's dt/(τ + dt), and whether any lane is.
+    order: [bool; L],
+    k_order: [f64; L],
+    any_order: bool,
 }
 
 impl<const L: usize> Law<L> {
@@ -393,10 +405,10 @@ impl<const L: usize> Law<L> {
             }
             return Law::Pid(g);
         }
-        if params.iter().all(|p| {
-            // the engine-order estimator steps lane by lane, through the scalar law
-            matches!(p.outer, Outer::FuzzyPid { order_tau, .. } if order_tau == 0.0)
-        }) {
+        if params
+            .iter()
+            .all(|p| matches!(p.outer, Outer::FuzzyPid { .. }))
+        {
             let sched = std::array::from_fn(|l| match params[l].outer {
                 Outer::FuzzyPid { sched, .. } => sched,
                 _ => unreachable!("checked above"),
@@ -411,6 +423,9 @@ impl<const L: usize> Law<L> {
                 washed: [false; L],
                 envelope: [false; L],
                 k_env: [0.0; L],
+                order: [false; L],
+                k_order: [0.0; L],
+                any_order: false,
             };
             for (l, p) in params.iter().enumerate() {
                 if let Outer::FuzzyPid {
@@ -420,9 +435,12 @@ impl<const L: usize> Law<L> {
                     leak,
                     limit,
                     washout,
+                    order_tau,
                     ..
                 } = p.outer
                 {
+                    g.order[l] = order_tau > 0.0;
+                    g.k_order[l] = dt / (order_tau + dt);
                     g.kd[l] = kd;
                     g.leak[l] = leak;
                     g.limit[l] = limit;
@@ -435,6 +453,7 @@ impl<const L: usize> Law<L> {
                     }
                 }
             }
+            g.any_order = g.order.iter().any(|&o| o);
             return Law::Fuzzy(g);
         }
         Law::Generic
@@ -478,15 +497,41 @@ impl<const L: usize> FuzzyGains<L> {
     /// One control period of [`Outer::step`]'s fuzzy PID in every lane; the rule lookup runs
     /// lane by lane, the rest packed.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn step(
         &self,
         st: &mut PidLanes<L>,
         acc: &[f64; L],
         vel: &[f64; L],
+        speed_hz: f64,
         dt: f64,
         f_des: &mut [f64; L],
     ) {
-        let acc = &wash(st, acc, &self.wash_a, &self.washed);
+        let (mut acc_in, mut vel_in) = (*acc, *vel);
+        if self.any_order {
+            // [`Outer::engine_order`]: the phase and its sine and cosine once for every lane,
+            // the fit lane by lane (each lane where it is on)
+            let two_pi = 2.0 * std::f64::consts::PI;
+            let w = two_pi * speed_hz;
+            st.phase += w * dt;
+            st.phase -= two_pi * libm::round(st.phase / two_pi);
+            let (sn, cs) = libm::sincos(st.phase);
+            for l in upto(L) {
+                let k = self.k_order[l];
+                let e = vel[l] - (st.order_i[l] * cs + st.order_q[l] * sn);
+                let oi = st.order_i[l] + 2.0 * k * e * cs;
+                let oq = st.order_q[l] + 2.0 * k * e * sn;
+                let on = self.order[l];
+                st.order_i[l] = if on { oi } else { st.order_i[l] };
+                st.order_q[l] = if on { oq } else { st.order_q[l] };
+                let v = oi * cs + oq * sn;
+                let a = w * (oq * cs - oi * sn);
+                acc_in[l] = if on { a } else { acc[l] };
+                vel_in[l] = if on { v } else { vel[l] };
+            }
+        }
+        let vel = &vel_in;
+        let acc = &wash(st, &acc_in, &self.wash_a, &self.washed);
         let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
         advance(st, &e, dt, &self.alpha, &self.leak, &self.limit);
         for l in upto(L) {
@@ -891,7 +936,7 @@ impl Simulator {
                     }
                     Law::Fuzzy(g) => {
                         for d in upto(D) {
-                            g.step(&mut pid[d], &acc_s[d], &v_s[d], dt_c, &mut f_des[d]);
+                            g.step(&mut pid[d], &acc_s[d], &v_s[d], speed, dt_c, &mut f_des[d]);
                             fpi.step(&mut pi[d], &f_des[d], &f_s[d], &v_s[d], dt_c, &mut i_cmd[d]);
                         }
                     }
