@@ -167,20 +167,46 @@ impl Outer {
         dt: f64,
         tau: f64,
     ) -> (f64, f64) {
+        let (w, sn, cs) = Self::order_phase(&mut st.phase, speed_hz, dt);
+        Self::order_fit(
+            &mut st.order_i,
+            &mut st.order_q,
+            vel,
+            dt / (tau + dt),
+            w,
+            sn,
+            cs,
+        )
+    }
+
+    /// The estimator's phase step, θ += ω dt wrapped to [−π, π]: returns ω, sin θ and cos θ.
+    #[inline(always)]
+    pub fn order_phase(phase: &mut f64, speed_hz: f64, dt: f64) -> (f64, f64, f64) {
         let two_pi = 2.0 * std::f64::consts::PI;
         let w = two_pi * speed_hz;
-        st.phase += w * dt;
-        st.phase -= two_pi * libm::round(st.phase / two_pi);
-        let (sn, cs) = libm::sincos(st.phase);
-        // an LMS fit of I cos θ + Q sin θ to ż (an adaptive notch): the error, not ż itself,
-        // is demodulated, so the fitted part leaves no ripple at 2ω
-        let k = dt / (tau + dt);
-        let e = vel - (st.order_i * cs + st.order_q * sn);
-        st.order_i += 2.0 * k * e * cs;
-        st.order_q += 2.0 * k * e * sn;
-        let v = st.order_i * cs + st.order_q * sn;
-        let a = w * (st.order_q * cs - st.order_i * sn);
-        (a, v)
+        *phase += w * dt;
+        *phase -= two_pi * libm::round(*phase / two_pi);
+        let (sn, cs) = libm::sincos(*phase);
+        (w, sn, cs)
+    }
+
+    /// One step of the estimator's LMS fit with gain `k` = dt/(τ + dt) at the phase's sine and
+    /// cosine: updates I and Q and returns (z̈̂, ż̂). The error, not ż itself, is
+    /// demodulated, so the fitted part leaves no ripple at 2ω.
+    #[inline(always)]
+    pub fn order_fit(
+        i: &mut f64,
+        q: &mut f64,
+        vel: f64,
+        k: f64,
+        w: f64,
+        sn: f64,
+        cs: f64,
+    ) -> (f64, f64) {
+        let e = vel - (*i * cs + *q * sn);
+        *i += 2.0 * k * e * cs;
+        *q += 2.0 * k * e * sn;
+        (w * (*q * cs - *i * sn), *i * cs + *q * sn)
     }
 
     /// The washout of the acceleration input, y_k = a·(y_{k−1} + x_k − x_{k−1}) with

@@ -510,22 +510,14 @@ impl<const L: usize> FuzzyGains<L> {
         let (mut acc_in, mut vel_in) = (*acc, *vel);
         if self.any_order {
             // [`Outer::engine_order`]: the phase and its sine and cosine once for every lane,
-            // the fit lane by lane (each lane where it is on)
-            let two_pi = 2.0 * std::f64::consts::PI;
-            let w = two_pi * speed_hz;
-            st.phase += w * dt;
-            st.phase -= two_pi * libm::round(st.phase / two_pi);
-            let (sn, cs) = libm::sincos(st.phase);
+            // the fit in each lane, kept where the lane is on engine-order inputs
+            let (w, sn, cs) = Outer::order_phase(&mut st.phase, speed_hz, dt);
             for l in upto(L) {
-                let k = self.k_order[l];
-                let e = vel[l] - (st.order_i[l] * cs + st.order_q[l] * sn);
-                let oi = st.order_i[l] + 2.0 * k * e * cs;
-                let oq = st.order_q[l] + 2.0 * k * e * sn;
+                let (mut oi, mut oq) = (st.order_i[l], st.order_q[l]);
+                let (a, v) = Outer::order_fit(&mut oi, &mut oq, vel[l], self.k_order[l], w, sn, cs);
                 let on = self.order[l];
                 st.order_i[l] = if on { oi } else { st.order_i[l] };
                 st.order_q[l] = if on { oq } else { st.order_q[l] };
-                let v = oi * cs + oq * sn;
-                let a = w * (oq * cs - oi * sn);
                 acc_in[l] = if on { a } else { acc[l] };
                 vel_in[l] = if on { v } else { vel[l] };
             }
