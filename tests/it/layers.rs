@@ -193,3 +193,12 @@ fn no_source_file_outgrows_a_reader() {
     }
     assert!(big.is_empty(), "split these along their seams: {big:?}");
 }
+
+/// A README a newcomer reads in five minutes (issue 28): at most 300 lines, the rest in
+/// docs/.
+#[test]
+fn the_readme_stays_short() {
+    let readme = Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md");
+    let n = std::fs::read_to_string(&readme).unwrap().lines().count();
+    assert!(n <= 300, "README.md has {n} lines; move detail into docs/");
+}
