@@ -1,8 +1,8 @@
 //! Population throughput (issue 13): 64 candidates × the two thesis scenarios (5 and 10 Hz,
 //! 3 s each) scored on one thread, in lane batches against the scalar loop, for `pid` and
 //! `fuzzy-pid`; and the batched population on two threads. The `-sensors` rows read through
-//! objectives/thesis_car.toml's noisy, biased, quantised sensors, and `fuzzy-pid-order-sensors`
-//! runs the fuzzy PID on engine-order inputs through them.
+//! a copy of objectives/thesis_car.toml's acceleration, velocity and force sensors, and
+//! `fuzzy-pid-order-sensors` runs the fuzzy PID on engine-order inputs through them.
 //!
 //! Run: `cargo bench --bench population`. Divan prints the time per population (128
 //! candidate-scenarios) and, under `item/s`, candidate-scenarios per second: the mean time per
@@ -22,9 +22,9 @@ fn main() {
     divan::main();
 }
 
-/// The thesis objective; for a kind ending in `-sensors`, read through objectives/thesis_car.toml's
-/// noisy, biased and quantised sensors (the rule lookup then meets inputs that jitter across
-/// its breakpoints).
+/// The thesis objective; for a kind ending in `-sensors`, read through a copy of the
+/// acceleration, velocity and force sensors of objectives/thesis_car.toml (noisy, biased,
+/// quantised; the rule lookup then meets inputs that jitter across its breakpoints).
 fn evaluator(kind: &str) -> Evaluator {
     let mut text = include_str!("../objectives/thesis_rms_peak.toml").to_string();
     if kind.ends_with("-sensors") {
