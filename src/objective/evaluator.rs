@@ -5,7 +5,7 @@ use super::*;
 use crate::config::{ConfigError, ControllerConfig, ForceTrackingConfig, RigConfig};
 use crate::control::ForcePi;
 use crate::sim::report::ScenarioReport;
-use crate::sim::{batch_width, LaneParams, Metrics, RunResult, Scenario, Simulator};
+use crate::sim::{batch_width, LaneParams, MetricSet, Metrics, RunResult, Scenario, Simulator};
 
 /// One scenario ready to score: the variant's simulator, excitation, passive metrics, weight.
 #[derive(Debug, Clone)]
@@ -184,6 +184,45 @@ impl Evaluator {
         candidates: &[(ControllerConfig, ForceTrackingConfig)],
         cancel: Option<&std::sync::atomic::AtomicBool>,
     ) -> Option<Vec<Score>> {
+        self.score_batch_with(candidates, cancel, MetricSet::ALL)
+    }
+
+    /// The optional metrics the score itself reads: the transmitted force where a weight or
+    /// a Pareto term uses it, the force-tracking error where a constraint bounds it.
+    pub fn scored_metrics(&self) -> MetricSet {
+        let o = &self.objective;
+        let pareto = |prefix: &str| {
+            o.pareto
+                .as_ref()
+                .is_some_and(|p| p.terms.iter().any(|t| t.starts_with(prefix)))
+        };
+        MetricSet {
+            transmitted: o.weights.transmitted_rms != 0.0
+                || o.weights.transmitted_peak != 0.0
+                || pareto("transmitted"),
+            tracking: o.constraints.max_force_tracking_rms_n.is_some(),
+        }
+    }
+
+    /// [`Evaluator::score_batch_cancellable`] for the tuning path: the same costs,
+    /// violations, objectives and report lines ([`report_of`](super::report_of)) bit for
+    /// bit, but the batched loop accumulates only [`Evaluator::scored_metrics`], so the
+    /// scenario reports' other metrics (transmitted force, tracking error, largest current)
+    /// read 0 where no score term needs them.
+    pub fn score_batch_for_tuning(
+        &self,
+        candidates: &[(ControllerConfig, ForceTrackingConfig)],
+        cancel: Option<&std::sync::atomic::AtomicBool>,
+    ) -> Option<Vec<Score>> {
+        self.score_batch_with(candidates, cancel, self.scored_metrics())
+    }
+
+    fn score_batch_with(
+        &self,
+        candidates: &[(ControllerConfig, ForceTrackingConfig)],
+        cancel: Option<&std::sync::atomic::AtomicBool>,
+        needs: MetricSet,
+    ) -> Option<Vec<Score>> {
         use rayon::prelude::*;
         use std::sync::atomic::Ordering;
         let cancelled = || cancel.is_some_and(|c| c.load(Ordering::SeqCst));
@@ -203,7 +242,7 @@ impl Evaluator {
                     .iter()
                     .map(|(c, ft)| Self::lane(p, c, ft))
                     .collect();
-                p.sim.run_batch(&p.scenario, &lanes)
+                p.sim.run_batch_for(&p.scenario, &lanes, needs)
             })
             .collect();
         // regroup per candidate, scenarios in order

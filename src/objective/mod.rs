@@ -98,7 +98,8 @@ impl Problem for TuningProblem {
         let candidates: Vec<_> = genomes.iter().map(|g| self.codec.decode(g)).collect();
         let labels = self.evaluator.labels();
         self.evaluator
-            .score_batch(&candidates)
+            .score_batch_for_tuning(&candidates, None)
+            .expect("a batch without a cancel flag runs to its end")
             .into_iter()
             .map(|s| evaluation_of(s, &labels))
             .collect()
@@ -115,7 +116,7 @@ impl Problem for TuningProblem {
         let labels = self.evaluator.labels();
         Some(
             self.evaluator
-                .score_batch_cancellable(&candidates, Some(cancel))?
+                .score_batch_for_tuning(&candidates, Some(cancel))?
                 .into_iter()
                 .map(|s| evaluation_of(s, &labels))
                 .collect(),

@@ -30,7 +30,7 @@
 //! other than four, internal damper states) keep the scalar loop: [`Simulator::batchable`].
 
 use super::bank::BankLines;
-use super::metrics::Accum;
+use super::metrics::{Accum, MetricSet};
 use super::rk4;
 use super::sensing::{ControlClock, Sensors, ACC, DISP, FORCE, SPEED, VEL};
 use super::{
@@ -126,32 +126,40 @@ struct LaneBank<const L: usize> {
 }
 
 impl<const L: usize> LaneBank<L> {
-    /// The operations of the scalar bank's load, lane by lane: a_i = b_i + c_i I per branch,
-    /// then the half sum (odd powers) or half difference (even powers).
+    /// The scalar bank's load, lane by lane. That load takes a_i = b_i + c_i I on each branch
+    /// and then the half sum (odd powers) or half difference (even powers) of the two; on an
+    /// antisymmetric polynomial (the only one batched) the negative branch's line is the
+    /// positive one's, negated for even powers (the same operations on negated constants, and
+    /// IEEE rounding is symmetric), so each half sum or difference is ½(2a_i) = a_i exactly
+    /// ([`LaneBank::exact`] rules out the overflow that could break this). So a_i alone is
+    /// loaded: the same bits in two operations instead of six.
     #[inline(always)]
     fn load(&mut self, k: &BankLines, current: &[[f64; L]; D]) {
         for d in upto(D) {
             for l in upto(L) {
                 let i = current[d][l];
-                let half = |j: usize, odd: bool| {
-                    let ap = k.pos_b[j] + k.pos_c[j] * i;
-                    let an = k.neg_b[j] + k.neg_c[j] * i;
-                    if odd {
-                        0.5 * (ap + an)
-                    } else {
-                        0.5 * (ap - an)
-                    }
-                };
-                self.m1[d][l] = half(1, true);
-                self.m3[d][l] = half(3, true);
-                self.m5[d][l] = half(5, true);
-                self.d0[d][l] = half(0, false);
-                self.d2[d][l] = half(2, false);
-                self.d4[d][l] = half(4, false);
-                self.d6[d][l] = half(6, false);
+                let a = |j: usize| k.pos_b[j] + k.pos_c[j] * i;
+                self.m1[d][l] = a(1);
+                self.m3[d][l] = a(3);
+                self.m5[d][l] = a(5);
+                self.d0[d][l] = a(0);
+                self.d2[d][l] = a(2);
+                self.d4[d][l] = a(4);
+                self.d6[d][l] = a(6);
                 self.c_post[d][l] = k.c_post[0] + k.c_post[1] * i;
             }
         }
+    }
+
+    /// True when the lines are those of an antisymmetric polynomial and 2a_i cannot overflow
+    /// for any current in \[0, `i_max`\], so that [`LaneBank::load`] gives the scalar bank's bits.
+    fn exact(k: &BankLines, i_max: f64) -> bool {
+        (0..7).all(|j| {
+            let s = if j % 2 == 0 { -1.0 } else { 1.0 };
+            k.neg_b[j] == s * k.pos_b[j]
+                && k.neg_c[j] == s * k.pos_c[j]
+                && k.pos_b[j].abs() + k.pos_c[j].abs() * i_max.abs() < 1e300
+        })
     }
 }
 
@@ -202,6 +210,7 @@ impl<const L: usize> LaneAccum<L> {
         v_lim: f64,
         ft_total: &[f64; L],
         ft: &[[f64; L]; D],
+        needs: MetricSet,
     ) {
         for r in upto(3) {
             for l in upto(L) {
@@ -214,24 +223,34 @@ impl<const L: usize> LaneAccum<L> {
         for d in upto(D) {
             for l in upto(L) {
                 self.i_sum[l] += i[d][l];
-                self.i_max[l] = self.i_max[l].max(i[d][l]);
-                let feasible = fd[d][l] * v[d][l] > 0.0;
-                let e = fd[d][l] - f[d][l];
-                // adding +0 leaves the sum's bits alone (it is never −0)
-                self.e_sq[l] += if feasible { e * e } else { 0.0 };
-                self.e_n[l] += feasible as u32;
                 over[l] |= v[d][l].abs() > v_lim;
             }
         }
         for l in upto(L) {
             self.over[l] += over[l] as u32;
-            self.ft_sq[l] += ft_total[l] * ft_total[l];
-            self.ft_peak[l] = self.ft_peak[l].max(ft_total[l].abs());
         }
-        for j in upto(D) {
+        if needs.tracking {
+            for d in upto(D) {
+                for l in upto(L) {
+                    self.i_max[l] = self.i_max[l].max(i[d][l]);
+                    let feasible = fd[d][l] * v[d][l] > 0.0;
+                    let e = fd[d][l] - f[d][l];
+                    // adding +0 leaves the sum's bits alone (it is never −0)
+                    self.e_sq[l] += if feasible { e * e } else { 0.0 };
+                    self.e_n[l] += feasible as u32;
+                }
+            }
+        }
+        if needs.transmitted {
             for l in upto(L) {
-                self.ftm_sq[j][l] += ft[j][l] * ft[j][l];
-                self.ftm_peak[j][l] = self.ftm_peak[j][l].max(ft[j][l].abs());
+                self.ft_sq[l] += ft_total[l] * ft_total[l];
+                self.ft_peak[l] = self.ft_peak[l].max(ft_total[l].abs());
+            }
+            for j in upto(D) {
+                for l in upto(L) {
+                    self.ftm_sq[j][l] += ft[j][l] * ft[j][l];
+                    self.ftm_peak[j][l] = self.ftm_peak[j][l].max(ft[j][l].abs());
+                }
             }
         }
     }
@@ -591,7 +610,7 @@ impl<const L: usize> ForcePiLanes<L> {
 
 impl Simulator {
     /// True when this rig runs in the batched loop: the default polynomial damper model
-    /// (antisymmetric, order ≤ 6) at each of four mounts. Batches of other shapes run each
+    /// (antisymmetric, order ≤ 6, coefficients below 1e300) at each of four mounts. Batches of other shapes run each
     /// lane in the scalar loop.
     pub fn batchable(&self) -> bool {
         self.bank_eligible
@@ -599,6 +618,7 @@ impl Simulator {
             && self.sites.len() == D
             && self.mount_lines.n == D
             && self.damper.internal_states() == 0
+            && LaneBank::<1>::exact(&self.bank_lines, self.i_max)
     }
 
     /// This simulator with a lane's control law and force loop.
@@ -615,8 +635,20 @@ impl Simulator {
     /// loop where the shape allows it ([`Simulator::batchable`]; a passive lane or a lone
     /// candidate takes the scalar loop).
     pub fn run_batch(&self, sc: &Scenario, lanes: &[LaneParams]) -> Vec<RunResult> {
+        self.run_batch_for(sc, lanes, MetricSet::ALL)
+    }
+
+    /// [`Simulator::run_batch`] accumulating only the optional metrics of `needs` in the
+    /// batched loop (the others read 0; a lane that takes the scalar loop has them all).
+    /// Every metric it does accumulate has the scalar loop's bits.
+    pub fn run_batch_for(
+        &self,
+        sc: &Scenario,
+        lanes: &[LaneParams],
+        needs: MetricSet,
+    ) -> Vec<RunResult> {
         let mut sinks: Vec<NoTrace> = lanes.iter().map(|_| NoTrace).collect();
-        self.run_batch_traced(Isa::detect(), sc, lanes, &mut sinks)
+        self.run_batch_sinks(Isa::detect(), sc, lanes, &mut sinks, needs)
     }
 
     /// [`Simulator::run_batch`] on a chosen instruction-set copy (falling back to the
@@ -627,6 +659,18 @@ impl Simulator {
         sc: &Scenario,
         lanes: &[LaneParams],
         sinks: &mut [T],
+    ) -> Vec<RunResult> {
+        self.run_batch_sinks(isa, sc, lanes, sinks, MetricSet::ALL)
+    }
+
+    /// [`Simulator::run_batch_traced`] with the optional metrics of `needs`.
+    pub fn run_batch_sinks<T: TraceSink>(
+        &self,
+        isa: Isa,
+        sc: &Scenario,
+        lanes: &[LaneParams],
+        sinks: &mut [T],
+        needs: MetricSet,
     ) -> Vec<RunResult> {
         assert_eq!(lanes.len(), sinks.len(), "one sink per lane");
         let isa = if isa.available() { isa } else { Isa::Baseline };
@@ -651,7 +695,7 @@ impl Simulator {
                         // `isa.available()` checked above.
                         #[allow(unsafe_code)]
                         unsafe {
-                            self.batch_avx512(sc, ps, ss, &mut res)
+                            self.batch_avx512(sc, ps, ss, &mut res, needs)
                         }
                     }
                     #[cfg(target_arch = "x86_64")]
@@ -659,10 +703,10 @@ impl Simulator {
                         // SAFETY: `isa.available()` checked AVX2 above.
                         #[allow(unsafe_code)]
                         unsafe {
-                            self.batch_avx2(sc, ps, ss, &mut res)
+                            self.batch_avx2(sc, ps, ss, &mut res, needs)
                         }
                     }
-                    _ => self.batch_core::<4, T>(sc, ps, ss, &mut res),
+                    _ => self.batch_core::<4, T>(sc, ps, ss, &mut res, needs),
                 }
                 out.extend(res[..n].iter().map(|r| r.expect("every lane ends")));
             }
@@ -681,8 +725,9 @@ impl Simulator {
         lanes: &[LaneParams],
         sinks: &mut [T],
         out: &mut [Option<RunResult>; 8],
+        needs: MetricSet,
     ) {
-        self.batch_core::<8, T>(sc, lanes, sinks, out)
+        self.batch_core::<8, T>(sc, lanes, sinks, out, needs)
     }
 
     /// The batched loop compiled for AVX2 (callers check the CPU first).
@@ -695,8 +740,9 @@ impl Simulator {
         lanes: &[LaneParams],
         sinks: &mut [T],
         out: &mut [Option<RunResult>; 8],
+        needs: MetricSet,
     ) {
-        self.batch_core::<8, T>(sc, lanes, sinks, out)
+        self.batch_core::<8, T>(sc, lanes, sinks, out, needs)
     }
 
     /// Body accelerations of every lane, the lane form of the scalar `rhs` on the bank path,
@@ -775,7 +821,10 @@ impl Simulator {
         lanes: &[LaneParams],
         sinks: &mut [T],
         out: &mut [Option<RunResult>; 8],
+        needs: MetricSet,
     ) {
+        // a trace receives every signal
+        let needs = if T::RECORDS { MetricSet::ALL } else { needs };
         let n_live = lanes.len().min(L);
         let params: [LaneParams; L] = std::array::from_fn(|l| lanes[l.min(n_live - 1)]);
         let mut alive = [false; L];
@@ -1065,7 +1114,7 @@ impl Simulator {
             // 8. samples
             let kk = k + 1;
             let in_window = kk > n0 && kk <= n1;
-            if in_window || T::RECORDS {
+            if (in_window && needs.transmitted) || T::RECORDS {
                 // F_T,i = k z_i + c ż_i + F_mr,i, summed in mount order from +0
                 ft_total = [0.0; L];
                 for j in upto(D) {
@@ -1079,7 +1128,7 @@ impl Simulator {
             }
             if in_window {
                 m.add(
-                    &acc_body, &current, &v, &f_meas, &f_des, self.v_lim, &ft_total, &ft,
+                    &acc_body, &current, &v, &f_meas, &f_des, self.v_lim, &ft_total, &ft, needs,
                 );
             }
             if T::RECORDS {

@@ -36,6 +36,27 @@ pub struct Metrics {
     pub mounts: usize,
 }
 
+/// The optional metrics a batched run accumulates ([`Simulator::run_batch_for`]): RMS and
+/// peak accelerations, the mean current and the v_lim fraction are always summed; the rest
+/// only where a caller needs them. A metric left out reads 0.
+///
+/// [`Simulator::run_batch_for`]: crate::sim::Simulator::run_batch_for
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MetricSet {
+    /// The transmitted force, total and per mount (RMS and peak).
+    pub transmitted: bool,
+    /// The force-tracking RMS error and the largest coil current.
+    pub tracking: bool,
+}
+
+impl MetricSet {
+    /// Every metric (what the scalar loop and every traced run compute).
+    pub const ALL: MetricSet = MetricSet {
+        transmitted: true,
+        tracking: true,
+    };
+}
+
 /// What the controller of each damper read at one control sample: the sensors' output (the
 /// true signals with ideal sensors), the inputs of the control law.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -37,7 +37,7 @@ use bank::{BankLines, Lanes, PolyBank, CHUNKS, LANES};
 pub use batch::{batch_width, Isa, LaneParams, RunResult};
 use metrics::Accum;
 pub use metrics::{
-    reduction_pct, ControlRead, MemoryTrace, Metrics, NoTrace, TraceSink, TraceStep,
+    reduction_pct, ControlRead, MemoryTrace, MetricSet, Metrics, NoTrace, TraceSink, TraceStep,
 };
 pub use rk4::Rk4;
 use sensing::SensorsConfig;

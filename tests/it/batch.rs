@@ -326,6 +326,77 @@ impl mrtune::ga::Problem for OneAtATime<'_> {
 /// The whole tuning run of `configs/quick.toml` (population 16: two full batches of 8 per
 /// scenario, or four of 4) ends with the same history and best genome, bit for bit, whether the
 /// engine scores the generation in lane batches or one genome at a time.
+/// The tuning path accumulates only the metrics the score reads: its costs, violations,
+/// objectives and report lines equal the full score's, bit for bit, on an objective with no
+/// optional term, one weighting the transmitted force and one bounding the tracking error;
+/// a metric it leaves out reads 0, and one a term needs is kept.
+#[test]
+fn the_tuning_path_sums_only_what_the_score_reads() {
+    let mut rig = RigConfig::default();
+    rig.simulation.duration_s = 0.6;
+    rig.simulation.window_s = [0.2, 0.6];
+    let ft = rig.force_tracking;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    // whole batches (of 8 or 4), so that no lone lane takes the scalar loop
+    let cands: Vec<(ControllerConfig, _)> = (0..16)
+        .map(|_| {
+            let c = ControllerConfig::Pid(PidConfig {
+                kp: rng.gen_range(0.0..100.0),
+                ki: rng.gen_range(10.0..20000.0),
+                kd: rng.gen_range(0.0..0.2),
+                ..Default::default()
+            });
+            (c, ft)
+        })
+        .collect();
+    let base = include_str!("../../objectives/thesis_rms_peak.toml");
+    let transmitted = base.replace("current = 0.2", "current = 0.2\ntransmitted_rms = 0.5");
+    let tracking = base.replace(
+        "no_worse_than_passive = true",
+        "no_worse_than_passive = true\nmax_force_tracking_rms_n = 5.0",
+    );
+    let labels = ["none", "transmitted", "tracking"];
+    for (text, label) in [base.to_string(), transmitted, tracking].iter().zip(labels) {
+        let objective = ObjectiveConfig::from_toml(text).unwrap();
+        let ev = Evaluator::new(&rig, &objective).unwrap();
+        let needs = ev.scored_metrics();
+        assert_eq!(
+            (needs.transmitted, needs.tracking),
+            (label == "transmitted", label == "tracking"),
+            "{label}"
+        );
+        let full = ev.score_batch(&cands);
+        let lean = ev.score_batch_for_tuning(&cands, None).unwrap();
+        let names = ev.labels();
+        for (f, l) in full.iter().zip(&lean) {
+            assert_eq!(f.cost.to_bits(), l.cost.to_bits(), "{label}");
+            assert_eq!(f.violation.to_bits(), l.violation.to_bits(), "{label}");
+            assert_eq!(f.scenario_costs, l.scenario_costs, "{label}");
+            let (rf, rl) = (
+                mrtune::objective::report_of(f, &names),
+                mrtune::objective::report_of(l, &names),
+            );
+            assert_eq!(format!("{rf:?}"), format!("{rl:?}"), "{label}");
+            for (a, b) in f.reports.iter().zip(&l.reports) {
+                let (ta, tb) = (a.transmitted_force_rms_n, b.transmitted_force_rms_n);
+                assert!(ta > 0.0, "{label}: the full score has a transmitted force");
+                if needs.transmitted {
+                    assert_eq!(ta.to_bits(), tb.to_bits(), "{label}");
+                } else {
+                    assert_eq!(tb, 0.0, "{label}: left out, so 0");
+                }
+                let (ea, eb) = (a.force_tracking_rms_n, b.force_tracking_rms_n);
+                assert!(ea > 0.0, "{label}: the full score has a tracking error");
+                if needs.tracking {
+                    assert_eq!(ea.to_bits(), eb.to_bits(), "{label}");
+                } else {
+                    assert_eq!(eb, 0.0, "{label}: left out, so 0");
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn a_tuning_run_is_the_same_batched_or_one_at_a_time() {
     use mrtune::ga::{Engine, Problem};
