@@ -28,7 +28,7 @@ fn main() {
     }
     let sc = s.scenario(10.0);
     let (isa, lanes) = match isa {
-        "avx512" => (Some(Isa::Avx512), 8),
+        "avx512" => (Some(Isa::Avx512), Isa::Avx512.lanes()),
         "avx2" => (Some(Isa::Avx2), Isa::Avx2.lanes()),
         "baseline" => (Some(Isa::Baseline), 4),
         _ => (None, 1),

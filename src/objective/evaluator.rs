@@ -227,7 +227,12 @@ impl Evaluator {
         use std::sync::atomic::Ordering;
         let cancelled = || cancel.is_some_and(|c| c.load(Ordering::SeqCst));
         let n = candidates.len();
-        let width = batch_width();
+        // the widest batch that still gives every thread a job (batches of 8 where 16 would
+        // leave a thread idle); the results do not depend on it, every lane has the scalar bits
+        let mut width = batch_width();
+        while width > 8 && self.prepared.len() * n.div_ceil(width) < rayon::current_num_threads() {
+            width /= 2;
+        }
         let jobs: Vec<(usize, usize)> = (0..self.prepared.len())
             .flat_map(|s| (0..n).step_by(width).map(move |start| (s, start)))
             .collect();

@@ -20,9 +20,12 @@
 //! conditions are selects, and a lane that diverges is masked: its error is kept, its state
 //! is zeroed so the arithmetic stays benign, and the batch ends when every lane has ended.
 //!
-//! The batch width is chosen at run time: 8 lanes where the CPU has AVX-512F (one 512-bit
-//! register of doubles) or AVX2 (two 256-bit ones), otherwise 4 (the baseline instruction set);
-//! see [`batch_width`]. AVX2 runs 8 lanes because with 4 the compiler unrolled the lane loops
+//! The batch width is chosen at run time: 16 lanes where the CPU has AVX-512F (two 512-bit
+//! registers of doubles per value; a batch of at most 8 runs in an 8-lane copy, one register),
+//! 8 with AVX2 (two 256-bit registers), otherwise 4 (the baseline instruction set); see
+//! [`batch_width`]. 16 lanes share the per-step work of a batch (the excitation's `sincos`, the
+//! control clock, the loop) between twice as many candidates, and measured 7–10 % faster per
+//! candidate than 8 (docs/benchmarks.md). AVX2 runs 8 lanes because with 4 the compiler unrolled the lane loops
 //! completely and packed few of them (2 323 scalar against 688 packed arithmetic instructions in
 //! that copy); with 8 it vectorises them (678 against 2 519), and a candidate-scenario takes
 //! about half the time (docs/benchmarks.md).
@@ -96,16 +99,18 @@ impl Isa {
         }
     }
 
-    /// Lanes of this copy.
+    /// Lanes of this copy: the most candidates one batch holds (the AVX-512 copy also runs
+    /// batches of up to 8 in 8 lanes).
     pub fn lanes(self) -> usize {
         match self {
-            Isa::Avx512 | Isa::Avx2 => 8,
+            Isa::Avx512 => 16,
+            Isa::Avx2 => 8,
             Isa::Baseline => 4,
         }
     }
 }
 
-/// Candidates per batch on this CPU (8 with AVX-512 or AVX2, else 4).
+/// Candidates per batch on this CPU (16 with AVX-512, 8 with AVX2, else 4).
 pub fn batch_width() -> usize {
     Isa::detect().lanes()
 }
@@ -392,6 +397,15 @@ struct FuzzyGains<const L: usize> {
 
 impl<const L: usize> Law<L> {
     fn of(params: &[LaneParams; L], dt: f64) -> Law<L> {
+        let limit = |p: &LaneParams| match p.outer {
+            Outer::Pid { limit, .. } | Outer::FuzzyPid { limit, .. } => limit,
+            _ => 0.0,
+        };
+        // the packed integrator's clamp needs −limit ≤ limit (validated; else the scalar
+        // law, which asserts it)
+        if !params.iter().all(|p| -limit(p) <= limit(p)) {
+            return Law::Generic;
+        }
         if params.iter().all(|p| matches!(p.outer, Outer::Pid { .. })) {
             let mut g = PidGains {
                 kp: [0.0; L],
@@ -479,6 +493,21 @@ impl<const L: usize> Law<L> {
     }
 }
 
+/// `x.clamp(lo, hi)` without its `lo ≤ hi` assertion, whose panic branch kept the lane
+/// loops around it from packing: the same two comparisons in the same order, so the same
+/// result (NaN included) wherever the assertion holds. Callers' bounds hold it: the
+/// integrator limit and the slew rate are validated positive, and a lane whose limit is not
+/// takes the scalar law ([`Law::of`]).
+#[inline(always)]
+fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    let x = if x < lo { lo } else { x };
+    if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
 /// The integrator and filtered derivative of [`Outer::step`]'s PID, lane by lane (the same
 /// expressions, so the same bits).
 #[inline(always)]
@@ -492,7 +521,7 @@ fn advance<const L: usize>(
 ) {
     for l in upto(L) {
         st.integral[l] += e[l] * dt - leak[l] * st.integral[l] * dt;
-        st.integral[l] = st.integral[l].clamp(-limit[l], limit[l]);
+        st.integral[l] = clamp(st.integral[l], -limit[l], limit[l]);
         st.deriv[l] += alpha[l] * ((e[l] - st.e_prev[l]) / dt - st.deriv[l]);
     }
     st.e_prev = *e;
@@ -687,7 +716,7 @@ impl Simulator {
                     out.push(sim.run_traced(sc, &mut sim.workspace(), s));
                 }
             } else {
-                let mut res = [None; 8];
+                let mut res = [None; 16];
                 match isa {
                     #[cfg(target_arch = "x86_64")]
                     Isa::Avx512 => {
@@ -715,7 +744,8 @@ impl Simulator {
         out
     }
 
-    /// The batched loop compiled for AVX-512 (callers check the CPU first).
+    /// The batched loop compiled for AVX-512 (callers check the CPU first): 16 lanes, two
+    /// registers per value, or 8 for a batch of at most 8.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
     #[allow(unsafe_code)]
@@ -724,10 +754,14 @@ impl Simulator {
         sc: &Scenario,
         lanes: &[LaneParams],
         sinks: &mut [T],
-        out: &mut [Option<RunResult>; 8],
+        out: &mut [Option<RunResult>; 16],
         needs: MetricSet,
     ) {
-        self.batch_core::<8, T>(sc, lanes, sinks, out, needs)
+        if lanes.len() <= 8 {
+            self.batch_core::<8, T>(sc, lanes, sinks, out, needs)
+        } else {
+            self.batch_core::<16, T>(sc, lanes, sinks, out, needs)
+        }
     }
 
     /// The batched loop compiled for AVX2 (callers check the CPU first).
@@ -739,7 +773,7 @@ impl Simulator {
         sc: &Scenario,
         lanes: &[LaneParams],
         sinks: &mut [T],
-        out: &mut [Option<RunResult>; 8],
+        out: &mut [Option<RunResult>; 16],
         needs: MetricSet,
     ) {
         self.batch_core::<8, T>(sc, lanes, sinks, out, needs)
@@ -820,7 +854,7 @@ impl Simulator {
         sc: &Scenario,
         lanes: &[LaneParams],
         sinks: &mut [T],
-        out: &mut [Option<RunResult>; 8],
+        out: &mut [Option<RunResult>; 16],
         needs: MetricSet,
     ) {
         // a trace receives every signal
@@ -970,13 +1004,16 @@ impl Simulator {
                         }
                     }
                     Law::Pid(g) => {
-                        for d in upto(D) {
+                        // a damper count the compiler cannot see: unrolled over the dampers,
+                        // the laws were vectorised across them, with gathers and scatters,
+                        // instead of across the lanes (docs/benchmarks.md)
+                        for d in upto(std::hint::black_box(D)) {
                             g.step(&mut pid[d], &acc_s[d], dt_c, &mut f_des[d]);
                             fpi.step(&mut pi[d], &f_des[d], &f_s[d], &v_s[d], dt_c, &mut i_cmd[d]);
                         }
                     }
                     Law::Fuzzy(g) => {
-                        for d in upto(D) {
+                        for d in upto(std::hint::black_box(D)) {
                             g.step(&mut pid[d], &acc_s[d], &v_s[d], speed, dt_c, &mut f_des[d]);
                             fpi.step(&mut pi[d], &f_des[d], &f_s[d], &v_s[d], dt_c, &mut i_cmd[d]);
                         }
@@ -1003,7 +1040,7 @@ impl Simulator {
             for d in upto(D) {
                 for l in upto(L) {
                     let target = if slewed {
-                        driver[d][l] += (i_cmd[d][l] - driver[d][l]).clamp(-slew_step, slew_step);
+                        driver[d][l] += clamp(i_cmd[d][l] - driver[d][l], -slew_step, slew_step);
                         driver[d][l]
                     } else {
                         i_cmd[d][l]

@@ -157,7 +157,10 @@ fn every_lane_is_bit_identical_to_the_scalar_loop() {
         for (round, &isa) in isas.iter().enumerate() {
             let sc = sim.scenario(if round % 2 == 0 { 10.0 } else { 5.0 });
             let l = isa.lanes();
-            for n in [1, 2, l - 1, l, l + 1, 2 * l + 1] {
+            let mut sizes = vec![1, 2, 7, 8, 9, l - 1, l, l + 1, 2 * l + 1];
+            sizes.sort_unstable();
+            sizes.dedup();
+            for n in sizes {
                 let lanes: Vec<LaneParams> = (0..n)
                     .map(|_| {
                         // mostly this family, sometimes another one in the same batch
