@@ -77,6 +77,28 @@ impl FuzzyScheduler {
         s
     }
 
+    /// The reciprocals of the input norms, 1/A_n and 1/V_n, that [`FuzzyScheduler::schedule`]
+    /// multiplies by.
+    pub fn inv_norms(&self) -> [f64; 2] {
+        [self.inv_accel_norm, self.inv_vel_norm]
+    }
+
+    /// The centres of the acceleration and the velocity sets, [`MAX_SETS`] each: the first
+    /// `sets()` entries, then zeros.
+    pub fn centres(&self) -> (&[f64; MAX_SETS], &[f64; MAX_SETS]) {
+        (&self.ca, &self.cv)
+    }
+
+    /// The number of acceleration and velocity sets.
+    pub fn sets(&self) -> (usize, usize) {
+        (self.na, self.nv)
+    }
+
+    /// The rule outputs, Kp and Ki, row acceleration and column velocity.
+    pub fn rules(&self) -> (&[[f64; MAX_SETS]; MAX_SETS], &[[f64; MAX_SETS]; MAX_SETS]) {
+        (&self.kp, &self.ki)
+    }
+
     /// Membership of every set of the normalised acceleration input at `u` (for plots/tests).
     pub fn accel_membership(&self, u: f64) -> Vec<f64> {
         let (idx, mu) = memberships(&self.ca, self.na, u.clamp(-1.0, 1.0));

@@ -33,6 +33,7 @@
 //! other than four, internal damper states) keep the scalar loop: [`Simulator::batchable`].
 
 use super::bank::BankLines;
+use super::fuzzy_lanes::SchedLanes;
 use super::metrics::{Accum, MetricSet};
 use super::rk4;
 use super::sensing::{ControlClock, Sensors, ACC, DISP, FORCE, SPEED, VEL};
@@ -381,6 +382,8 @@ struct PidGains<const L: usize> {
 /// Fuzzy-PID settings per lane; `k_env` = min(dt/τ_env, 1) for the lanes on envelopes.
 struct FuzzyGains<const L: usize> {
     sched: [FuzzyScheduler; L],
+    /// The same schedulers packed for a lookup across lanes, where their shapes allow it.
+    packed: Option<SchedLanes<L>>,
     kd: [f64; L],
     alpha: [f64; L],
     leak: [f64; L],
@@ -389,6 +392,7 @@ struct FuzzyGains<const L: usize> {
     washed: [bool; L],
     envelope: [bool; L],
     k_env: [f64; L],
+    any_envelope: bool,
     /// The lanes on engine-order inputs, their fit's dt/(τ + dt), and whether any lane is.
     order: [bool; L],
     k_order: [f64; L],
@@ -448,6 +452,7 @@ impl<const L: usize> Law<L> {
             });
             let mut g = FuzzyGains {
                 sched,
+                packed: SchedLanes::of(&sched),
                 kd: [0.0; L],
                 alpha: [0.0; L],
                 leak: [0.0; L],
@@ -456,6 +461,7 @@ impl<const L: usize> Law<L> {
                 washed: [false; L],
                 envelope: [false; L],
                 k_env: [0.0; L],
+                any_envelope: false,
                 order: [false; L],
                 k_order: [0.0; L],
                 any_order: false,
@@ -487,6 +493,7 @@ impl<const L: usize> Law<L> {
                 }
             }
             g.any_order = g.order.iter().any(|&o| o);
+            g.any_envelope = g.envelope.iter().any(|&o| o);
             return Law::Fuzzy(g);
         }
         Law::Generic
@@ -499,7 +506,7 @@ impl<const L: usize> Law<L> {
 /// integrator limit and the slew rate are validated positive, and a lane whose limit is not
 /// takes the scalar law ([`Law::of`]).
 #[inline(always)]
-fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+pub(super) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
     let x = if x < lo { lo } else { x };
     if x > hi {
         hi
@@ -574,16 +581,34 @@ impl<const L: usize> FuzzyGains<L> {
         let acc = &wash(st, &acc_in, &self.wash_a, &self.washed);
         let e: [f64; L] = std::array::from_fn(|l| -acc[l]);
         advance(st, &e, dt, &self.alpha, &self.leak, &self.limit);
+        // the scheduler's inputs, its rule lookup (packed where the lanes' set counts agree,
+        // else lane by lane), then the demand
+        let (mut a, mut v) = (*acc, *vel);
+        if self.any_envelope {
+            for l in upto(L) {
+                let (env, env2) = (
+                    st.env[l] + self.k_env[l] * (acc[l].abs() - st.env[l]),
+                    st.env2[l] + self.k_env[l] * (vel[l].abs() - st.env2[l]),
+                );
+                let on = self.envelope[l];
+                st.env[l] = if on { env } else { st.env[l] };
+                st.env2[l] = if on { env2 } else { st.env2[l] };
+                a[l] = if on { env } else { acc[l] };
+                v[l] = if on { env2 } else { vel[l] };
+            }
+        }
+        let (kp, ki) = match &self.packed {
+            Some(p) => p.schedule(&a, &v),
+            None => {
+                let mut k = ([0.0; L], [0.0; L]);
+                for l in upto(L) {
+                    (k.0[l], k.1[l]) = self.sched[l].schedule(a[l], v[l]);
+                }
+                k
+            }
+        };
         for l in upto(L) {
-            let (a, v) = if self.envelope[l] {
-                st.env[l] += self.k_env[l] * (acc[l].abs() - st.env[l]);
-                st.env2[l] += self.k_env[l] * (vel[l].abs() - st.env2[l]);
-                (st.env[l], st.env2[l])
-            } else {
-                (acc[l], vel[l])
-            };
-            let (kp, ki) = self.sched[l].schedule(a, v);
-            f_des[l] = -(kp * e[l] + ki * st.integral[l] + self.kd[l] * st.deriv[l]);
+            f_des[l] = -(kp[l] * e[l] + ki[l] * st.integral[l] + self.kd[l] * st.deriv[l]);
         }
     }
 }

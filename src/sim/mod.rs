@@ -17,6 +17,7 @@
 
 mod bank;
 pub mod batch;
+mod fuzzy_lanes;
 mod metrics;
 pub mod report;
 pub mod rk4;

@@ -38,6 +38,16 @@ fn random_lane(rng: &mut ChaCha8Rng, kind: &str, i_max: f64) -> LaneParams {
             f.accel_norm_m_s2 = 0.05 * libm::pow(400.0, rng.gen::<f64>());
             f.vel_norm_m_s = 0.0005 * libm::pow(300.0, rng.gen::<f64>());
             f.kd = rng.gen_range(0.0..0.05);
+            // five sets in every lane (so that a batch packs its rule lookup), interior
+            // centres moved now and then
+            for b in [&mut f.accel_breakpoints, &mut f.vel_breakpoints] {
+                if rng.gen_bool(0.5) {
+                    for c in &mut b[1..4] {
+                        *c = rng.gen_range(-0.9..0.9);
+                    }
+                    b.sort_by(f64::total_cmp);
+                }
+            }
             f.inputs = match rng.gen_range(0..4) {
                 0 | 1 => mrtune::config::FuzzyInputs::Envelope,
                 2 => mrtune::config::FuzzyInputs::EngineOrder,

@@ -1,0 +1,219 @@
+//! The fuzzy PID's rule lookup packed across the lanes of a batch.
+//!
+//! [`FuzzyScheduler::schedule`] finds, for each input, the pair of sets the input falls
+//! between by a search that stops at the first centre above it, and then reads four rules.
+//! Lane by lane, that search and those reads ran one candidate at a time (the fuzzy PID cost
+//! 1.7× the PID in lanes). Here the centres and rule outputs of every lane are held as
+//! structure of arrays; the search is a running comparison over the interior centres (a
+//! lane's index advances while every centre so far is at or below its input, exactly the
+//! scalar loop's condition), the centres and rules are then read per lane by index, and
+//! every arithmetic operation is the scalar scheduler's, in its order: so each lane gets
+//! [`FuzzyScheduler::schedule`]'s bits (the lane test in `tests/it/batch.rs` checks it).
+
+use super::batch::clamp;
+use crate::control::fuzzy::MAX_SETS;
+use crate::control::FuzzyScheduler;
+use crate::model::indices::upto;
+
+/// Every lane's scheduler as structure of arrays (rules indexed `j·n_v + k`).
+#[derive(Clone, Copy)]
+pub(super) struct SchedLanes<const L: usize> {
+    /// 1/A_n and 1/V_n per lane.
+    inv: [[f64; L]; 2],
+    /// Sets of the acceleration and the velocity input (the same in every lane).
+    n: [usize; 2],
+    /// Centres per input, set and lane.
+    c: [[[f64; L]; MAX_SETS]; 2],
+    kp: [[f64; L]; MAX_SETS * MAX_SETS],
+    ki: [[f64; L]; MAX_SETS * MAX_SETS],
+}
+
+impl<const L: usize> SchedLanes<L> {
+    /// The lanes' schedulers packed; `None` when their set counts differ or an input has
+    /// fewer than two sets (those lanes look their rules up one at a time).
+    pub(super) fn of(s: &[FuzzyScheduler; L]) -> Option<Self> {
+        let (na, nv) = s[0].sets();
+        if s.iter().any(|x| x.sets() != (na, nv)) || na < 2 || nv < 2 {
+            return None;
+        }
+        let mut t = SchedLanes {
+            inv: [[0.0; L]; 2],
+            n: [na, nv],
+            c: [[[0.0; L]; MAX_SETS]; 2],
+            kp: [[0.0; L]; MAX_SETS * MAX_SETS],
+            ki: [[0.0; L]; MAX_SETS * MAX_SETS],
+        };
+        for (l, x) in s.iter().enumerate() {
+            let [ia, iv] = x.inv_norms();
+            (t.inv[0][l], t.inv[1][l]) = (ia, iv);
+            let (ca, cv) = x.centres();
+            for k in 0..MAX_SETS {
+                (t.c[0][k][l], t.c[1][k][l]) = (ca[k], cv[k]);
+            }
+            let (kp, ki) = x.rules();
+            for j in 0..na {
+                for k in 0..nv {
+                    t.kp[j * nv + k][l] = kp[j][k];
+                    t.ki[j * nv + k][l] = ki[j][k];
+                }
+            }
+        }
+        Some(t)
+    }
+
+    /// The two active sets of input `input` and their memberships in every lane: the
+    /// operations of the scalar `memberships`, its early returns as selects.
+    #[inline(always)]
+    fn memberships(&self, input: usize, u: &[f64; L]) -> ([[usize; L]; 2], [[f64; L]; 2]) {
+        let n = self.n[input].clamp(2, MAX_SETS);
+        let c = &self.c[input];
+        // j = how many of the interior centres c[1..n−1], in order, lie at or below u
+        let mut j = [0usize; L];
+        let mut alive = [1usize; L];
+        for k in 1..n - 1 {
+            for l in upto(L) {
+                alive[l] &= (u[l] >= c[k][l]) as usize;
+                j[l] += alive[l];
+            }
+        }
+        let mut idx = [[0usize; L]; 2];
+        let mut mu = [[0.0; L]; 2];
+        for l in upto(L) {
+            let jj = j[l].min(MAX_SETS - 2);
+            let (c0, c1) = (c[jj][l], c[jj + 1][l]);
+            let f = (u[l] - c0) / (c1 - c0);
+            let lo = u[l] <= c[0][l];
+            let hi = u[l] >= c[n - 1][l];
+            let edge = if lo { 0 } else { n - 1 };
+            idx[0][l] = if lo || hi { edge } else { jj };
+            idx[1][l] = if lo || hi { edge } else { jj + 1 };
+            mu[0][l] = if lo || hi { 1.0 } else { 1.0 - f };
+            mu[1][l] = if lo || hi { 0.0 } else { f };
+        }
+        (idx, mu)
+    }
+
+    /// [`FuzzyScheduler::schedule`] in every lane: (Kp, Ki) for accelerations `acc` and
+    /// velocities `vel`.
+    #[inline(always)]
+    pub(super) fn schedule(&self, acc: &[f64; L], vel: &[f64; L]) -> ([f64; L], [f64; L]) {
+        let a: [f64; L] = std::array::from_fn(|l| clamp(acc[l] * self.inv[0][l], -1.0, 1.0));
+        let v: [f64; L] = std::array::from_fn(|l| clamp(vel[l] * self.inv[1][l], -1.0, 1.0));
+        let (ja, ma) = self.memberships(0, &a);
+        let (jv, mv) = self.memberships(1, &v);
+        let nv = self.n[1].min(MAX_SETS);
+        let mut kp = [0.0; L];
+        let mut ki = [0.0; L];
+        for p in 0..2 {
+            for q in 0..2 {
+                for l in upto(L) {
+                    let w = ma[p][l] * mv[q][l];
+                    let r = ja[p][l].min(MAX_SETS - 1) * nv + jv[q][l].min(MAX_SETS - 1);
+                    kp[l] += w * self.kp[r][l];
+                    ki[l] += w * self.ki[r][l];
+                }
+            }
+        }
+        (kp, ki)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Ascending centres in [−1, 1], the outer ones at ±1, some of them coincident.
+    fn centres(rng: &mut ChaCha8Rng, n: usize) -> Vec<f64> {
+        let mut c: Vec<f64> = (0..n)
+            .map(|k| match k {
+                0 => -1.0,
+                _ if k == n - 1 => 1.0,
+                _ => rng.gen_range(-1.0..1.0),
+            })
+            .collect();
+        if n > 3 && rng.gen_bool(0.3) {
+            c[2] = c[1];
+        }
+        c.sort_by(f64::total_cmp);
+        c
+    }
+
+    /// An input that lands on centres, beyond ±1, near 0, or is NaN, now and then.
+    fn input(rng: &mut ChaCha8Rng, c: &[f64], norm: f64) -> f64 {
+        norm * match rng.gen_range(0..8) {
+            0 => c[rng.gen_range(0..c.len())],
+            1 => rng.gen_range(-3.0..3.0),
+            2 => 0.0,
+            3 if rng.gen_bool(0.1) => f64::NAN,
+            _ => rng.gen_range(-1.0..1.0),
+        }
+    }
+
+    /// The packed lookup gives [`FuzzyScheduler::schedule`]'s bits in every lane, over set
+    /// counts 2–9, random and coincident centres, zero rule outputs and edge inputs; lanes
+    /// with differing set counts are refused (they take the scalar lookup).
+    #[test]
+    fn the_packed_lookup_has_the_scalar_bits() {
+        const L: usize = 16;
+        let mut rng = ChaCha8Rng::seed_from_u64(25);
+        for round in 0..400 {
+            let (na, nv) = (rng.gen_range(2..=MAX_SETS), rng.gen_range(2..=MAX_SETS));
+            let scheds: [FuzzyScheduler; L] = std::array::from_fn(|_| {
+                let mut kp = [[0.0; MAX_SETS]; MAX_SETS];
+                let mut ki = [[0.0; MAX_SETS]; MAX_SETS];
+                for row in kp.iter_mut().chain(ki.iter_mut()) {
+                    for r in row.iter_mut() {
+                        *r = if rng.gen_bool(0.2) {
+                            0.0
+                        } else {
+                            rng.gen_range(0.0..5000.0)
+                        };
+                    }
+                }
+                let norms = [rng.gen_range(0.1..20.0), rng.gen_range(0.001..0.2)];
+                FuzzyScheduler::new(
+                    norms,
+                    &centres(&mut rng, na),
+                    &centres(&mut rng, nv),
+                    &kp,
+                    &ki,
+                )
+            });
+            let packed = SchedLanes::of(&scheds).expect("one shape in every lane");
+            for _ in 0..10 {
+                let acc: [f64; L] = std::array::from_fn(|l| {
+                    let (ca, _) = scheds[l].centres();
+                    input(&mut rng, &ca[..na], scheds[l].accel_norm)
+                });
+                let vel: [f64; L] = std::array::from_fn(|l| {
+                    let (_, cv) = scheds[l].centres();
+                    input(&mut rng, &cv[..nv], scheds[l].vel_norm)
+                });
+                let (kp, ki) = packed.schedule(&acc, &vel);
+                for l in 0..L {
+                    let (p, i) = scheds[l].schedule(acc[l], vel[l]);
+                    assert_eq!(
+                        (kp[l].to_bits(), ki[l].to_bits()),
+                        (p.to_bits(), i.to_bits()),
+                        "round {round}, lane {l}: ({}, {}) with {na}×{nv} sets",
+                        acc[l],
+                        vel[l]
+                    );
+                }
+            }
+            // one lane of another shape: refused
+            let mut mixed = scheds;
+            let other = if na == 2 { 3 } else { na - 1 };
+            mixed[L - 1] = FuzzyScheduler::new(
+                [1.0, 1.0],
+                &centres(&mut rng, other),
+                &centres(&mut rng, nv),
+                &[[1.0; MAX_SETS]; MAX_SETS],
+                &[[1.0; MAX_SETS]; MAX_SETS],
+            );
+            assert!(SchedLanes::of(&mixed).is_none());
+        }
+    }
+}
