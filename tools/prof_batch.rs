@@ -1,5 +1,5 @@
-//! One batch of `pid` (or `fuzzy-pid`) candidates on the 3 s 10 Hz scenario, for perf and
-//! callgrind: `prof_batch [pid|fuzzy-pid] [avx512|avx2|baseline|scalar] [REPS]`, printing the
+//! One batch of `pid` (or `fuzzy-pid`, `skyhook`, `balance`, `scheduled`) candidates on the 3 s
+//! 10 Hz scenario, for perf and callgrind: `prof_batch KIND [avx512|avx2|baseline|scalar] [REPS]`, printing the
 //! fastest repetition per candidate-scenario.
 //! (Valgrind runs the AVX2 and baseline copies; it does not decode AVX-512.)
 //!
@@ -15,10 +15,12 @@ fn main() {
     let isa = args.get(2).map_or("avx512", String::as_str);
     let reps: usize = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(1);
     let cfg = RigConfig {
-        controller: if kind == "pid" {
-            ControllerConfig::Pid(PidConfig::default())
-        } else {
-            ControllerConfig::FuzzyPid(FuzzyPidConfig::default())
+        controller: match kind {
+            "pid" => ControllerConfig::Pid(PidConfig::default()),
+            "skyhook" => ControllerConfig::Skyhook(Default::default()),
+            "balance" => ControllerConfig::Balance(Default::default()),
+            "scheduled" => ControllerConfig::Scheduled(Default::default()),
+            _ => ControllerConfig::FuzzyPid(FuzzyPidConfig::default()),
         },
         ..Default::default()
     };

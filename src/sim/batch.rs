@@ -348,6 +348,9 @@ fn wash<const L: usize>(
     a: &[f64; L],
     on: &[bool; L],
 ) -> [f64; L] {
+    if !on.contains(&true) {
+        return *acc;
+    }
     let mut out = *acc;
     for l in upto(L) {
         if on[l] {
