@@ -88,7 +88,7 @@ fn batched_1_thread(bencher: divan::Bencher, kind: &str) {
     let (ev, pop, pool) = (evaluator(kind), population(kind), pool(1));
     bencher
         .counter(divan::counter::ItemsCount::new(2 * POPULATION))
-        .bench_local(|| pool.install(|| ev.score_batch(divan::black_box(&pop))));
+        .bench_local(|| pool.install(|| ev.score_batch_for_tuning(divan::black_box(&pop), None)));
 }
 
 /// The same population one candidate-scenario at a time in the scalar loop, one thread.
@@ -118,5 +118,5 @@ fn batched_2_threads(bencher: divan::Bencher, kind: &str) {
     let (ev, pop, pool) = (evaluator(kind), population(kind), pool(2));
     bencher
         .counter(divan::counter::ItemsCount::new(2 * POPULATION))
-        .bench_local(|| pool.install(|| ev.score_batch(divan::black_box(&pop))));
+        .bench_local(|| pool.install(|| ev.score_batch_for_tuning(divan::black_box(&pop), None)));
 }

@@ -88,17 +88,28 @@ fn candidates(s: &Simulator, isa: &str, reps: usize, file: &str) {
         _ => Isa::Avx512,
     };
     let scenarios = [s.scenario(5.0), s.scenario(10.0)];
+
     let mut best = f64::INFINITY;
     for _ in 0..reps {
         let t = cpu_time();
         for sc in &scenarios {
+            // the excitation table, as the evaluator makes it once per scenario (timed, as
+            // the C program times its own)
+            let table = s.drive_table(sc);
             let mut sinks: Vec<NoTrace> = params.iter().map(|_| NoTrace).collect();
             // what objectives/thesis_rms_peak.toml scores, as on the tuning path
             let needs = MetricSet {
                 transmitted: false,
                 tracking: false,
             };
-            std::hint::black_box(s.run_batch_sinks(isa, sc, &params, &mut sinks, needs));
+            std::hint::black_box(s.run_batch_sinks(
+                isa,
+                sc,
+                &params,
+                &mut sinks,
+                needs,
+                table.as_ref(),
+            ));
         }
         best = best.min(cpu_time() - t);
     }

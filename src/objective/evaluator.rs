@@ -5,7 +5,9 @@ use super::*;
 use crate::config::{ConfigError, ControllerConfig, ForceTrackingConfig, RigConfig};
 use crate::control::ForcePi;
 use crate::sim::report::ScenarioReport;
-use crate::sim::{batch_width, LaneParams, MetricSet, Metrics, RunResult, Scenario, Simulator};
+use crate::sim::{
+    batch_width, DriveTable, LaneParams, MetricSet, Metrics, RunResult, Scenario, Simulator,
+};
 
 /// One scenario ready to score: the variant's simulator, excitation, passive metrics, weight.
 #[derive(Debug, Clone)]
@@ -17,6 +19,9 @@ pub struct Prepared {
     pub sim: Simulator,
     pub scenario: Scenario,
     pub passive: Metrics,
+    /// The scenario's excitation table for the lane batches (constant speeds; shared by the
+    /// evaluator's clones). A batch ignores it where it no longer matches the scenario.
+    pub drive: Option<std::sync::Arc<DriveTable>>,
 }
 
 /// A candidate's full score.
@@ -124,6 +129,7 @@ impl Evaluator {
                     label,
                     frequency_hz: f,
                     weight: pt.weight * v.weight,
+                    drive: sim.drive_table(&sc).map(std::sync::Arc::new),
                     sim: sim.clone(),
                     scenario: sc,
                     passive: p,
@@ -247,7 +253,8 @@ impl Evaluator {
                     .iter()
                     .map(|(c, ft)| Self::lane(p, c, ft))
                     .collect();
-                p.sim.run_batch_for(&p.scenario, &lanes, needs)
+                p.sim
+                    .run_batch_for(&p.scenario, &lanes, needs, p.drive.as_deref())
             })
             .collect();
         // regroup per candidate, scenarios in order

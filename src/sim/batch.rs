@@ -38,8 +38,8 @@ use super::metrics::{Accum, MetricSet};
 use super::rk4;
 use super::sensing::{ControlClock, Sensors, ACC, DISP, FORCE, SPEED, VEL};
 use super::{
-    ControlRead, Diverged, DivergenceReason, Drive, Metrics, NoTrace, Scenario, Simulator,
-    TraceSink, TraceStep, MAX_DAMPERS,
+    ControlRead, Diverged, DivergenceReason, Drive, DriveTable, Metrics, NoTrace, Scenario,
+    Simulator, TraceSink, TraceStep, MAX_DAMPERS,
 };
 use crate::control::{Command, ForcePi, FuzzyScheduler, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
@@ -58,6 +58,14 @@ type PerDamper<const L: usize> = [[f64; L]; D];
 pub struct LaneParams {
     pub outer: Outer,
     pub force_pi: ForcePi,
+}
+
+/// What a batch reads besides its lanes: the optional metrics to sum and the scenario's
+/// shared excitation table.
+#[derive(Clone, Copy)]
+struct Shared<'a> {
+    needs: MetricSet,
+    drive: Option<&'a DriveTable>,
 }
 
 /// One run's outcome, as [`Simulator::run`] returns it.
@@ -692,20 +700,22 @@ impl Simulator {
     /// loop where the shape allows it ([`Simulator::batchable`]; a passive lane or a lone
     /// candidate takes the scalar loop).
     pub fn run_batch(&self, sc: &Scenario, lanes: &[LaneParams]) -> Vec<RunResult> {
-        self.run_batch_for(sc, lanes, MetricSet::ALL)
+        self.run_batch_for(sc, lanes, MetricSet::ALL, None)
     }
 
     /// [`Simulator::run_batch`] accumulating only the optional metrics of `needs` in the
-    /// batched loop (the others read 0; a lane that takes the scalar loop has them all).
-    /// Every metric it does accumulate has the scalar loop's bits.
+    /// batched loop (the others read 0; a lane that takes the scalar loop has them all), with
+    /// the excitation of `drive` ([`Simulator::run_batch_sinks`]). Every metric it does
+    /// accumulate has the scalar loop's bits.
     pub fn run_batch_for(
         &self,
         sc: &Scenario,
         lanes: &[LaneParams],
         needs: MetricSet,
+        drive: Option<&DriveTable>,
     ) -> Vec<RunResult> {
         let mut sinks: Vec<NoTrace> = lanes.iter().map(|_| NoTrace).collect();
-        self.run_batch_sinks(Isa::detect(), sc, lanes, &mut sinks, needs)
+        self.run_batch_sinks(Isa::detect(), sc, lanes, &mut sinks, needs, drive)
     }
 
     /// [`Simulator::run_batch`] on a chosen instruction-set copy (falling back to the
@@ -717,10 +727,12 @@ impl Simulator {
         lanes: &[LaneParams],
         sinks: &mut [T],
     ) -> Vec<RunResult> {
-        self.run_batch_sinks(isa, sc, lanes, sinks, MetricSet::ALL)
+        self.run_batch_sinks(isa, sc, lanes, sinks, MetricSet::ALL, None)
     }
 
-    /// [`Simulator::run_batch_traced`] with the optional metrics of `needs`.
+    /// [`Simulator::run_batch_traced`] with the optional metrics of `needs`, and the
+    /// excitation's `sincos` read from `drive` where it was made for this scenario and step
+    /// ([`Simulator::drive_table`]; computed per batch otherwise).
     pub fn run_batch_sinks<T: TraceSink>(
         &self,
         isa: Isa,
@@ -728,7 +740,9 @@ impl Simulator {
         lanes: &[LaneParams],
         sinks: &mut [T],
         needs: MetricSet,
+        drive: Option<&DriveTable>,
     ) -> Vec<RunResult> {
+        let shared = Shared { needs, drive };
         assert_eq!(lanes.len(), sinks.len(), "one sink per lane");
         let isa = if isa.available() { isa } else { Isa::Baseline };
         let width = isa.lanes();
@@ -752,7 +766,7 @@ impl Simulator {
                         // `isa.available()` checked above.
                         #[allow(unsafe_code)]
                         unsafe {
-                            self.batch_avx512(sc, ps, ss, &mut res, needs)
+                            self.batch_avx512(sc, ps, ss, &mut res, shared)
                         }
                     }
                     #[cfg(target_arch = "x86_64")]
@@ -760,10 +774,10 @@ impl Simulator {
                         // SAFETY: `isa.available()` checked AVX2 above.
                         #[allow(unsafe_code)]
                         unsafe {
-                            self.batch_avx2(sc, ps, ss, &mut res, needs)
+                            self.batch_avx2(sc, ps, ss, &mut res, shared)
                         }
                     }
-                    _ => self.batch_core::<4, T>(sc, ps, ss, &mut res, needs),
+                    _ => self.batch_core::<4, T>(sc, ps, ss, &mut res, shared),
                 }
                 out.extend(res[..n].iter().map(|r| r.expect("every lane ends")));
             }
@@ -783,12 +797,12 @@ impl Simulator {
         lanes: &[LaneParams],
         sinks: &mut [T],
         out: &mut [Option<RunResult>; 16],
-        needs: MetricSet,
+        shared: Shared<'_>,
     ) {
         if lanes.len() <= 8 {
-            self.batch_core::<8, T>(sc, lanes, sinks, out, needs)
+            self.batch_core::<8, T>(sc, lanes, sinks, out, shared)
         } else {
-            self.batch_core::<16, T>(sc, lanes, sinks, out, needs)
+            self.batch_core::<16, T>(sc, lanes, sinks, out, shared)
         }
     }
 
@@ -802,9 +816,9 @@ impl Simulator {
         lanes: &[LaneParams],
         sinks: &mut [T],
         out: &mut [Option<RunResult>; 16],
-        needs: MetricSet,
+        shared: Shared<'_>,
     ) {
-        self.batch_core::<8, T>(sc, lanes, sinks, out, needs)
+        self.batch_core::<8, T>(sc, lanes, sinks, out, shared)
     }
 
     /// Body accelerations of every lane, the lane form of the scalar `rhs` on the bank path,
@@ -883,10 +897,14 @@ impl Simulator {
         lanes: &[LaneParams],
         sinks: &mut [T],
         out: &mut [Option<RunResult>; 16],
-        needs: MetricSet,
+        shared: Shared<'_>,
     ) {
         // a trace receives every signal
-        let needs = if T::RECORDS { MetricSet::ALL } else { needs };
+        let needs = if T::RECORDS {
+            MetricSet::ALL
+        } else {
+            shared.needs
+        };
         let n_live = lanes.len().min(L);
         let params: [LaneParams; L] = std::array::from_fn(|l| lanes[l.min(n_live - 1)]);
         let mut alive = [false; L];
@@ -937,6 +955,7 @@ impl Simulator {
         let (slewed, slew_step) = (self.slew.is_finite(), self.slew * dt);
         let mut driver = [[0.0_f64; L]; D];
         let mut drive = Drive::new(&sc.excitation, dt);
+        let table = shared.drive.and_then(|d| d.entries(sc, dt, steps));
         let mut sensors = Sensors::new(&self.sensors, dt_c, sc.noise_seed);
         let two_pi = 2.0 * std::f64::consts::PI;
         // what the sensors read (unused with ideal sensors, where the true signals are read)
@@ -1082,7 +1101,7 @@ impl Simulator {
             }
             bank.load(&self.bank_lines, &current);
             // 5. RK4 with the excitation at t, t+dt/2 and t+dt (shared by the lanes)
-            let gens = drive.stages(&self.plant, t);
+            let gens = drive.stages_with(&self.plant, t, table.map(|e| e[k]));
             {
                 let [k1, k2, k3, k4] = &mut kb;
                 rk4::step_with(

@@ -254,10 +254,22 @@ impl Drive {
     /// The generalised excitation at the stage times of the step from `t`; call once per step.
     #[inline(always)]
     fn stages(&mut self, plant: &Plant, t: f64) -> [[f64; 3]; 3] {
+        self.stages_with(plant, t, None)
+    }
+
+    /// [`Drive::stages`], with the step end's `sincos` taken from `end` where given (a
+    /// [`DriveTable`] entry: the same expression, evaluated once for every batch).
+    #[inline(always)]
+    pub(super) fn stages_with(
+        &mut self,
+        plant: &Plant,
+        t: f64,
+        end: Option<(f64, f64)>,
+    ) -> [[f64; 3]; 3] {
         let (dt, amp) = (self.dt, self.amp);
         if self.constant {
             let (s0, c0, sh, ch) = (self.s0, self.c0, self.sh, self.ch);
-            let (s1, c1) = libm::sincos(self.ex.omega0 * (t + dt));
+            let (s1, c1) = end.unwrap_or_else(|| libm::sincos(self.ex.omega0 * (t + dt)));
             let sm = s0 * ch + c0 * sh;
             let cm = c0 * ch - s0 * sh;
             let g = [
@@ -275,6 +287,52 @@ impl Drive {
             };
             [f(t), f(t + 0.5 * dt), f(t + dt)]
         }
+    }
+}
+
+/// The `sincos` of a constant-speed excitation's phase at the end of every step, computed once
+/// per scenario and shared by all its lane batches (each batch computed them itself before:
+/// one `sincos` per step and batch). The entries are [`Drive::stages`]' own expression,
+/// `sincos(ω (k·dt + dt))`, so a batch reading them keeps its bits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveTable {
+    omega0: f64,
+    dt: f64,
+    end: Vec<(f64, f64)>,
+}
+
+/// The longest run a [`DriveTable`] is made for (16 MiB of table); longer runs compute their
+/// `sincos` per batch as before.
+const DRIVE_TABLE_MAX_STEPS: usize = 1 << 20;
+
+impl Simulator {
+    /// The shared `sincos` table of scenario `sc` on this simulator's step, where its speed is
+    /// constant and the run at most [`DRIVE_TABLE_MAX_STEPS`] steps long.
+    pub fn drive_table(&self, sc: &Scenario) -> Option<DriveTable> {
+        let (dt, steps) = (self.sim.dt_s, self.sim.steps());
+        if !sc.excitation.is_constant() || steps > DRIVE_TABLE_MAX_STEPS {
+            return None;
+        }
+        let w = sc.excitation.omega0;
+        Some(DriveTable {
+            omega0: w,
+            dt,
+            end: (0..steps)
+                .map(|k| libm::sincos(w * (k as f64 * dt + dt)))
+                .collect(),
+        })
+    }
+}
+
+impl DriveTable {
+    /// The entries, where this table was made for scenario `sc` on a step `dt` over at least
+    /// `steps` steps.
+    pub(super) fn entries(&self, sc: &Scenario, dt: f64, steps: usize) -> Option<&[(f64, f64)]> {
+        (sc.excitation.is_constant()
+            && self.omega0.to_bits() == sc.excitation.omega0.to_bits()
+            && self.dt.to_bits() == dt.to_bits()
+            && self.end.len() >= steps)
+            .then_some(&self.end[..steps])
     }
 }
 

@@ -5,6 +5,7 @@
 
 mod alloc;
 mod batch;
+mod c_lanes;
 mod car;
 mod cli;
 mod clients;
