@@ -15,10 +15,21 @@
 //! in the batch and whatever the other lanes hold; the tests in `tests/it/batch.rs` check it
 //! bit for bit, metrics and traces.
 //!
-//! Branches become per-lane work: the control law of every lane is stepped lane by lane (its
-//! branches then only ever see one candidate), the velocity clamp and the accumulators'
-//! conditions are selects, and a lane that diverges is masked: its error is kept, its state
-//! is zeroed so the arithmetic stays benign, and the batch ends when every lane has ended.
+//! Branches become per-lane work. The PID, the fuzzy PID (its rule lookup included,
+//! `sim/fuzzy_lanes.rs`) and the force PI are written with selects and packed; other laws,
+//! and batches that mix laws, step each lane through the scalar law (its branches then only
+//! ever see one candidate). The velocity clamp and the accumulators' conditions are selects,
+//! and a lane that diverges is masked: its error is kept, its state is zeroed so the
+//! arithmetic stays benign, and the batch ends when every lane has ended.
+//!
+//! The compiler decides how the lane loops pack, and small changes can undo it: an `f64::clamp`
+//! (whose `min ≤ max` assertion kept its loop scalar) or a damper loop it could unroll (it then
+//! packed the PID across the four dampers with gathers) each cost a third of the step. The
+//! damper loop of the laws is hidden from it ([`std::hint::black_box`]), and `cargo bench
+//! --bench population` and `tools/c_lanes.sh` are the guards (docs/benchmarks.md).
+//!
+//! On the tuning path a batch sums only the metrics the score reads ([`MetricSet`]) and reads
+//! the excitation's step-end `sincos` from a table made once per scenario ([`DriveTable`]).
 //!
 //! The batch width is chosen at run time: 16 lanes where the CPU has AVX-512F (two 512-bit
 //! registers of doubles per value; a batch of at most 8 runs in an 8-lane copy, one register),
@@ -74,7 +85,8 @@ pub type RunResult = Result<Metrics, Diverged>;
 /// Instruction-set copies of the batched loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Isa {
-    /// 8 lanes, compiled for AVX-512F (+DQ, VL).
+    /// 16 lanes (two registers per value), or 8 for a batch of at most 8, compiled for
+    /// AVX-512F (+DQ, VL).
     Avx512,
     /// 8 lanes (two registers per value), compiled for AVX2.
     Avx2,
@@ -371,7 +383,9 @@ fn wash<const L: usize>(
 }
 
 /// How a batch steps its control laws: packed across lanes when every lane runs a PID or
-/// every lane a fuzzy PID, otherwise lane by lane through [`Outer::step`].
+/// every lane a fuzzy PID, otherwise lane by lane through [`Outer::step`] (skyhook, balance
+/// and the schedulers: lane by lane they measured within 0–17 % of the packed PID's step,
+/// docs/benchmarks.md).
 enum Law<const L: usize> {
     Pid(PidGains<L>),
     Fuzzy(FuzzyGains<L>),
@@ -560,8 +574,8 @@ impl<const L: usize> PidGains<L> {
 }
 
 impl<const L: usize> FuzzyGains<L> {
-    /// One control period of [`Outer::step`]'s fuzzy PID in every lane; the rule lookup runs
-    /// lane by lane, the rest packed.
+    /// One control period of [`Outer::step`]'s fuzzy PID in every lane, packed (the rule
+    /// lookup lane by lane where the lanes' schedulers differ in shape).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn step(

@@ -292,7 +292,7 @@ impl Drive {
 
 /// The `sincos` of a constant-speed excitation's phase at the end of every step, computed once
 /// per scenario and shared by all its lane batches (each batch computed them itself before:
-/// one `sincos` per step and batch). The entries are [`Drive::stages`]' own expression,
+/// one `sincos` per step and batch). The entries are the step loops' own expression,
 /// `sincos(ω (k·dt + dt))`, so a batch reading them keeps its bits.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DriveTable {
@@ -307,7 +307,7 @@ const DRIVE_TABLE_MAX_STEPS: usize = 1 << 20;
 
 impl Simulator {
     /// The shared `sincos` table of scenario `sc` on this simulator's step, where its speed is
-    /// constant and the run at most [`DRIVE_TABLE_MAX_STEPS`] steps long.
+    /// constant and the run at most 2^20 steps long (16 MiB of table).
     pub fn drive_table(&self, sc: &Scenario) -> Option<DriveTable> {
         let (dt, steps) = (self.sim.dt_s, self.sim.steps());
         if !sc.excitation.is_constant() || steps > DRIVE_TABLE_MAX_STEPS {
