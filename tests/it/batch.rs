@@ -48,6 +48,14 @@ fn random_lane(rng: &mut ChaCha8Rng, kind: &str, i_max: f64) -> LaneParams {
                     b.sort_by(f64::total_cmp);
                 }
             }
+            // tuned rule tables (configs/isolation_fuzzy_rules.toml's fuzzy-pid-rules family)
+            if rng.gen_bool(0.3) {
+                for rules in [&mut f.kp_rules, &mut f.ki_rules] {
+                    for r in rules.iter_mut().flatten() {
+                        *r = mrtune::config::Rule::Value(rng.gen_range(0.0..1.0));
+                    }
+                }
+            }
             f.inputs = match rng.gen_range(0..4) {
                 0 | 1 => mrtune::config::FuzzyInputs::Envelope,
                 2 => mrtune::config::FuzzyInputs::EngineOrder,
@@ -67,11 +75,44 @@ fn random_lane(rng: &mut ChaCha8Rng, kind: &str, i_max: f64) -> LaneParams {
             gain: rng.gen_range(0.0..2.0),
             ..Default::default()
         }),
-        "scheduled" => ControllerConfig::Scheduled(ScheduledConfig {
-            breakpoints: vec![0.0, rng.gen_range(0.1..3.0), rng.gen_range(3.0..9.0)],
-            values: (0..3).map(|_| rng.gen_range(0.0..i_max)).collect(),
-            ..Default::default()
-        }),
+        // every envelope input (the engine speed is configs/isolation_speed.toml's
+        // speed-scheduled family), both outputs, with and without hysteresis
+        "scheduled" => {
+            let input = [
+                mrtune::config::EnvelopeSignal::Accel,
+                mrtune::config::EnvelopeSignal::Velocity,
+                mrtune::config::EnvelopeSignal::Displacement,
+                mrtune::config::EnvelopeSignal::Speed,
+            ][rng.gen_range(0..4)];
+            let scale = match input {
+                mrtune::config::EnvelopeSignal::Accel => 1.0,
+                mrtune::config::EnvelopeSignal::Velocity => 0.01,
+                mrtune::config::EnvelopeSignal::Displacement => 1e-4,
+                _ => 3.0,
+            };
+            let skyhook = rng.gen_bool(0.3);
+            let top = if skyhook { 3000.0 } else { i_max };
+            ControllerConfig::Scheduled(ScheduledConfig {
+                input,
+                output: if skyhook {
+                    mrtune::config::ScheduleKind::Skyhook
+                } else {
+                    mrtune::config::ScheduleKind::Current
+                },
+                breakpoints: vec![
+                    0.0,
+                    scale * rng.gen_range(0.1..3.0),
+                    scale * rng.gen_range(3.0..9.0),
+                ],
+                values: (0..3).map(|_| rng.gen_range(0.0..top)).collect(),
+                hysteresis: if rng.gen_bool(0.5) {
+                    scale * rng.gen_range(0.0..1.0)
+                } else {
+                    0.0
+                },
+                ..Default::default()
+            })
+        }
         _ => ControllerConfig::Constant {
             current_a: rng.gen_range(0.0..i_max),
         },
