@@ -76,6 +76,36 @@ fn two_to(kf: f64) -> f64 {
     f64::from_bits((kf + SHIFT).to_bits() << 52)
 }
 
+/// The rational form alone, for |x| = `ax` below [`SMALL`]: [`tanh`]'s operations on that
+/// branch, so its bits there.
+#[inline(always)]
+fn tanh_small(x: f64) -> f64 {
+    let ax = x.abs();
+    let z = ax * ax;
+    let pz = (P[0] + P[1] * z) + z * z * P[2];
+    let qz = (Q[0] + Q[1] * z) + z * z * (Q[2] + z);
+    let q = (ax * z * pz) / qz;
+    (ax + q).copysign(x)
+}
+
+/// [`tanh`] of every lane. Where every |x| is below the hand-over point (a mount's
+/// acceleration under 1.25 m/s² at the default a_s, the common case on the tuning path), only
+/// the rational form is computed; otherwise both forms in every lane, as [`tanh`] does. Each
+/// lane gets [`tanh`]'s bits either way (a test checks both paths).
+#[inline(always)]
+pub fn tanh_lanes<const L: usize>(x: &[f64; L]) -> [f64; L] {
+    // NaN fails the test, so a NaN lane takes the full kernel
+    let mut small = true;
+    for &v in x {
+        small &= v.abs() < SMALL;
+    }
+    if small {
+        std::array::from_fn(|l| tanh_small(x[l]))
+    } else {
+        std::array::from_fn(|l| tanh(x[l]))
+    }
+}
+
 /// tanh x (NaN in, NaN out); the module test bounds its distance to the platform tanh.
 #[inline(always)]
 pub fn tanh(x: f64) -> f64 {
@@ -125,6 +155,47 @@ pub fn tanh(x: f64) -> f64 {
 #[allow(clippy::disallowed_methods)]
 mod tests {
     use super::*;
+
+    /// Both paths of the lane form give the scalar kernel's bits: lanes all below the
+    /// hand-over point (the rational form alone), and lanes mixing small, large, signed
+    /// zeros, infinities and NaN (both forms).
+    #[test]
+    fn the_lane_form_has_the_kernels_bits_on_both_paths() {
+        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let specials = [
+            0.0,
+            -0.0,
+            SMALL,
+            -SMALL,
+            1e-300,
+            f64::INFINITY,
+            f64::NAN,
+            25.0,
+        ];
+        for round in 0..20_000 {
+            let all_small = round % 2 == 0;
+            let x: [f64; 16] = std::array::from_fn(|l| {
+                let u = 2.0 * next() - 1.0;
+                if all_small {
+                    u * SMALL * (1.0 - 1e-12)
+                } else if l % 5 == 0 {
+                    specials[(round / 2 + l) % specials.len()]
+                } else {
+                    u * 8.0
+                }
+            });
+            let got = tanh_lanes(&x);
+            for l in 0..16 {
+                assert_eq!(got[l].to_bits(), tanh(x[l]).to_bits(), "tanh({})", x[l]);
+            }
+        }
+    }
 
     /// The shifter form of 2ᵏ equals the integer-cast form on every k the kernel can reach
     /// (k = round(−2|x|/ln 2) with |x| ≤ 20, so −58 ≤ k ≤ 0).

@@ -55,7 +55,7 @@ use super::{
 use crate::control::{Command, ForcePi, FuzzyScheduler, Outer, OuterState, Signals};
 use crate::model::damper::antisymmetric_parts;
 use crate::model::indices::upto;
-use crate::model::tanh::tanh;
+use crate::model::tanh::tanh_lanes;
 use crate::model::BranchMode;
 
 /// Dampers (and mounts) of the batched shape.
@@ -1193,9 +1193,8 @@ impl Simulator {
                 // kernel's selects pack across them
                 match self.branch {
                     BranchMode::Tanh { accel_scale } => {
-                        for l in upto(L) {
-                            w[d][l] = tanh(acc[d][l] / accel_scale);
-                        }
+                        let u: [f64; L] = std::array::from_fn(|l| acc[d][l] / accel_scale);
+                        w[d] = tanh_lanes(&u);
                     }
                     _ if uses_branch => {
                         for l in upto(L) {
