@@ -22,11 +22,12 @@
 //! and a lane that diverges is masked: its error is kept, its state is zeroed so the
 //! arithmetic stays benign, and the batch ends when every lane has ended.
 //!
-//! The compiler decides how the lane loops pack, and small changes can undo it: an `f64::clamp`
-//! (whose `min ≤ max` assertion kept its loop scalar) or a damper loop it could unroll (it then
-//! packed the PID across the four dampers with gathers) each cost a third of the step. The
-//! damper loop of the laws is hidden from it ([`std::hint::black_box`]), and `cargo bench
-//! --bench population` and `tools/c_lanes.sh` are the guards (docs/benchmarks.md).
+//! The compiler decides how the lane loops pack, and small changes can undo it: an
+//! `f64::clamp` (whose `min ≤ max` assertion kept its loop scalar) or a damper loop it could
+//! unroll (it then packed the PID across the four dampers with gathers) each cost a tenth to a
+//! fifth of the step. The damper loop of the laws is hidden from it
+//! ([`std::hint::black_box`]), and `cargo bench --bench population` and `tools/c_lanes.sh`
+//! are the guards (docs/benchmarks.md).
 //!
 //! On the tuning path a batch sums only the metrics the score reads ([`MetricSet`]) and reads
 //! the excitation's step-end `sincos` from a table made once per scenario ([`DriveTable`]).
@@ -34,12 +35,12 @@
 //! The batch width is chosen at run time: 16 lanes where the CPU has AVX-512F (two 512-bit
 //! registers of doubles per value; a batch of at most 8 runs in an 8-lane copy, one register),
 //! 8 with AVX2 (two 256-bit registers), otherwise 4 (the baseline instruction set); see
-//! [`batch_width`]. 16 lanes share the per-step work of a batch (the excitation's `sincos`, the
-//! control clock, the loop) between twice as many candidates, and measured 7–10 % faster per
-//! candidate than 8 (docs/benchmarks.md). AVX2 runs 8 lanes because with 4 the compiler unrolled the lane loops
-//! completely and packed few of them (2 323 scalar against 688 packed arithmetic instructions in
-//! that copy); with 8 it vectorises them (678 against 2 519), and a candidate-scenario takes
-//! about half the time (docs/benchmarks.md).
+//! [`batch_width`]. 16 lanes share the per-step work of a batch (the excitation, the control
+//! clock, the loop) between twice as many candidates, and measured 7–10 % faster per candidate
+//! than 8 (docs/benchmarks.md); on AVX2, 16 lanes measured slower than 8. AVX2 runs 8 lanes
+//! rather than 4 because with 4 the compiler unrolled the lane loops completely and packed few
+//! of them (2 323 scalar against 688 packed arithmetic instructions in that copy); with 8 it
+//! vectorises them (678 against 2 519), and a candidate-scenario takes about half the time.
 //! Shapes outside this loop (hard-point and Bouc–Wen dampers, a single damper, mount counts
 //! other than four, internal damper states) keep the scalar loop: [`Simulator::batchable`].
 
