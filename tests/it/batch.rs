@@ -318,6 +318,16 @@ fn other_shapes_take_the_scalar_loop_with_the_same_results() {
 
 /// The tuning path: `Evaluator::score_batch` gives the scores of `score`, candidate by
 /// candidate, on the thesis objective, in any thread count.
+/// A PID in configs/pid.toml's bounds.
+fn random_pid(rng: &mut ChaCha8Rng) -> ControllerConfig {
+    ControllerConfig::Pid(PidConfig {
+        kp: rng.gen_range(0.0..100.0),
+        ki: rng.gen_range(10.0..20000.0),
+        kd: rng.gen_range(0.0..0.2),
+        ..Default::default()
+    })
+}
+
 #[test]
 fn score_batch_equals_score_on_every_candidate() {
     let objective =
@@ -333,12 +343,7 @@ fn score_batch_equals_score_on_every_candidate() {
             let c = if k % 3 == 0 {
                 ControllerConfig::PassiveOn
             } else {
-                ControllerConfig::Pid(PidConfig {
-                    kp: rng.gen_range(0.0..100.0),
-                    ki: rng.gen_range(10.0..20000.0),
-                    kd: rng.gen_range(0.0..0.2),
-                    ..Default::default()
-                })
+                random_pid(&mut rng)
             };
             (c, ft)
         })
@@ -391,18 +396,8 @@ fn the_tuning_path_sums_only_what_the_score_reads() {
     rig.simulation.window_s = [0.2, 0.6];
     let ft = rig.force_tracking;
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    // whole batches (of 8 or 4), so that no lone lane takes the scalar loop
-    let cands: Vec<(ControllerConfig, _)> = (0..16)
-        .map(|_| {
-            let c = ControllerConfig::Pid(PidConfig {
-                kp: rng.gen_range(0.0..100.0),
-                ki: rng.gen_range(10.0..20000.0),
-                kd: rng.gen_range(0.0..0.2),
-                ..Default::default()
-            });
-            (c, ft)
-        })
-        .collect();
+    // whole batches (16, 8 or 4 lanes), so that no lone lane takes the scalar loop
+    let cands: Vec<(ControllerConfig, _)> = (0..16).map(|_| (random_pid(&mut rng), ft)).collect();
     let base = include_str!("../../objectives/thesis_rms_peak.toml");
     let transmitted = base.replace("current = 0.2", "current = 0.2\ntransmitted_rms = 0.5");
     let tracking = base.replace(
