@@ -387,7 +387,8 @@ impl mrtune::ga::Problem for OneAtATime<'_> {
 /// engine scores the generation in lane batches or one genome at a time.
 /// The tuning path accumulates only the metrics the score reads: its costs, violations,
 /// objectives and report lines equal the full score's, bit for bit, on an objective with no
-/// optional term, one weighting the transmitted force and one bounding the tracking error;
+/// optional term, one weighting the transmitted force, one bounding the tracking error and
+/// one with a transmitted-force Pareto term;
 /// a metric it leaves out reads 0, and one a term needs is kept.
 #[test]
 fn the_tuning_path_sums_only_what_the_score_reads() {
@@ -404,14 +405,21 @@ fn the_tuning_path_sums_only_what_the_score_reads() {
         "no_worse_than_passive = true",
         "no_worse_than_passive = true\nmax_force_tracking_rms_n = 5.0",
     );
-    let labels = ["none", "transmitted", "tracking"];
-    for (text, label) in [base.to_string(), transmitted, tracking].iter().zip(labels) {
+    let pareto = format!(
+        "{base}\n[pareto]\nterms = [\"rms_ratio\", \"transmitted_rms_ratio\"]\nreference = [1.5, 1.5]\n"
+    );
+    let labels = ["none", "transmitted", "tracking", "pareto"];
+    let texts = [base.to_string(), transmitted, tracking, pareto];
+    for (text, label) in texts.iter().zip(labels) {
         let objective = ObjectiveConfig::from_toml(text).unwrap();
         let ev = Evaluator::new(&rig, &objective).unwrap();
         let needs = ev.scored_metrics();
         assert_eq!(
             (needs.transmitted, needs.tracking),
-            (label == "transmitted", label == "tracking"),
+            (
+                label == "transmitted" || label == "pareto",
+                label == "tracking"
+            ),
             "{label}"
         );
         let full = ev.score_batch(&cands);
@@ -421,6 +429,7 @@ fn the_tuning_path_sums_only_what_the_score_reads() {
             assert_eq!(f.cost.to_bits(), l.cost.to_bits(), "{label}");
             assert_eq!(f.violation.to_bits(), l.violation.to_bits(), "{label}");
             assert_eq!(f.scenario_costs, l.scenario_costs, "{label}");
+            assert_eq!(f.objectives, l.objectives, "{label}");
             let (rf, rl) = (
                 mrtune::objective::report_of(f, &names),
                 mrtune::objective::report_of(l, &names),
