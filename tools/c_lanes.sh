@@ -1,7 +1,7 @@
 #!/bin/sh
 # mrtune's lane loop against the independent 8-lane C loop of benches/c/pid_lanes.c (issue 25),
 # on the same 128 random PID candidates, both thesis scenarios, one thread, process CPU time,
-# fastest of 10, three interleaved rounds. The C is built twice: without FMA, as mrtune
+# fastest of 30, three interleaved rounds. The C is built twice: without FMA, as mrtune
 # computes (-ffp-contract=off), and with it (GCC contracts a*b+c by default). Their J agree
 # with mrtune's to 1e-12 (tests/it/c_lanes.rs). Run from anywhere: sh tools/c_lanes.sh
 set -e
@@ -16,7 +16,7 @@ awk 'BEGIN { srand(7); for (i = 0; i < 128; i++)
 isa=avx512
 grep -q avx512f /proc/cpuinfo || isa=avx2
 for round in 1 2 3; do
-    target/release/examples/prof_batch pid "$isa" 10 "$t/candidates.txt"
-    "$t/c_nofma" "$t/candidates.txt" 10 > /dev/null
-    "$t/c_fma" "$t/candidates.txt" 10 > /dev/null
+    target/release/examples/prof_batch pid "$isa" 30 "$t/candidates.txt"
+    "$t/c_nofma" "$t/candidates.txt" 30 > /dev/null
+    "$t/c_fma" "$t/candidates.txt" 30 > /dev/null
 done
