@@ -332,7 +332,7 @@ impl DriveTable {
             && self.omega0.to_bits() == sc.excitation.omega0.to_bits()
             && self.dt.to_bits() == dt.to_bits()
             && self.end.len() >= steps)
-            .then_some(&self.end[..steps])
+            .then(|| &self.end[..steps])
     }
 }
 

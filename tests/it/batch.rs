@@ -318,6 +318,52 @@ fn other_shapes_take_the_scalar_loop_with_the_same_results() {
 
 /// The tuning path: `Evaluator::score_batch` gives the scores of `score`, candidate by
 /// candidate, on the thesis objective, in any thread count.
+/// A batch reads a scenario's excitation table only where it was made for that scenario, step
+/// and length: a table for a shorter run, another speed or another step is ignored, and every
+/// lane keeps the scalar loop's bits (and nothing panics).
+#[test]
+fn a_drive_table_is_read_only_where_it_fits() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let mut cfg = short_rig();
+    let sim = Simulator::from(&cfg);
+    let sc = sim.scenario(10.0);
+    let lanes: Vec<LaneParams> = (0..9)
+        .map(|_| random_lane(&mut rng, "pid", sim.i_max))
+        .collect();
+    let want: Vec<String> = lanes
+        .iter()
+        .map(|p| format!("{:?}", sim.with_lane(p).run(&sc, &mut sim.workspace())))
+        .collect();
+    let all = mrtune::sim::MetricSet::ALL;
+    let got = |table: Option<&mrtune::sim::DriveTable>| -> Vec<String> {
+        sim.run_batch_for(&sc, &lanes, all, table)
+            .iter()
+            .map(|r| format!("{r:?}"))
+            .collect()
+    };
+    assert_eq!(got(sim.drive_table(&sc).as_ref()), want, "its own table");
+    assert_eq!(
+        got(sim.drive_table(&sim.scenario(5.0)).as_ref()),
+        want,
+        "another speed"
+    );
+    cfg.simulation.duration_s *= 0.5;
+    let short = Simulator::from(&cfg);
+    assert_eq!(
+        got(short.drive_table(&sc).as_ref()),
+        want,
+        "a shorter run's table"
+    );
+    cfg.simulation.duration_s *= 2.0;
+    cfg.simulation.dt_s *= 0.5;
+    let fine = Simulator::from(&cfg);
+    assert_eq!(
+        got(fine.drive_table(&sc).as_ref()),
+        want,
+        "another step's table"
+    );
+}
+
 /// A PID in configs/pid.toml's bounds.
 fn random_pid(rng: &mut ChaCha8Rng) -> ControllerConfig {
     ControllerConfig::Pid(PidConfig {
