@@ -19,9 +19,10 @@ pub struct Prepared {
     pub sim: Simulator,
     pub scenario: Scenario,
     pub passive: Metrics,
-    /// The scenario's excitation table for the lane batches (constant speeds; shared by the
-    /// evaluator's clones). A batch ignores it where it no longer matches the scenario.
-    pub drive: Option<std::sync::Arc<DriveTable>>,
+    /// The scenario's excitation table for the lane batches (constant speeds), made by the
+    /// first batch that needs it, so an evaluator that only scores one at a time never
+    /// makes it. A batch ignores it where it no longer matches the scenario.
+    pub drive: std::sync::OnceLock<Option<std::sync::Arc<DriveTable>>>,
 }
 
 /// A candidate's full score.
@@ -129,7 +130,7 @@ impl Evaluator {
                     label,
                     frequency_hz: f,
                     weight: pt.weight * v.weight,
-                    drive: sim.drive_table(&sc).map(std::sync::Arc::new),
+                    drive: std::sync::OnceLock::new(),
                     sim: sim.clone(),
                     scenario: sc,
                     passive: p,
@@ -253,8 +254,11 @@ impl Evaluator {
                     .iter()
                     .map(|(c, ft)| Self::lane(p, c, ft))
                     .collect();
+                let drive = p
+                    .drive
+                    .get_or_init(|| p.sim.drive_table(&p.scenario).map(std::sync::Arc::new));
                 p.sim
-                    .run_batch_for(&p.scenario, &lanes, needs, p.drive.as_deref())
+                    .run_batch_for(&p.scenario, &lanes, needs, drive.as_deref())
             })
             .collect();
         // regroup per candidate, scenarios in order

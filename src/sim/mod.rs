@@ -306,11 +306,12 @@ pub struct DriveTable {
 const DRIVE_TABLE_MAX_STEPS: usize = 1 << 20;
 
 impl Simulator {
-    /// The shared `sincos` table of scenario `sc` on this simulator's step, where its speed is
-    /// constant and the run at most 2^20 steps long (16 MiB of table).
+    /// The shared `sincos` table of scenario `sc` on this simulator's step, where the batched
+    /// loop will read it: a rig it runs ([`Simulator::batchable`]), a constant speed and a run
+    /// of at most 2^20 steps (16 MiB of table).
     pub fn drive_table(&self, sc: &Scenario) -> Option<DriveTable> {
         let (dt, steps) = (self.sim.dt_s, self.sim.steps());
-        if !sc.excitation.is_constant() || steps > DRIVE_TABLE_MAX_STEPS {
+        if !self.batchable() || !sc.excitation.is_constant() || steps > DRIVE_TABLE_MAX_STEPS {
             return None;
         }
         let w = sc.excitation.omega0;
