@@ -4,7 +4,7 @@
 //! evaluator's to 1e-12 relative. Only agreement is tested here; the timing comparison lives
 //! in `tools/c_lanes.sh`, not in a test.
 
-use crate::common::cc;
+use crate::common::{cc, skip};
 use mrtune::config::{ControllerConfig, PidConfig, RigConfig};
 use mrtune::objective::{Evaluator, ObjectiveConfig};
 use rand::{Rng, SeedableRng};
@@ -14,8 +14,7 @@ use std::process::Command;
 #[test]
 fn the_c_lane_loop_computes_the_evaluators_cost() {
     let Some(cc) = cc() else {
-        eprintln!("skipped: no C compiler");
-        return;
+        return skip("a C compiler");
     };
     let dir = tempfile::tempdir().unwrap();
     let exe = dir.path().join("pid_lanes");

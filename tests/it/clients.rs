@@ -40,16 +40,6 @@ fn client(names: &[&str], probe: &[&str]) -> Option<String> {
         .map(|c| c.to_string())
 }
 
-/// Says that a client is missing; under `MRTUNE_REQUIRE_CLIENTS=1` (set by `.ci/run`, which
-/// installs them all) a missing client fails the test instead.
-fn skip(what: &str) {
-    assert!(
-        std::env::var_os("MRTUNE_REQUIRE_CLIENTS").is_none_or(|v| v != "1"),
-        "{what} is missing, and MRTUNE_REQUIRE_CLIENTS=1 requires it"
-    );
-    eprintln!("SKIPPED: {what} is not installed here (.ci/run installs it)");
-}
-
 /// A gain set written to `dir` after `edit` changed its JSON (a family's other mode).
 fn variant(dir: &Path, name: &str, tag: &str, edit: impl Fn(&mut serde_json::Value)) -> PathBuf {
     let mut v: serde_json::Value =
@@ -168,7 +158,7 @@ int main(void) {
 }
 "#;
 
-use super::common::cc;
+use super::common::{cc, skip};
 
 /// Replays the gain set's recorded trace through its exported C law and compares every
 /// current command, force demand and coil current with mrtune's.

@@ -162,6 +162,16 @@ pub fn cc() -> Option<String> {
         .map(String::from)
 }
 
+/// Says that a client is missing; under `MRTUNE_REQUIRE_CLIENTS=1` (set by `.ci/run`, which
+/// installs them all) a missing client fails the test instead.
+pub fn skip(what: &str) {
+    assert!(
+        std::env::var_os("MRTUNE_REQUIRE_CLIENTS").is_none_or(|v| v != "1"),
+        "{what} is missing, and MRTUNE_REQUIRE_CLIENTS=1 requires it"
+    );
+    eprintln!("SKIPPED: {what} is not installed here (.ci/run installs it)");
+}
+
 /// The arguments of `mrtune tune CONFIG --out DIR`.
 pub fn tune_args<'a>(cfg: &'a Path, out: &'a Path) -> [&'a str; 4] {
     [
