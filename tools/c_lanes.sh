@@ -4,6 +4,7 @@
 # fastest of 30, three interleaved rounds. The C is built twice: without FMA, as mrtune
 # computes (-ffp-contract=off), and with it (GCC contracts a*b+c by default). Their J agree
 # with mrtune's to 1e-12 (tests/it/c_lanes.rs). Run from anywhere: sh tools/c_lanes.sh
+# Meaningful on AVX-512 only: elsewhere GCC lowers the C's 64-byte vectors poorly.
 set -e
 cd "$(dirname "$0")/.."
 t="${TMPDIR:-/tmp}/mrtune-c-lanes"

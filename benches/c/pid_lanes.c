@@ -1,15 +1,17 @@
 /* An independent C implementation of the thesis rig under the outer PID, eight candidates at
  * a time in the eight lanes of one vector (GCC/Clang vector extensions: one AVX-512 register,
- * or two AVX2 registers), written from docs' spec (../shared/spec/model.md) and not from
+ * or two AVX2 registers), written from the spec (shared/spec/model.md) and not from
  * mrtune's Rust: the 3-DOF body on four mounts (§2), the sixth-order polynomial damper with the
  * tanh branch blend and the linear tail (§3.1), the coil lag (§3.1.7), the force PI (§4.2),
  * the outer PID with its filtered derivative (§4.3), RK4 in the step order of §6.4, and the
  * objective of objectives/thesis_rms_peak.toml (RMS and peak ratios against the passive
  * mount, the current term, the v_lim penalty).
  *
- * It exists to measure mrtune's lane loop against (issue 25) and to check it: `cargo bench
- * --bench population` is compared with it by tools/c_lanes.sh, and tests/it/c_lanes.rs holds
- * its J to mrtune's `eval` on the same candidates.
+ * It exists to measure mrtune's lane loop against (issue 25): tools/c_lanes.sh times it
+ * against tools/prof_batch.rs on the same candidates, and tests/it/c_lanes.rs holds its J to
+ * mrtune's evaluator. Without AVX-512, GCC lowers these 64-byte vectors poorly (3.5 ms per
+ * candidate-scenario with -march=haswell here, against mrtune's AVX2 copy at 1.5 ms), so the
+ * speed comparison means something on AVX-512 only.
  *
  * The rig is configs/rig.toml's default; its numbers are copied below.
  *

@@ -324,7 +324,7 @@ fn other_shapes_take_the_scalar_loop_with_the_same_results() {
 #[test]
 fn a_drive_table_is_read_only_where_it_fits() {
     let mut rng = ChaCha8Rng::seed_from_u64(8);
-    let mut cfg = short_rig();
+    let cfg = short_rig();
     let sim = Simulator::from(&cfg);
     let sc = sim.scenario(10.0);
     let lanes: Vec<LaneParams> = (0..9)
@@ -341,27 +341,20 @@ fn a_drive_table_is_read_only_where_it_fits() {
             .map(|r| format!("{r:?}"))
             .collect()
     };
-    assert_eq!(got(sim.drive_table(&sc).as_ref()), want, "its own table");
-    assert_eq!(
-        got(sim.drive_table(&sim.scenario(5.0)).as_ref()),
-        want,
-        "another speed"
-    );
-    cfg.simulation.duration_s *= 0.5;
-    let short = Simulator::from(&cfg);
-    assert_eq!(
-        got(short.drive_table(&sc).as_ref()),
-        want,
-        "a shorter run's table"
-    );
-    cfg.simulation.duration_s *= 2.0;
-    cfg.simulation.dt_s *= 0.5;
-    let fine = Simulator::from(&cfg);
-    assert_eq!(
-        got(fine.drive_table(&sc).as_ref()),
-        want,
-        "another step's table"
-    );
+    let mut short = cfg.clone();
+    short.simulation.duration_s *= 0.5;
+    let mut fine = cfg.clone();
+    fine.simulation.dt_s *= 0.5;
+    let tables = [
+        (sim.drive_table(&sc), "its own table"),
+        (sim.drive_table(&sim.scenario(5.0)), "another speed's"),
+        (Simulator::from(&short).drive_table(&sc), "a shorter run's"),
+        (Simulator::from(&fine).drive_table(&sc), "another step's"),
+    ];
+    for (table, what) in &tables {
+        assert!(table.is_some(), "{what}: a table is made");
+        assert_eq!(got(table.as_ref()), want, "{what}");
+    }
 }
 
 /// A PID in configs/pid.toml's bounds.
