@@ -76,6 +76,25 @@ fn two_to(kf: f64) -> f64 {
     f64::from_bits((kf + SHIFT).to_bits() << 52)
 }
 
+/// `t.round()` (half away from zero) from `trunc` and selects: `f64::round` has no x86
+/// instruction and compiles to a libm call, which kept the lane loop's [`tanh`] scalar and
+/// out of line; `trunc` is one instruction (`vroundpd`/`vrndscalepd`) and packs. `t − trunc t`
+/// is exact (Sterbenz, or `trunc t = ±0`), so the result equals `t.round()` for every
+/// double, ±0, infinities and NaN included (a test checks halves, their neighbours and
+/// random values).
+#[inline(always)]
+fn round_away(t: f64) -> f64 {
+    let r = t.trunc();
+    let f = t - r;
+    if f >= 0.5 {
+        r + 1.0
+    } else if f <= -0.5 {
+        r - 1.0
+    } else {
+        r
+    }
+}
+
 /// The rational form alone, for |x| = `ax` below [`SMALL`]: [`tanh`]'s operations on that
 /// branch, so its bits there.
 #[inline(always)]
@@ -99,11 +118,19 @@ pub fn tanh_lanes<const L: usize>(x: &[f64; L]) -> [f64; L] {
     for &v in x {
         small &= v.abs() < SMALL;
     }
+    // plain loops, not `array::from_fn`: its closure was compiled out of line, without the
+    // caller's target features, and so one lane at a time
+    let mut t = [0.0; L];
     if small {
-        std::array::from_fn(|l| tanh_small(x[l]))
+        for l in 0..L {
+            t[l] = tanh_small(x[l]);
+        }
     } else {
-        std::array::from_fn(|l| tanh(x[l]))
+        for l in 0..L {
+            t[l] = tanh(x[l]);
+        }
     }
+    t
 }
 
 /// tanh x (NaN in, NaN out); the module test bounds its distance to the platform tanh.
@@ -115,7 +142,7 @@ pub fn tanh(x: f64) -> f64 {
     // large |x|: tanh = 1 − 2e/(1 + e), e = exp(−2|x|) = 2ᵏ (1 + expm1 r)
     let y = -2.0 * ax;
     // k = round(y / ln2) in [−58, 0]; the float-to-int cast saturates NaN to 0
-    let kf = (y * INV_LN2).round();
+    let kf = round_away(y * INV_LN2);
     let r = (y - kf * LN2_HI) - kf * LN2_LO;
     // expm1 r = r + r²·(c2 + c3 r + … + c14 r¹²), Estrin's scheme
     let r2 = r * r;
@@ -210,6 +237,56 @@ mod tests {
         }
         let kmin = (-2.0 * CAP * INV_LN2).round();
         assert!(kmin >= -58.0, "{kmin}");
+    }
+
+    /// The trunc-based round is `f64::round`, bit for bit: at every half and its two
+    /// neighbours on the kernel's range and beyond, at ±0, infinities, NaN, huge values and
+    /// a million random ones.
+    #[test]
+    fn round_away_is_round() {
+        let same = |t: f64| {
+            let (a, b) = (round_away(t), t.round());
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "{t:e}: {a} {b}"
+            );
+        };
+        for k in -200..=200 {
+            let h = k as f64 + 0.5;
+            for t in [
+                h,
+                h.next_up(),
+                h.next_down(),
+                k as f64,
+                (k as f64).next_up(),
+            ] {
+                same(t);
+                same(-t);
+            }
+        }
+        let specials = [
+            0.0,
+            -0.0,
+            0.5f64.next_down(),
+            2f64.powi(52),
+            2f64.powi(52) + 1.0,
+        ];
+        for t in specials
+            .into_iter()
+            .chain([1e300, f64::INFINITY, f64::NAN, f64::MIN_POSITIVE])
+        {
+            same(t);
+            same(-t);
+        }
+        let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+        for _ in 0..1_000_000 {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            let t = f64::from_bits(seed);
+            same(t);
+            same((seed >> 11) as f64 / (1u64 << 53) as f64 * -120.0);
+        }
     }
 
     /// Distance in units in the last place between two finite doubles of the same sign.

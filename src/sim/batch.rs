@@ -45,7 +45,7 @@
 //! other than four, internal damper states) keep the scalar loop: [`Simulator::batchable`].
 
 use super::bank::BankLines;
-use super::fuzzy_lanes::SchedLanes;
+use super::fuzzy_lanes::{SchedCache, SchedLanes};
 use super::metrics::{Accum, MetricSet};
 use super::rk4;
 use super::sensing::{ControlClock, Sensors, ACC, DISP, FORCE, SPEED, VEL};
@@ -341,6 +341,8 @@ struct PidLanes<const L: usize> {
     phase: f64,
     order_i: [f64; L],
     order_q: [f64; L],
+    /// The fuzzy PID's packed rule lookup: the centres and rules of each lane's active pairs.
+    sched: SchedCache<L>,
 }
 
 impl<const L: usize> Default for PidLanes<L> {
@@ -356,6 +358,7 @@ impl<const L: usize> Default for PidLanes<L> {
             phase: 0.0,
             order_i: [0.0; L],
             order_q: [0.0; L],
+            sched: SchedCache::default(),
         }
     }
 }
@@ -624,7 +627,7 @@ impl<const L: usize> FuzzyGains<L> {
             }
         }
         let (kp, ki) = match &self.packed {
-            Some(p) => p.schedule(&a, &v),
+            Some(p) => p.schedule(&mut st.sched, &a, &v),
             None => {
                 let mut k = ([0.0; L], [0.0; L]);
                 for l in upto(L) {

@@ -61,10 +61,12 @@ impl<const L: usize> SchedLanes<L> {
         Some(t)
     }
 
-    /// The two active sets of input `input` and their memberships in every lane: the
-    /// operations of the scalar `memberships`, its early returns as selects.
+    /// The active pair of input `input` in every lane, as the scalar `memberships` finds it:
+    /// `j` (the interior pair j, j+1, clamped for reading) and the pair's key, `idx₀·16 +
+    /// idx₁` (the edge sets as (0, 0) and (n−1, n−1)), which fixes every centre and rule the
+    /// lane reads.
     #[inline(always)]
-    fn memberships(&self, input: usize, u: &[f64; L]) -> ([[usize; L]; 2], [[f64; L]; 2]) {
+    fn pair(&self, input: usize, u: &[f64; L]) -> ([usize; L], [u64; L]) {
         let n = self.n[input].clamp(2, MAX_SETS);
         let c = &self.c[input];
         // j = how many of the interior centres c[1..n−1], in order, lie at or below u
@@ -76,45 +78,129 @@ impl<const L: usize> SchedLanes<L> {
                 j[l] += alive[l];
             }
         }
-        let mut idx = [[0usize; L]; 2];
-        let mut mu = [[0.0; L]; 2];
+        let mut key = [0u64; L];
         for l in upto(L) {
-            let jj = j[l].min(MAX_SETS - 2);
-            let (c0, c1) = (c[jj][l], c[jj + 1][l]);
-            let f = (u[l] - c0) / (c1 - c0);
+            j[l] = j[l].min(MAX_SETS - 2);
             let lo = u[l] <= c[0][l];
             let hi = u[l] >= c[n - 1][l];
-            let edge = if lo { 0 } else { n - 1 };
-            idx[0][l] = if lo || hi { edge } else { jj };
-            idx[1][l] = if lo || hi { edge } else { jj + 1 };
+            let edge = if lo { 0 } else { n as u64 - 1 };
+            let (i0, i1) = if lo || hi {
+                (edge, edge)
+            } else {
+                (j[l] as u64, j[l] as u64 + 1)
+            };
+            key[l] = i0 * 16 + i1;
+        }
+        (j, key)
+    }
+
+    /// The memberships of input `input` at `u` from its cached pair: the operations of the
+    /// scalar `memberships`, its early returns as selects.
+    #[inline(always)]
+    fn memberships(&self, input: usize, u: &[f64; L], cache: &SchedCache<L>) -> [[f64; L]; 2] {
+        let n = self.n[input].clamp(2, MAX_SETS);
+        let c = &self.c[input];
+        let [c0, c1] = &cache.c[input];
+        let mut mu = [[0.0; L]; 2];
+        for l in upto(L) {
+            let f = (u[l] - c0[l]) / (c1[l] - c0[l]);
+            let lo = u[l] <= c[0][l];
+            let hi = u[l] >= c[n - 1][l];
             mu[0][l] = if lo || hi { 1.0 } else { 1.0 - f };
             mu[1][l] = if lo || hi { 0.0 } else { f };
         }
-        (idx, mu)
+        mu
+    }
+
+    /// Reads the centres and rules of every lane's pairs into `cache` (per lane, by index).
+    #[inline(never)]
+    fn refill(&self, cache: &mut SchedCache<L>, j: [[usize; L]; 2], key: [[u64; L]; 2]) {
+        let nv = self.n[1].min(MAX_SETS);
+        for input in 0..2 {
+            let c = &self.c[input];
+            for l in upto(L) {
+                let jj = j[input][l];
+                cache.c[input][0][l] = c[jj][l];
+                cache.c[input][1][l] = c[jj + 1][l];
+            }
+        }
+        let idx =
+            |k: u64, p: usize| ((if p == 0 { k / 16 } else { k % 16 }) as usize).min(MAX_SETS - 1);
+        for p in 0..2 {
+            for q in 0..2 {
+                for l in upto(L) {
+                    let r = idx(key[0][l], p) * nv + idx(key[1][l], q);
+                    cache.kp[2 * p + q][l] = self.kp[r][l];
+                    cache.ki[2 * p + q][l] = self.ki[r][l];
+                }
+            }
+        }
+        cache.key = key;
     }
 
     /// [`FuzzyScheduler::schedule`] in every lane: (Kp, Ki) for accelerations `acc` and
-    /// velocities `vel`.
+    /// velocities `vel`. The centres and rules a lane reads change only when one of its
+    /// inputs crosses a breakpoint, so they are kept in `cache` and read again only when
+    /// some lane's pair has changed: the same values, so the same bits.
     #[inline(always)]
-    pub(super) fn schedule(&self, acc: &[f64; L], vel: &[f64; L]) -> ([f64; L], [f64; L]) {
-        let a: [f64; L] = std::array::from_fn(|l| clamp(acc[l] * self.inv[0][l], -1.0, 1.0));
-        let v: [f64; L] = std::array::from_fn(|l| clamp(vel[l] * self.inv[1][l], -1.0, 1.0));
-        let (ja, ma) = self.memberships(0, &a);
-        let (jv, mv) = self.memberships(1, &v);
-        let nv = self.n[1].min(MAX_SETS);
+    pub(super) fn schedule(
+        &self,
+        cache: &mut SchedCache<L>,
+        acc: &[f64; L],
+        vel: &[f64; L],
+    ) -> ([f64; L], [f64; L]) {
+        let mut a = [0.0; L];
+        let mut v = [0.0; L];
+        for l in upto(L) {
+            a[l] = clamp(acc[l] * self.inv[0][l], -1.0, 1.0);
+            v[l] = clamp(vel[l] * self.inv[1][l], -1.0, 1.0);
+        }
+        let (ja, ka) = self.pair(0, &a);
+        let (jv, kv) = self.pair(1, &v);
+        let mut same = true;
+        for l in upto(L) {
+            same &= (ka[l] == cache.key[0][l]) & (kv[l] == cache.key[1][l]);
+        }
+        if !same {
+            self.refill(cache, [ja, jv], [ka, kv]);
+        }
+        let ma = self.memberships(0, &a, cache);
+        let mv = self.memberships(1, &v, cache);
         let mut kp = [0.0; L];
         let mut ki = [0.0; L];
         for p in 0..2 {
             for q in 0..2 {
                 for l in upto(L) {
                     let w = ma[p][l] * mv[q][l];
-                    let r = ja[p][l].min(MAX_SETS - 1) * nv + jv[q][l].min(MAX_SETS - 1);
-                    kp[l] += w * self.kp[r][l];
-                    ki[l] += w * self.ki[r][l];
+                    kp[l] += w * cache.kp[2 * p + q][l];
+                    ki[l] += w * cache.ki[2 * p + q][l];
                 }
             }
         }
         (kp, ki)
+    }
+}
+
+/// The centres and rules each lane's active pairs read, keyed by the pairs
+/// ([`SchedLanes::schedule`]); a new cache matches no pair.
+#[derive(Clone, Copy)]
+pub(super) struct SchedCache<const L: usize> {
+    key: [[u64; L]; 2],
+    /// c_j and c_{j+1} per input.
+    c: [[[f64; L]; 2]; 2],
+    /// The four rules in the scalar sum's order, (0, 0), (0, 1), (1, 0), (1, 1).
+    kp: [[f64; L]; 4],
+    ki: [[f64; L]; 4],
+}
+
+impl<const L: usize> Default for SchedCache<L> {
+    fn default() -> Self {
+        SchedCache {
+            key: [[u64::MAX; L]; 2],
+            c: [[[0.0; L]; 2]; 2],
+            kp: [[0.0; L]; 4],
+            ki: [[0.0; L]; 4],
+        }
     }
 }
 
@@ -152,7 +238,8 @@ mod tests {
     }
 
     /// The packed lookup gives [`FuzzyScheduler::schedule`]'s bits in every lane, over set
-    /// counts 2–9, random and coincident centres, zero rule outputs and edge inputs; lanes
+    /// counts 2–9, random and coincident centres, zero rule outputs and edge inputs, with its
+    /// pairs read anew and taken from its cache (inputs that move a little); lanes
     /// with differing set counts are refused (they take the scalar lookup).
     #[test]
     fn the_packed_lookup_has_the_scalar_bits() {
@@ -182,27 +269,44 @@ mod tests {
                 )
             });
             let packed = SchedLanes::of(&scheds).expect("one shape in every lane");
+            let mut cache = SchedCache::default();
+            let (mut hits, mut calls) = (0, 0);
             for _ in 0..10 {
-                let acc: [f64; L] = std::array::from_fn(|l| {
+                let mut acc: [f64; L] = std::array::from_fn(|l| {
                     let (ca, _) = scheds[l].centres();
                     input(&mut rng, &ca[..na], scheds[l].accel_norm)
                 });
-                let vel: [f64; L] = std::array::from_fn(|l| {
+                let mut vel: [f64; L] = std::array::from_fn(|l| {
                     let (_, cv) = scheds[l].centres();
                     input(&mut rng, &cv[..nv], scheds[l].vel_norm)
                 });
-                let (kp, ki) = packed.schedule(&acc, &vel);
-                for l in 0..L {
-                    let (p, i) = scheds[l].schedule(acc[l], vel[l]);
-                    assert_eq!(
-                        (kp[l].to_bits(), ki[l].to_bits()),
-                        (p.to_bits(), i.to_bits()),
-                        "round {round}, lane {l}: ({}, {}) with {na}×{nv} sets",
-                        acc[l],
-                        vel[l]
-                    );
+                // then the same inputs moved a little, as a mount's signals move from one
+                // sample to the next: mostly the cached pairs, now and then a crossing
+                for step in 0..6 {
+                    if step > 0 {
+                        for l in 0..L {
+                            acc[l] *= 1.0 + rng.gen_range(-1e-3..1e-3);
+                            vel[l] *= 1.0 + rng.gen_range(-1e-3..1e-3);
+                        }
+                    }
+                    let before = cache.key;
+                    let (kp, ki) = packed.schedule(&mut cache, &acc, &vel);
+                    hits += (cache.key == before) as usize;
+                    calls += 1;
+                    for l in 0..L {
+                        let (p, i) = scheds[l].schedule(acc[l], vel[l]);
+                        assert_eq!(
+                            (kp[l].to_bits(), ki[l].to_bits()),
+                            (p.to_bits(), i.to_bits()),
+                            "round {round}, step {step}, lane {l}: ({}, {}) with {na}×{nv} sets",
+                            acc[l],
+                            vel[l]
+                        );
+                    }
                 }
             }
+            // both paths ran: pairs read anew and pairs from the cache
+            assert!(hits > 0 && hits < calls, "{hits} hits in {calls} calls");
             // one lane of another shape: refused
             let mut mixed = scheds;
             let other = if na == 2 { 3 } else { na - 1 };
