@@ -71,6 +71,8 @@ impl FolderLock {
 /// File names inside a results folder.
 pub const RESOLVED: &str = "config.resolved.toml";
 pub const CHECKPOINT: &str = "checkpoint.bin";
+/// The checkpoints' evaluation cache, appended to at each checkpoint (`ga::checkpoint`).
+pub const CACHE_LOG: &str = "checkpoint.cache";
 pub const HISTORY: &str = "history.csv";
 pub const EVALUATIONS: &str = "evaluations.jsonl";
 pub const BEST: &str = "best.json";
@@ -126,6 +128,7 @@ pub fn is_run_file(name: &str) -> bool {
     const FIXED: &[&str] = &[
         RESOLVED,
         CHECKPOINT,
+        CACHE_LOG,
         HISTORY,
         EVALUATIONS,
         BEST,

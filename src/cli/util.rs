@@ -72,6 +72,32 @@ pub fn ensure_new(path: &Path, force: bool) -> Result<(), Failure> {
     Ok(())
 }
 
+/// Writes `bytes` into `path` at offset `at`, dropping what the file held from there on
+/// (creating it when `at` is 0), and syncs it: an append-only log whose tail past `at` is
+/// not its owner's (`ga::checkpoint`'s cache log).
+pub fn append_at(path: &Path, at: u64, bytes: &[u8]) -> Result<(), Failure> {
+    use std::io::{Seek, SeekFrom};
+    let res = (|| -> std::io::Result<()> {
+        let mut f = fs::OpenOptions::new()
+            .write(true)
+            .create(at == 0)
+            .truncate(false)
+            .open(path)?;
+        f.set_len(at)?;
+        f.seek(SeekFrom::Start(at))?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        if at == 0 {
+            if let Some(d) = path.parent().and_then(|d| fs::File::open(d).ok()) {
+                let _ = d.sync_all();
+            }
+        }
+        Ok(())
+    })();
+    res.with_context(|| format!("cannot write {}", path.display()))
+        .map_err(io)
+}
+
 /// Writes `bytes` to `path` atomically: temp file in the same folder, fsync, rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Failure> {
     let dir = path

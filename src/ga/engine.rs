@@ -31,6 +31,9 @@ pub struct Engine {
     pub(super) free: Vec<usize>,
     pub(super) cache: HashMap<Vec<u64>, Evaluation>,
     pub(super) order: VecDeque<Vec<u64>>,
+    /// Insertions into the cache so far (evicted ones included): the cache log's clock
+    /// (`checkpoint::save`).
+    pub(super) inserted: u64,
     started: Instant,
     /// The reference point of the hypervolume in `history` (from the problem, set by
     /// [`Engine::run`] or [`Engine::set_reference`]).
@@ -68,6 +71,7 @@ impl Engine {
             free,
             cache: HashMap::new(),
             order: VecDeque::new(),
+            inserted: 0,
             started: Instant::now(),
             reference: None,
             state: GaState {
@@ -113,6 +117,7 @@ impl Engine {
             genes,
             cache: HashMap::new(),
             order: VecDeque::new(),
+            inserted: 0,
             started: Instant::now(),
             reference: None,
             state: GaState {
@@ -128,8 +133,7 @@ impl Engine {
 
     /// The state with the cache inlined, ready to serialise.
     pub fn snapshot(&self) -> GaState {
-        let mut s = self.state.clone();
-        s.elapsed_s = self.elapsed().as_secs_f64();
+        let mut s = self.bare_snapshot();
         s.cache = self
             .order
             .iter()
@@ -141,6 +145,20 @@ impl Engine {
             })
             .collect();
         s
+    }
+
+    /// The state without its cache (which the cache log holds, `checkpoint::save`).
+    pub(super) fn bare_snapshot(&self) -> GaState {
+        let mut s = self.state.clone();
+        s.elapsed_s = self.elapsed().as_secs_f64();
+        s.cache = Vec::new();
+        s
+    }
+
+    /// Empties the cache (a reset record of the cache log being replayed).
+    pub(super) fn clear_cache(&mut self) {
+        self.cache.clear();
+        self.order.clear();
     }
 
     /// Wall time of the run including time before a resume.
@@ -163,6 +181,7 @@ impl Engine {
         }
         self.order.push_back(k.clone());
         self.cache.insert(k, ev);
+        self.inserted += 1;
     }
 
     /// The genomes of the current generation that still need an evaluation (cache misses,

@@ -325,6 +325,7 @@ impl Engine {
             self.state.cache_hits,
             self.cache.clone(),
             self.order.clone(),
+            self.inserted,
         );
         let budget_left = self
             .config
@@ -354,6 +355,7 @@ impl Engine {
                 self.state.cache_hits,
                 self.cache,
                 self.order,
+                self.inserted,
             ) = saved;
             return false;
         }

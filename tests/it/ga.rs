@@ -5,7 +5,7 @@ use mrtune::ga::checkpoint::{self, CheckpointError};
 use mrtune::ga::samples::{Function, TestProblem};
 use mrtune::ga::*;
 
-use super::observers::{budget, in_pool, Events, SnapAt};
+use super::observers::{budget, in_pool, Events, LogSaver, SnapAt};
 use proptest::prelude::*;
 
 fn config(gens: u64) -> GaConfig {
@@ -246,6 +246,95 @@ fn resume_from_any_checkpoint_is_bit_identical() {
     e.run(&p, &mut Quiet, Some(&flag));
     let mut resumed = checkpoint::from_bytes(&checkpoint::to_bytes(&e, "fp"), "fp").unwrap();
     assert_eq!(resumed.run(&p, &mut Quiet, None), rf);
+}
+
+/// Checkpoints whose cache is in a cache log (as `tune` writes them) resume bit-identically
+/// from any of them, with a log that ran on past the checkpoint, and the resumed run writes
+/// the uninterrupted run's log byte for byte: with the default cache, with one small enough
+/// to evict between saves (records of new insertions only), and with one smaller than a
+/// save's insertions (reset records carrying the whole cache).
+#[test]
+fn resume_through_the_cache_log_is_bit_identical() {
+    let p = TestProblem::new(Function::Rastrigin, 10);
+    for capacity in [100_000, 300, 25] {
+        let mut cfg = reseeded_and_polished(40, 6, 60);
+        cfg.cache_capacity = capacity;
+        let mut full = Engine::new(cfg.clone(), p.genes().clone(), 9, &[]).unwrap();
+        let mut saver = LogSaver::new(3);
+        let rf = full.run(&p, &mut saver, None);
+        assert!(saver.checkpoints.len() >= 12, "{}", saver.checkpoints.len());
+        for (gen, bytes) in saver.checkpoints.iter().step_by(4) {
+            let (mut resumed, cache) = checkpoint::resume(bytes, Some(&saver.log), "fp").unwrap();
+            assert_eq!(resumed.state.generation, *gen, "capacity {capacity}");
+            let mut again = LogSaver::resumed(3, cache, saver.log.clone());
+            let rr = resumed.run(&p, &mut again, None);
+            assert_eq!(rf, rr, "capacity {capacity}, resume after generation {gen}");
+            assert_eq!(history_bits(&full), history_bits(&resumed));
+            assert!(
+                again.log == saver.log,
+                "capacity {capacity}: the log differs"
+            );
+            // and the cache itself, in its order
+            assert!(full.snapshot().cache == resumed.snapshot().cache);
+        }
+    }
+}
+
+/// A cache log that is missing, cut short, altered or another run's is a clear error; bytes
+/// past the checkpoint's mark (a save killed between its two writes) are not.
+#[test]
+fn bad_cache_logs_are_clear_errors() {
+    let p = TestProblem::new(Function::Sphere, 10);
+    let mut e = Engine::new(config(12), p.genes().clone(), 5, &[]).unwrap();
+    let mut saver = LogSaver::new(4);
+    e.run(&p, &mut saver, None);
+    let (_, cp) = &saver.checkpoints[1];
+    let (_, cache) = checkpoint::resume(cp, Some(&saver.log), "fp").unwrap();
+    let mark = cache.len() as usize;
+    assert!(mark < saver.log.len(), "a later save extended the log");
+    assert_eq!(
+        checkpoint::resume(cp, None, "fp").err(),
+        Some(CheckpointError::LogMissing)
+    );
+    assert_eq!(
+        checkpoint::from_bytes(cp, "fp").err(),
+        Some(CheckpointError::LogMissing)
+    );
+    for cut in [0, 10, mark / 2, mark - 1] {
+        assert_eq!(
+            checkpoint::resume(cp, Some(&saver.log[..cut]), "fp").err(),
+            Some(CheckpointError::LogTruncated {
+                got: cut as u64,
+                expected: mark as u64
+            })
+        );
+    }
+    // exactly the mark, or a torn record past it: fine
+    assert!(checkpoint::resume(cp, Some(&saver.log[..mark]), "fp").is_ok());
+    assert!(checkpoint::resume(cp, Some(&saver.log[..mark + 7]), "fp").is_ok());
+    for at in [3, 20, mark - 2] {
+        let mut bad = saver.log.clone();
+        bad[at] ^= 0x10;
+        assert!(
+            matches!(
+                checkpoint::resume(cp, Some(&bad), "fp"),
+                Err(CheckpointError::LogCorrupt(_))
+            ),
+            "byte {at}"
+        );
+    }
+    // another run's log
+    let mut other = Engine::new(config(12), p.genes().clone(), 6, &[]).unwrap();
+    let mut theirs = LogSaver::new(4);
+    other.run(&p, &mut theirs, None);
+    assert!(matches!(
+        checkpoint::resume(cp, Some(&theirs.log), "fp"),
+        Err(CheckpointError::LogCorrupt(_) | CheckpointError::LogTruncated { .. })
+    ));
+    // a checkpoint of format version 1 (cache inline, no log) still reads
+    let mut v1 = checkpoint::to_bytes(&e, "fp");
+    v1[12..16].copy_from_slice(&1u32.to_le_bytes());
+    assert!(checkpoint::from_bytes(&v1, "fp").is_ok());
 }
 
 #[test]

@@ -48,3 +48,47 @@ pub fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
         .unwrap()
         .install(f)
 }
+
+/// Saves as `tune` does, every `every` generations: the cache log in `log` (appended at its
+/// length as the saver knows it, whatever lies past it dropped) and each checkpoint by
+/// generation.
+pub struct LogSaver {
+    pub every: u64,
+    pub cache: checkpoint::CacheLog,
+    pub log: Vec<u8>,
+    pub checkpoints: Vec<(u64, Vec<u8>)>,
+}
+
+impl LogSaver {
+    pub fn new(every: u64) -> Self {
+        LogSaver {
+            every,
+            cache: checkpoint::CacheLog::default(),
+            log: Vec::new(),
+            checkpoints: Vec::new(),
+        }
+    }
+
+    /// Goes on from a resumed checkpoint's log.
+    pub fn resumed(every: u64, cache: checkpoint::CacheLog, log: Vec<u8>) -> Self {
+        LogSaver {
+            every,
+            cache,
+            log,
+            checkpoints: Vec::new(),
+        }
+    }
+}
+
+impl Observer for LogSaver {
+    fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
+        if (s.generation + 1).is_multiple_of(self.every) {
+            let at = self.cache.len() as usize;
+            let saved = checkpoint::save(e, "fp", &mut self.cache);
+            self.log.truncate(at);
+            self.log.extend_from_slice(&saved.append);
+            self.checkpoints.push((s.generation, saved.checkpoint));
+        }
+        Control::Continue
+    }
+}

@@ -264,6 +264,46 @@ fn truncated_checkpoint_is_a_clear_error_and_is_left_alone() {
     assert_eq!(std::fs::read(&cp).unwrap().len(), bytes.len() / 2);
 }
 
+/// The checkpoint's cache log cut short or deleted: a clear error naming both files, exit 2,
+/// and both left as they were; a tail past the checkpoint's mark (a save killed between its
+/// two writes) is dropped and the resumed run ends where the uninterrupted one did.
+#[test]
+fn a_damaged_cache_log_is_a_clear_error_and_is_left_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = super::common::quick_no_plots(tmp.path());
+    let out = tmp.path().join("r");
+    assert!(tune(&cfg, &out, &[]).status.success());
+    let (cp, log) = (out.join("checkpoint.bin"), out.join("checkpoint.cache"));
+    let (cp_bytes, log_bytes) = (std::fs::read(&cp).unwrap(), std::fs::read(&log).unwrap());
+    let best = read(&out.join("best.json"));
+    std::fs::write(&log, &log_bytes[..log_bytes.len() - 5]).unwrap();
+    let o = super::common::resume(&out, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("checkpoint.bin") && e.contains("checkpoint.cache") && e.contains("truncated"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read(&log).unwrap().len(), log_bytes.len() - 5);
+    std::fs::remove_file(&log).unwrap();
+    let o = super::common::resume(&out, &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("missing"), "{}", stderr(&o));
+    assert!(!log.exists() && std::fs::read(&cp).unwrap() == cp_bytes);
+    // a torn record past the mark
+    let mut torn = log_bytes.clone();
+    torn.extend_from_slice(&[7u8; 13]);
+    std::fs::write(&log, &torn).unwrap();
+    let o = super::common::resume(&out, &[]);
+    super::common::assert_ok(&o);
+    assert_eq!(read(&out.join("best.json")), best);
+    assert_eq!(
+        std::fs::read(&log).unwrap(),
+        log_bytes,
+        "the tail was dropped"
+    );
+}
+
 /// Each bad run config: a clear error naming the problem, exit 2, and nothing written.
 #[test]
 fn bad_run_configs_fail_cleanly_and_write_nothing() {

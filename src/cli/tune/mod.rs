@@ -22,7 +22,7 @@ use observer::{truncate_evaluations, RunObserver};
 
 use super::cluster::Cluster;
 use super::folder::{
-    self, link_latest, write_run_info, FolderLock, CHECKPOINT, EVALUATIONS, RESOLVED,
+    self, link_latest, write_run_info, FolderLock, CACHE_LOG, CHECKPOINT, EVALUATIONS, RESOLVED,
 };
 use super::util::write_atomic;
 use super::{input, io, CliResult, Failure};
@@ -112,6 +112,8 @@ struct Opened {
     job: Job,
     dir: PathBuf,
     engine: Engine,
+    /// The checkpoint's cache log as far as the engine holds it.
+    log: checkpoint::CacheLog,
     _lock: FolderLock,
     created: bool,
 }
@@ -138,25 +140,48 @@ fn reopen(
     }
     let job = resolved.into_job(threads, Arc::clone(cancel))?;
     let cp = dir.join(CHECKPOINT);
-    let engine = if cp.exists() {
+    let (engine, log) = if cp.exists() {
         let bytes = fs::read(&cp)
             .with_context(|| format!("cannot read {}", cp.display()))
             .map_err(input)?;
-        let mut engine = match checkpoint::from_bytes(&bytes, &job.fingerprint()) {
-            Ok(e) => e,
-            Err(checkpoint::CheckpointError::ProblemMismatch) => {
-                return Err(input(anyhow!(
-                    "cannot resume from {}: {}",
-                    cp.display(),
-                    mismatch_reason(&bytes, &job)
-                )))
-            }
+        let lp = dir.join(CACHE_LOG);
+        let log_bytes = match fs::read(&lp) {
+            Ok(b) => Some(b),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
             Err(e) => {
                 return Err(input(
-                    anyhow::Error::new(e).context(format!("cannot resume from {}", cp.display())),
+                    anyhow::Error::new(e).context(format!("cannot read {}", lp.display())),
                 ))
             }
         };
+        let (mut engine, log) =
+            match checkpoint::resume(&bytes, log_bytes.as_deref(), &job.fingerprint()) {
+                Ok(e) => e,
+                Err(checkpoint::CheckpointError::ProblemMismatch) => {
+                    return Err(input(anyhow!(
+                        "cannot resume from {}: {}",
+                        cp.display(),
+                        mismatch_reason(&bytes, &job)
+                    )))
+                }
+                Err(
+                    e @ (checkpoint::CheckpointError::LogMissing
+                    | checkpoint::CheckpointError::LogTruncated { .. }
+                    | checkpoint::CheckpointError::LogCorrupt(_)),
+                ) => {
+                    return Err(input(anyhow::Error::new(e).context(format!(
+                        "cannot resume from {} with {}",
+                        cp.display(),
+                        lp.display()
+                    ))))
+                }
+                Err(e) => {
+                    return Err(input(
+                        anyhow::Error::new(e)
+                            .context(format!("cannot resume from {}", cp.display())),
+                    ))
+                }
+            };
         engine.config.termination.max_time_s = job.ga().termination.max_time_s;
         // a run stopped by its wall-clock budget continues when given a new budget
         if engine.state.finished == Some(mrtune::ga::TerminationReason::TimeBudget) {
@@ -172,7 +197,7 @@ fn reopen(
                 "note: this run already finished ({reason}); --resume only continues an interrupted or time-limited run, so the results are rewritten unchanged. To search longer, start a new run with a larger limit under [ga.termination]."
             );
         }
-        engine
+        (engine, log)
     } else {
         // killed before its first checkpoint: config.resolved.toml is all it takes to start
         // again from generation 0, which is exactly where the run began
@@ -180,12 +205,13 @@ fn reopen(
             "note: {} has no checkpoint yet; starting the run again from generation 0",
             dir.display()
         );
-        new_engine(&job, &rp)?
+        (new_engine(&job, &rp)?, checkpoint::CacheLog::default())
     };
     Ok(Opened {
         job,
         dir: dir.to_path_buf(),
         engine,
+        log,
         _lock: lock,
         created: false,
     })
@@ -266,6 +292,7 @@ fn open_new(
         job,
         dir,
         engine,
+        log: checkpoint::CacheLog::default(),
         _lock: lock,
         created,
     })
@@ -317,6 +344,7 @@ fn observer<'a>(
     job: &Job,
     bar: Option<ProgressBar>,
     evals: fs::File,
+    log: checkpoint::CacheLog,
 ) -> RunObserver<'a> {
     let problem = job.problem();
     RunObserver {
@@ -341,6 +369,7 @@ fn observer<'a>(
             && job.ga().termination.max_evaluations.is_some(),
         last_log: Instant::now(),
         evals: BufWriter::new(evals),
+        log,
         error: None,
     }
 }
@@ -483,6 +512,7 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
         job,
         dir,
         mut engine,
+        log,
         _lock,
         created,
     } = match &a.resume {
@@ -513,7 +543,7 @@ pub fn run(a: Args, cluster: Option<&dyn Cluster>) -> CliResult {
         problem.genes().free().len(),
         dir.display()
     );
-    let mut obs = observer(&dir, &job, bar, evals);
+    let mut obs = observer(&dir, &job, bar, evals, log);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()

@@ -10,7 +10,7 @@ use anyhow::Context;
 use indicatif::ProgressBar;
 
 use crate::cli::folder::*;
-use crate::cli::util::write_atomic;
+use crate::cli::util::{append_at, write_atomic};
 use crate::cli::{input, io, Failure};
 use mrtune::ga::{checkpoint, Control, Engine, GenerationStats, Observer, Timing};
 
@@ -80,6 +80,8 @@ pub(crate) struct RunObserver<'a> {
     pub(crate) bar_in_evaluations: bool,
     pub(crate) last_log: Instant,
     pub(crate) evals: BufWriter<fs::File>,
+    /// The checkpoints' cache log as far as it is written.
+    pub(crate) log: checkpoint::CacheLog,
     pub(crate) error: Option<Failure>,
 }
 
@@ -90,10 +92,13 @@ impl RunObserver<'_> {
             &self.dir.join(HISTORY),
             history_csv(&engine.state.history).as_bytes(),
         )?;
-        write_atomic(
-            &self.dir.join(CHECKPOINT),
-            &checkpoint::to_bytes(engine, &self.fingerprint),
-        )
+        // the cache's new insertions onto the log first (synced), then the checkpoint that
+        // marks them: a save killed between the two leaves the last checkpoint whole, and the
+        // bytes past its mark are dropped by the next append
+        let at = self.log.len();
+        let saved = checkpoint::save(engine, &self.fingerprint, &mut self.log);
+        append_at(&self.dir.join(CACHE_LOG), at, &saved.append)?;
+        write_atomic(&self.dir.join(CHECKPOINT), &saved.checkpoint)
     }
 
     pub(crate) fn line(&self, s: &GenerationStats, engine: &Engine, t: &Timing) -> String {
