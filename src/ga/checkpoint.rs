@@ -144,9 +144,11 @@ impl CacheLog {
     }
 }
 
-/// What [`save`] gives back: the bytes to append to the cache log at [`CacheLog::len`]'s old
-/// value (write and sync them first), then the checkpoint itself (write it atomically).
+/// What [`save`] gives back: the bytes to write into the cache log at offset `at`, dropping
+/// what the file holds past it (write and sync them first), then the checkpoint itself
+/// (write it atomically).
 pub struct Saved {
+    pub at: u64,
     pub append: Vec<u8>,
     pub checkpoint: Vec<u8>,
 }
@@ -167,6 +169,7 @@ fn encode(payload: &Payload) -> Vec<u8> {
 /// log's next record, and the state without the cache, marked with the log's new length.
 /// Its cost grows with the insertions since the last save, not with the run.
 pub fn save(engine: &Engine, fingerprint: &str, log: &mut CacheLog) -> Saved {
+    let at = log.bytes;
     let mut append = Vec::new();
     if log.bytes == 0 {
         append.extend_from_slice(LOG_MAGIC);
@@ -219,7 +222,11 @@ pub fn save(engine: &Engine, fingerprint: &str, log: &mut CacheLog) -> Saved {
         state: engine.bare_snapshot(),
         log: Some(mark),
     });
-    Saved { append, checkpoint }
+    Saved {
+        at,
+        append,
+        checkpoint,
+    }
 }
 
 /// Serialises the engine with the problem's fingerprint, the cache inline (self-contained).

@@ -83,9 +83,8 @@ impl LogSaver {
 impl Observer for LogSaver {
     fn on_generation(&mut self, s: &GenerationStats, e: &Engine, _: &Timing) -> Control {
         if (s.generation + 1).is_multiple_of(self.every) {
-            let at = self.cache.len() as usize;
             let saved = checkpoint::save(e, "fp", &mut self.cache);
-            self.log.truncate(at);
+            self.log.truncate(saved.at as usize);
             self.log.extend_from_slice(&saved.append);
             self.checkpoints.push((s.generation, saved.checkpoint));
         }

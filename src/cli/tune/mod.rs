@@ -164,22 +164,17 @@ fn reopen(
                         mismatch_reason(&bytes, &job)
                     )))
                 }
-                Err(
-                    e @ (checkpoint::CheckpointError::LogMissing
-                    | checkpoint::CheckpointError::LogTruncated { .. }
-                    | checkpoint::CheckpointError::LogCorrupt(_)),
-                ) => {
-                    return Err(input(anyhow::Error::new(e).context(format!(
-                        "cannot resume from {} with {}",
-                        cp.display(),
-                        lp.display()
-                    ))))
-                }
                 Err(e) => {
+                    use checkpoint::CheckpointError::{LogCorrupt, LogMissing, LogTruncated};
+                    let what = match e {
+                        LogMissing | LogTruncated { .. } | LogCorrupt(_) => {
+                            format!("{} with {}", cp.display(), lp.display())
+                        }
+                        _ => cp.display().to_string(),
+                    };
                     return Err(input(
-                        anyhow::Error::new(e)
-                            .context(format!("cannot resume from {}", cp.display())),
-                    ))
+                        anyhow::Error::new(e).context(format!("cannot resume from {what}")),
+                    ));
                 }
             };
         engine.config.termination.max_time_s = job.ga().termination.max_time_s;

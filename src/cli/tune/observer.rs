@@ -95,9 +95,8 @@ impl RunObserver<'_> {
         // the cache's new insertions onto the log first (synced), then the checkpoint that
         // marks them: a save killed between the two leaves the last checkpoint whole, and the
         // bytes past its mark are dropped by the next append
-        let at = self.log.len();
         let saved = checkpoint::save(engine, &self.fingerprint, &mut self.log);
-        append_at(&self.dir.join(CACHE_LOG), at, &saved.append)?;
+        append_at(&self.dir.join(CACHE_LOG), saved.at, &saved.append)?;
         write_atomic(&self.dir.join(CHECKPOINT), &saved.checkpoint)
     }
 
