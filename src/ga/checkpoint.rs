@@ -10,20 +10,21 @@
 //! CBOR keeps every f64 exact (NaN and infinities included). A truncated, corrupt or
 //! version-mismatched file is an error, never a silent fresh start.
 //!
-//! The evaluation cache is most of a run's state and grows with it (16.6 MB after the 20 000
-//! evaluations of `configs/fuzzy_pid.toml`), so written whole at every checkpoint it made
-//! checkpointing quadratic in the run's length. [`save`] therefore keeps it in a separate
-//! append-only *cache log* and puts in the checkpoint only a [`LogMark`]: how many bytes of
-//! the log belong to it, their SHA-256, and the cache's insertion count. Each save appends
-//! the cache's insertions since the last one; [`resume`] replays the marked prefix through
-//! the same insertions, so the cache, its order and its evictions are exactly the saved
-//! run's. Anything in the log past the mark (a save killed between its two writes) is not
-//! the checkpoint's and is dropped.
+//! The evaluation cache and the history are most of a run's state and grow with it (16.6 MB
+//! of cache after the 20 000 evaluations of `configs/fuzzy_pid.toml`; about 250 bytes of
+//! history per generation), so written whole at every checkpoint they made checkpointing
+//! quadratic in the run's length. [`save`] therefore keeps both in a separate append-only
+//! *cache log* and puts in the checkpoint only a [`LogMark`]: how many bytes of the log
+//! belong to it, their SHA-256, the cache's insertion count and the history's length. Each
+//! save appends the cache's insertions and the history's rows since the last one; [`resume`]
+//! replays the marked prefix through the same insertions, so the cache, its order and its
+//! evictions are exactly the saved run's, and the history too. Anything in the log past the
+//! mark (a save killed between its two writes) is not the checkpoint's and is dropped.
 //!
 //! ```text
 //! cache log:    magic "MRTUNE-CLOG\0", u32 version, then records of
 //!               u64 length (little-endian) + CBOR of
-//!               { reset, inserted, entries: [(genome, evaluation)] }
+//!               { reset, inserted, entries: [(genome, evaluation)], history: [row] }
 //! ```
 //! Each record also holds the cache's insertion count after it. A `reset` record empties the
 //! cache before its entries: the first record of a log, and
@@ -41,7 +42,7 @@ use super::core::Evaluation;
 use super::engine::Engine;
 use super::genes::GeneSet;
 use super::settings::GaConfig;
-use super::state::GaState;
+use super::state::{GaState, GenerationStats};
 
 /// Leading bytes of every checkpoint.
 pub const MAGIC: &[u8; 12] = b"MRTUNE-CKPT\0";
@@ -85,11 +86,13 @@ pub enum CheckpointError {
 }
 
 /// The part of the cache log a checkpoint holds: its first `bytes` bytes, whose SHA-256 is
-/// `sha256`, which replayed make `inserted` insertions into the cache.
+/// `sha256`, which replayed make `inserted` insertions into the cache and give `history`
+/// rows of the run's history.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LogMark {
     pub bytes: u64,
     pub inserted: u64,
+    pub history: u64,
     pub sha256: [u8; 32],
 }
 
@@ -111,6 +114,8 @@ struct RecordOut<'a> {
     /// The cache's insertion count after the record.
     inserted: u64,
     entries: Vec<(Vec<f64>, &'a Evaluation)>,
+    /// The history's rows since the last record.
+    history: &'a [GenerationStats],
 }
 
 /// One record of the cache log, as read.
@@ -119,6 +124,7 @@ struct Record {
     reset: bool,
     inserted: u64,
     entries: Vec<(Vec<f64>, Evaluation)>,
+    history: Vec<GenerationStats>,
 }
 
 /// A run's cache log as far as it has been written: its length, the insertions it covers
@@ -128,6 +134,7 @@ struct Record {
 pub struct CacheLog {
     bytes: u64,
     inserted: u64,
+    history: u64,
     hasher: Sha256,
 }
 
@@ -165,9 +172,10 @@ fn encode(payload: &Payload) -> Vec<u8> {
     out
 }
 
-/// A checkpoint with its cache in `log`: the cache's insertions since the last save as the
-/// log's next record, and the state without the cache, marked with the log's new length.
-/// Its cost grows with the insertions since the last save, not with the run.
+/// A checkpoint with its cache and history in `log`: the cache's insertions and the history's
+/// rows since the last save as the log's next record, and the state without either, marked
+/// with the log's new length. Its cost grows with what the run did since the last save, not
+/// with the run.
 pub fn save(engine: &Engine, fingerprint: &str, log: &mut CacheLog) -> Saved {
     let at = log.bytes;
     let mut append = Vec::new();
@@ -185,7 +193,8 @@ pub fn save(engine: &Engine, fingerprint: &str, log: &mut CacheLog) -> Saved {
     } else {
         engine.inserted - log.inserted
     } as usize;
-    if take > 0 || reset {
+    let rows = &engine.state.history[(log.history as usize).min(engine.state.history.len())..];
+    if take > 0 || reset || !rows.is_empty() {
         let entries = engine
             .order
             .iter()
@@ -202,6 +211,7 @@ pub fn save(engine: &Engine, fingerprint: &str, log: &mut CacheLog) -> Saved {
             reset,
             inserted: engine.inserted,
             entries,
+            history: rows,
         };
         ciborium::into_writer(&out, &mut body).expect("CBOR encoding to memory cannot fail");
         append.extend_from_slice(&(body.len() as u64).to_le_bytes());
@@ -210,9 +220,11 @@ pub fn save(engine: &Engine, fingerprint: &str, log: &mut CacheLog) -> Saved {
     log.hasher.update(&append);
     log.bytes += append.len() as u64;
     log.inserted = engine.inserted;
+    log.history = engine.state.history.len() as u64;
     let mark = LogMark {
         bytes: log.bytes,
         inserted: log.inserted,
+        history: log.history,
         sha256: log.hasher.clone().finalize().into(),
     };
     let checkpoint = encode(&Payload {
@@ -324,9 +336,9 @@ pub fn resume(
             .map_err(|e| CheckpointError::Invalid(e.to_string()))?;
         return Ok((e, CacheLog::default()));
     };
-    if !p.state.cache.is_empty() {
+    if !p.state.cache.is_empty() || !p.state.history.is_empty() {
         return Err(CheckpointError::Invalid(
-            "a cache both inline and in a log".into(),
+            "a cache or history both inline and in a log".into(),
         ));
     }
     let log = log.ok_or(CheckpointError::LogMissing)?;
@@ -344,10 +356,13 @@ pub fn resume(
     let mut e = Engine::from_state(p.config, p.genes, p.state)
         .map_err(|e| CheckpointError::Invalid(e.to_string()))?;
     replay(&mut e, prefix)?;
-    if e.inserted != mark.inserted {
+    if e.inserted != mark.inserted || e.state.history.len() as u64 != mark.history {
         return Err(CheckpointError::LogCorrupt(format!(
-            "{} insertions replayed, the checkpoint counts {}",
-            e.inserted, mark.inserted
+            "{} insertions and {} history rows replayed, the checkpoint counts {} and {}",
+            e.inserted,
+            e.state.history.len(),
+            mark.inserted,
+            mark.history
         )));
     }
     Ok((
@@ -355,6 +370,7 @@ pub fn resume(
         CacheLog {
             bytes: mark.bytes,
             inserted: mark.inserted,
+            history: mark.history,
             hasher,
         },
     ))
@@ -399,6 +415,7 @@ fn replay(engine: &mut Engine, log: &[u8]) -> Result<(), CheckpointError> {
             }
             engine.remember(&g, ev);
         }
+        engine.state.history.extend(r.history);
         if engine.inserted != r.inserted {
             return Err(bad(&format!(
                 "a record replays to {} insertions, it counts {}",

@@ -133,7 +133,8 @@ impl Engine {
 
     /// The state with the cache inlined, ready to serialise.
     pub fn snapshot(&self) -> GaState {
-        let mut s = self.bare_snapshot();
+        let mut s = self.state.clone();
+        s.elapsed_s = self.elapsed().as_secs_f64();
         s.cache = self
             .order
             .iter()
@@ -147,11 +148,13 @@ impl Engine {
         s
     }
 
-    /// The state without its cache (which the cache log holds, `checkpoint::save`).
+    /// The state without its cache and history (which the cache log holds,
+    /// `checkpoint::save`).
     pub(super) fn bare_snapshot(&self) -> GaState {
         let mut s = self.state.clone();
         s.elapsed_s = self.elapsed().as_secs_f64();
         s.cache = Vec::new();
+        s.history = Vec::new();
         s
     }
 

@@ -304,6 +304,49 @@ fn a_damaged_cache_log_is_a_clear_error_and_is_left_alone() {
     );
 }
 
+/// `history.csv` grows by the rows since the last checkpoint at each one: the file is byte
+/// for byte the one a single save at the end writes, for the GA and for NSGA-II (whose
+/// hypervolume column appears with its first non-NaN value), and the same after a resume.
+#[test]
+fn history_csv_appended_per_checkpoint_is_the_whole_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (config, budget) in [("quick.toml", None), ("pareto_pid.toml", Some(240))] {
+        let with_every = |every: u32| {
+            move |t: String| {
+                t.lines()
+                    .map(|l| {
+                        if l.starts_with("checkpoint_every") {
+                            format!("checkpoint_every = {every}")
+                        } else if l.starts_with("max_evaluations") && budget.is_some() {
+                            format!("max_evaluations = {}", budget.unwrap())
+                        } else {
+                            l.replace("plots = true", "plots = false")
+                        }
+                    })
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            }
+        };
+        let each = super::common::shipped_short(tmp.path(), config, "each.toml", with_every(1));
+        let once =
+            super::common::shipped_short(tmp.path(), config, "once.toml", with_every(100_000));
+        let (a, b) = (tmp.path().join("each"), tmp.path().join("once"));
+        assert!(tune(&each, &a, &[]).status.success(), "{config}");
+        assert!(tune(&once, &b, &[]).status.success(), "{config}");
+        let h = read(&a.join("history.csv"));
+        assert!(h.lines().count() > 5, "{config}: {h}");
+        assert_eq!(h, read(&b.join("history.csv")), "{config}");
+        // resumed (the run is finished: its results are rewritten), the same file again
+        super::common::assert_ok(&super::common::resume(&a, &[]));
+        assert_eq!(read(&a.join("history.csv")), h, "{config} after a resume");
+        if budget.is_some() {
+            assert!(h.lines().next().unwrap().ends_with(",hypervolume"), "{h}");
+        }
+        std::fs::remove_dir_all(&a).unwrap();
+        std::fs::remove_dir_all(&b).unwrap();
+    }
+}
+
 /// Each bad run config: a clear error naming the problem, exit 2, and nothing written.
 #[test]
 fn bad_run_configs_fail_cleanly_and_write_nothing() {

@@ -365,6 +365,7 @@ fn observer<'a>(
         last_log: Instant::now(),
         evals: BufWriter::new(evals),
         log,
+        history: Default::default(),
         error: None,
     }
 }

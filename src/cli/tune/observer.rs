@@ -14,13 +14,15 @@ use crate::cli::util::{append_at, write_atomic};
 use crate::cli::{input, io, Failure};
 use mrtune::ga::{checkpoint, Control, Engine, GenerationStats, Observer, Timing};
 
-pub(crate) fn history_csv(stats: &[GenerationStats]) -> String {
-    // a multi-objective run adds the hypervolume of its front (NaN for the other algorithms)
-    let hv = stats.iter().any(|h| !h.hypervolume.is_nan());
-    let mut s = String::from(
-        "generation,evaluations,cache_hits,best_cost,gen_best,mean,median,worst,feasible,diversity,reseeded",
-    );
-    s.push_str(if hv { ",hypervolume\n" } else { "\n" });
+/// Whether `history.csv` has the hypervolume column: a multi-objective run adds the
+/// hypervolume of its front (NaN for the other algorithms).
+fn has_hypervolume(stats: &[GenerationStats]) -> bool {
+    stats.iter().any(|h| !h.hypervolume.is_nan())
+}
+
+/// `history.csv`'s rows for `stats`, with or without the hypervolume column.
+fn history_rows(stats: &[GenerationStats], hv: bool) -> String {
+    let mut s = String::new();
     for h in stats {
         s.push_str(&format!(
             "{},{},{},{:e},{:e},{:e},{:e},{:e},{},{:e},{}",
@@ -42,6 +44,26 @@ pub(crate) fn history_csv(stats: &[GenerationStats]) -> String {
         s.push('\n');
     }
     s
+}
+
+/// The whole of `history.csv`.
+pub(crate) fn history_csv(stats: &[GenerationStats]) -> String {
+    let hv = has_hypervolume(stats);
+    let mut s = String::from(
+        "generation,evaluations,cache_hits,best_cost,gen_best,mean,median,worst,feasible,diversity,reseeded",
+    );
+    s.push_str(if hv { ",hypervolume\n" } else { "\n" });
+    s.push_str(&history_rows(stats, hv));
+    s
+}
+
+/// How much of `history.csv` this run has written: its length, its rows and whether it has
+/// the hypervolume column (none before the first save, which writes the whole file).
+#[derive(Default)]
+pub(crate) struct HistoryFile {
+    bytes: u64,
+    rows: usize,
+    hv: bool,
 }
 
 /// Keeps only the lines of generations ≤ `last` (after a resume).
@@ -82,22 +104,46 @@ pub(crate) struct RunObserver<'a> {
     pub(crate) evals: BufWriter<fs::File>,
     /// The checkpoints' cache log as far as it is written.
     pub(crate) log: checkpoint::CacheLog,
+    /// `history.csv` as far as it is written.
+    pub(crate) history: HistoryFile,
     pub(crate) error: Option<Failure>,
 }
 
 impl RunObserver<'_> {
     pub(crate) fn save(&mut self, engine: &Engine) -> Result<(), Failure> {
         self.evals.flush().map_err(io)?;
-        write_atomic(
-            &self.dir.join(HISTORY),
-            history_csv(&engine.state.history).as_bytes(),
-        )?;
+        self.save_history(&engine.state.history)?;
         // the cache's new insertions onto the log first (synced), then the checkpoint that
         // marks them: a save killed between the two leaves the last checkpoint whole, and the
         // bytes past its mark are dropped by the next append
         let saved = checkpoint::save(engine, &self.fingerprint, &mut self.log);
         append_at(&self.dir.join(CACHE_LOG), saved.at, &saved.append)?;
         write_atomic(&self.dir.join(CHECKPOINT), &saved.checkpoint)
+    }
+
+    /// `history.csv` as of `h`: the rows since the last save appended, so that a save costs
+    /// its own generations, not the run's; the whole file, atomically, at the first save of
+    /// this process (after a resume that drops rows past the checkpoint) and when the
+    /// hypervolume column appears.
+    fn save_history(&mut self, h: &[GenerationStats]) -> Result<(), Failure> {
+        let path = self.dir.join(HISTORY);
+        let new = &h[self.history.rows.min(h.len())..];
+        let hv = self.history.hv || has_hypervolume(new);
+        if self.history.bytes == 0 || hv != self.history.hv || self.history.rows > h.len() {
+            let text = history_csv(h);
+            write_atomic(&path, text.as_bytes())?;
+            self.history = HistoryFile {
+                bytes: text.len() as u64,
+                rows: h.len(),
+                hv,
+            };
+        } else if !new.is_empty() {
+            let text = history_rows(new, hv);
+            append_at(&path, self.history.bytes, text.as_bytes())?;
+            self.history.bytes += text.len() as u64;
+            self.history.rows = h.len();
+        }
+        Ok(())
     }
 
     pub(crate) fn line(&self, s: &GenerationStats, engine: &Engine, t: &Timing) -> String {
