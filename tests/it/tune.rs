@@ -217,6 +217,30 @@ fn killed_and_resumed_run_ends_bit_identical() {
     }
 }
 
+/// `checkpoint.cache` and `history.csv`, which a run appends to, removed under it: the run
+/// writes them again whole from what it holds, ends as an untouched run does, and resumes.
+#[test]
+fn a_run_whose_appended_files_are_removed_under_it_writes_them_again() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = longer(tmp.path());
+    let full = tmp.path().join("full");
+    assert!(tune(&cfg, &full, &[]).status.success());
+    let cut = tmp.path().join("cut");
+    let mut child = super::common::spawn_tune_quiet(&cfg, &cut);
+    wait_for_progress(&cut, 8, &mut child);
+    std::fs::remove_file(cut.join("checkpoint.cache")).unwrap();
+    std::fs::remove_file(cut.join("history.csv")).unwrap();
+    assert!(child.wait().unwrap().success());
+    for f in ["best.json", "history.csv"] {
+        assert_eq!(read(&full.join(f)), read(&cut.join(f)), "{f}");
+    }
+    super::common::assert_ok(&super::common::resume(&cut, &[]));
+    assert_eq!(
+        read(&full.join("history.csv")),
+        read(&cut.join("history.csv"))
+    );
+}
+
 #[test]
 fn sigint_and_sigterm_save_and_exit_130_and_143() {
     let tmp = tempfile::tempdir().unwrap();

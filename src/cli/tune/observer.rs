@@ -57,6 +57,12 @@ pub(crate) fn history_csv(stats: &[GenerationStats]) -> String {
     s
 }
 
+/// Whether the file at `path` holds at least `len` bytes (a file this run appends to, which
+/// something else may have removed or cut).
+fn holds(path: &Path, len: u64) -> bool {
+    fs::metadata(path).is_ok_and(|m| m.len() >= len)
+}
+
 /// How much of `history.csv` this run has written: its length, its rows and whether it has
 /// the hypervolume column (none before the first save, which writes the whole file).
 #[derive(Default)]
@@ -116,8 +122,19 @@ impl RunObserver<'_> {
         // the cache's new insertions onto the log first (synced), then the checkpoint that
         // marks them: a save killed between the two leaves the last checkpoint whole, and the
         // bytes past its mark are dropped by the next append
-        let saved = checkpoint::save(engine, &self.fingerprint, &mut self.log);
-        append_at(&self.dir.join(CACHE_LOG), saved.at, &saved.append)?;
+        let lp = self.dir.join(CACHE_LOG);
+        if !self.log.is_empty() && !holds(&lp, self.log.len()) {
+            // the log was removed or cut under the running process: the engine holds all of
+            // it, so it starts again, whole
+            self.log = checkpoint::CacheLog::default();
+        }
+        let mut saved = checkpoint::save(engine, &self.fingerprint, &mut self.log);
+        if append_at(&lp, saved.at, &saved.append).is_err() && saved.at > 0 {
+            // the same, removed between the check and the write
+            self.log = checkpoint::CacheLog::default();
+            saved = checkpoint::save(engine, &self.fingerprint, &mut self.log);
+            append_at(&lp, saved.at, &saved.append)?;
+        }
         write_atomic(&self.dir.join(CHECKPOINT), &saved.checkpoint)
     }
 
@@ -129,20 +146,28 @@ impl RunObserver<'_> {
         let path = self.dir.join(HISTORY);
         let new = &h[self.history.rows.min(h.len())..];
         let hv = self.history.hv || has_hypervolume(new);
-        if self.history.bytes == 0 || hv != self.history.hv || self.history.rows > h.len() {
-            let text = history_csv(h);
-            write_atomic(&path, text.as_bytes())?;
-            self.history = HistoryFile {
-                bytes: text.len() as u64,
-                rows: h.len(),
-                hv,
-            };
-        } else if !new.is_empty() {
+        let whole = self.history.bytes == 0
+            || hv != self.history.hv
+            || self.history.rows > h.len()
+            || !holds(&path, self.history.bytes);
+        if !whole && !new.is_empty() {
             let text = history_rows(new, hv);
-            append_at(&path, self.history.bytes, text.as_bytes())?;
-            self.history.bytes += text.len() as u64;
-            self.history.rows = h.len();
+            if append_at(&path, self.history.bytes, text.as_bytes()).is_ok() {
+                self.history.bytes += text.len() as u64;
+                self.history.rows = h.len();
+                return Ok(());
+            }
+        } else if !whole {
+            return Ok(());
         }
+        // the whole file; also where it was removed or cut under the run
+        let text = history_csv(h);
+        write_atomic(&path, text.as_bytes())?;
+        self.history = HistoryFile {
+            bytes: text.len() as u64,
+            rows: h.len(),
+            hv,
+        };
         Ok(())
     }
 
