@@ -9,6 +9,12 @@
 //! scalar loop's condition), the centres and rules are then read per lane by index, and
 //! every arithmetic operation is the scalar scheduler's, in its order: so each lane gets
 //! [`FuzzyScheduler::schedule`]'s bits (the lane test in `tests/it/batch.rs` checks it).
+//!
+//! Those per-lane reads (gathers) were 30 % of the fuzzy PID's step, yet a lane reads other
+//! values only when one of its inputs crosses a breakpoint, which a mount's signals do a
+//! few times per period of the excitation. So [`SchedCache`] keeps what each lane read,
+//! keyed by its active pairs, and the reads run again only when some lane's key changes
+//! (docs/benchmarks.md: 1.52 → 1.08 ms per candidate-scenario).
 
 use super::batch::clamp;
 use crate::control::fuzzy::MAX_SETS;
