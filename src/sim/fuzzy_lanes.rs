@@ -107,13 +107,19 @@ impl<const L: usize> SchedLanes<L> {
         let n = self.n[input].clamp(2, MAX_SETS);
         let c = &self.c[input];
         let [c0, c1] = &cache.c[input];
+        // the fractions in a loop of their own, and the edge test without short-circuit:
+        // with `||` and the division beside the selects, this loop compiled to scalar code
+        // with branches on AVX2 (objdump -l); 2.06 → 1.88 ms there, and 130–136 → 123 ms per
+        // population on AVX-512 (docs/benchmarks.md)
+        let mut f = [0.0; L];
+        for l in upto(L) {
+            f[l] = (u[l] - c0[l]) / (c1[l] - c0[l]);
+        }
         let mut mu = [[0.0; L]; 2];
         for l in upto(L) {
-            let f = (u[l] - c0[l]) / (c1[l] - c0[l]);
-            let lo = u[l] <= c[0][l];
-            let hi = u[l] >= c[n - 1][l];
-            mu[0][l] = if lo || hi { 1.0 } else { 1.0 - f };
-            mu[1][l] = if lo || hi { 0.0 } else { f };
+            let edge = (u[l] <= c[0][l]) | (u[l] >= c[n - 1][l]);
+            mu[0][l] = if edge { 1.0 } else { 1.0 - f[l] };
+            mu[1][l] = if edge { 0.0 } else { f[l] };
         }
         mu
     }
