@@ -129,7 +129,10 @@ impl RunObserver<'_> {
             self.log = checkpoint::CacheLog::default();
         }
         let mut saved = checkpoint::save(engine, &self.fingerprint, &mut self.log);
-        if append_at(&lp, saved.at, &saved.append).is_err() && saved.at > 0 {
+        if let Err(e) = append_at(&lp, saved.at, &saved.append) {
+            if saved.at == 0 {
+                return Err(e);
+            }
             // the same, removed between the check and the write
             self.log = checkpoint::CacheLog::default();
             saved = checkpoint::save(engine, &self.fingerprint, &mut self.log);
@@ -150,17 +153,19 @@ impl RunObserver<'_> {
             || hv != self.history.hv
             || self.history.rows > h.len()
             || !holds(&path, self.history.bytes);
-        if !whole && !new.is_empty() {
+        if !whole {
+            if new.is_empty() {
+                return Ok(());
+            }
             let text = history_rows(new, hv);
             if append_at(&path, self.history.bytes, text.as_bytes()).is_ok() {
                 self.history.bytes += text.len() as u64;
                 self.history.rows = h.len();
                 return Ok(());
             }
-        } else if !whole {
-            return Ok(());
         }
-        // the whole file; also where it was removed or cut under the run
+        // the whole file; also where it was removed or cut under the run (and an append
+        // failed: a real write error fails here too, and is reported)
         let text = history_csv(h);
         write_atomic(&path, text.as_bytes())?;
         self.history = HistoryFile {
